@@ -27,10 +27,10 @@ from dataclasses import replace
 
 import casadi as ca
 
-from designer.controller import build_controller
+from designer.control.controller import build_controller
 from designer.errors import DesignerError
-from designer.scenarios import SCENARIOS, control_problem
-from designer.simulation import simulate
+from designer.paper.scenarios import SCENARIOS, control_problem
+from designer.control.simulation import simulate
 
 def options(base) -> dict[str, dict]:
     """One change at a time from the scenario's settings ``base``."""

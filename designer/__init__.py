@@ -21,7 +21,7 @@ from importlib import import_module
 from typing import Any
 
 from .analysis import Analysis, AnalysisSettings, analyze
-from .approximation import HomogeneousApproximation, homogeneous_approximation
+from .symbolic.approximation import HomogeneousApproximation, homogeneous_approximation
 from .errors import (
     DesignerError,
     DomainError,
@@ -31,26 +31,26 @@ from .errors import (
     SettingsError,
     VerificationError,
 )
-from .homogeneity import HomogeneityParameters, homogeneity_parameters, second_order_extension
-from .lie_algebra import LieAlgebra, lie_algebra
-from .loading import library_models, load_model, model_from_strings, model_from_sympy, model_from_toml
-from .model import Actuation, Model
-from .privileged import PrivilegedCoordinates, privileged_coordinates
-from .residual import Residual, residual
-from .stage_cost import StageCost, stage_cost
+from .symbolic.homogeneity import HomogeneityParameters, homogeneity_parameters, second_order_extension
+from .symbolic.lie_algebra import LieAlgebra, lie_algebra
+from .model._loading import library_models, load_model, model_from_strings, model_from_sympy, model_from_toml
+from .model._model import Actuation, Model
+from .symbolic.privileged import PrivilegedCoordinates, privileged_coordinates
+from .symbolic.residual import Residual, residual
+from .symbolic.stage_cost import StageCost, stage_cost
 
 # Stages that need casadi, matplotlib or LaTeX are imported on first use.
 _LAZY = {
-    "ControllerSettings": "controller",
-    "MPCController": "controller",
-    "build_controller": "controller",
-    "simulate": "simulation",
-    "SimulationResult": "simulation",
+    "ControllerSettings": "control.controller",
+    "MPCController": "control.controller",
+    "build_controller": "control.controller",
+    "simulate": "control.simulation",
+    "SimulationResult": "control.simulation",
     "residual_certificate": "certificate",
     "ResidualCertificate": "certificate",
-    "proof_sketch": "proof",
-    "write_proof": "proof",
-    "write_controller_module": "codegen",
+    "proof_sketch": "products.proof",
+    "write_proof": "products.proof",
+    "write_controller_module": "products.codegen",
     "propose_homogeneity": "drift",
     "Design": "design",
     "design": "design",

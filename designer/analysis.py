@@ -14,14 +14,14 @@ from typing import Sequence
 
 import sympy as sp
 
-from .approximation import HomogeneousApproximation, homogeneous_approximation
+from .symbolic.approximation import HomogeneousApproximation, homogeneous_approximation
 from .errors import SettingsError
-from .homogeneity import HomogeneityParameters, homogeneity_parameters, second_order_extension
-from .lie_algebra import LieAlgebra, lie_algebra
-from .model import Model
-from .privileged import PrivilegedCoordinates, privileged_coordinates
-from .residual import Residual, residual
-from .stage_cost import StageCost, stage_cost
+from .symbolic.homogeneity import HomogeneityParameters, homogeneity_parameters, second_order_extension
+from .symbolic.lie_algebra import LieAlgebra, lie_algebra
+from .model._model import Model
+from .symbolic.privileged import PrivilegedCoordinates, privileged_coordinates
+from .symbolic.residual import Residual, residual
+from .symbolic.stage_cost import StageCost, stage_cost
 
 __all__ = ["AnalysisSettings", "Analysis", "analyze"]
 

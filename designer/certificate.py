@@ -5,7 +5,7 @@ Condition (4) asks, for every component of the residual ``R = G v - h``,
     ``|R_i(Lambda_a z, Delta_a v)| <= M a^(r_i + tau + eta)``
     for ``|z_k|, |v_l| <= rho`` and ``a in (0, 1]``.
 
-:mod:`designer.residual` finds the exponent (the lowest power of ``a``); this module
+:mod:`designer.symbolic.residual` finds the exponent (the lowest power of ``a``); this module
 finds a constant ``M`` that is *proved*, not sampled.
 
 How (theory note, Section 6).  Fix a component, write ``f(a) = R_i(Lambda_a z, Delta_a v)``
@@ -242,7 +242,7 @@ def certificate_to_dict(cert: ResidualCertificate) -> dict:
 def _positive(value: object, what: str, *, rational: bool) -> sp.Expr:
     """An exact positive number from a number, a SymPy number or a string like ``"pi/3"``."""
     from .errors import ParseError
-    from .parsing import parse_number
+    from .model._parsing import parse_number
 
     example = "a rational such as 2 or 3/2" if rational else "e.g. 1 or pi/4"
     try:
@@ -1145,7 +1145,7 @@ class _ComponentBound:
 def _check_lower_coefficients(expr, variables, exponents, K: int, seed: int = 7) -> None:
     """At random exact points, the Taylor coefficients of ``f(b)`` below ``b^K`` contain zero.
 
-    The exponent itself comes from the exact symbolic jets of :mod:`designer.residual`;
+    The exponent itself comes from the exact symbolic jets of :mod:`designer.symbolic.residual`;
     this is an independent numerical cross-check (it would catch a wrong order).
     """
     flint = _flint()
@@ -1194,7 +1194,7 @@ def residual_certificate(
     Parameters
     ----------
     residual:
-        A :class:`designer.residual.Residual` (or any object with ``states``, ``inputs``,
+        A :class:`designer.symbolic.residual.Residual` (or any object with ``states``, ``inputs``,
         ``components``, ``orders``, ``eta``, ``r``, ``s``, ``tau``; the drift analysis'
         residual qualifies).
     rho:

@@ -6,7 +6,7 @@ notebooks share; :func:`write_design` puts its products into a folder.
 
 Defaults for the paper's vehicles (``diffdrive``, ``car``, ``boat``) are the paper's
 Section 5 settings (sampling time, horizon, bounds, cost weights); any other model gets
-:class:`~designer.controller.ControllerSettings` defaults and the start pose of
+:class:`~designer.control.controller.ControllerSettings` defaults and the start pose of
 :func:`default_start`.
 
 >>> from designer import load_model
@@ -28,12 +28,12 @@ import sympy as sp
 
 from .analysis import AnalysisSettings, analyze
 from .errors import SettingsError
-from .model import Model
+from .model._model import Model
 
 if TYPE_CHECKING:  # heavy imports (casadi, flint) only where used
     from .certificate import ResidualCertificate
-    from .controller import ControllerSettings, MPCController
-    from .simulation import SimulationResult
+    from .control.controller import ControllerSettings, MPCController
+    from .control.simulation import SimulationResult
 
 __all__ = ["Design", "DesignFiles", "default_start", "design", "write_design"]
 
@@ -43,7 +43,7 @@ DEFAULT_DURATION = 20.0
 
 def _scenario(model: Model):
     """The paper's scenario for a library vehicle, else ``None``."""
-    from .scenarios import SCENARIOS
+    from .paper.scenarios import SCENARIOS
 
     source = model.source or ""
     if source.startswith("library:"):
@@ -58,7 +58,7 @@ def default_start(model: Model) -> tuple[tuple[str, float], ...]:
     planar positions ``x, y`` (or ``x1, x2`` as in the boat); otherwise the first state
     displaced by 0.5.  Values are absolute: the setpoint plus the offsets.
     """
-    from .scenarios import default_start as paper_start
+    from .paper.scenarios import default_start as paper_start
 
     setpoint = {s.name: float(v) for s, v in zip(model.states, model.setpoint)}
     offsets = paper_start(model) or {model.states[0].name: 0.5}
@@ -108,8 +108,8 @@ class Design:
             raise SettingsError(self.reason)
 
     def controller(self) -> "MPCController":
-        """The MPC (6) as a :class:`~designer.controller.MPCController`."""
-        from .controller import build_controller
+        """The MPC (6) as a :class:`~designer.control.controller.MPCController`."""
+        from .control.controller import build_controller
 
         self._require_controller()
         return build_controller(self.control_model, self.cost, self.settings)
@@ -124,10 +124,10 @@ class Design:
     ) -> "SimulationResult":
         """Closed loop from ``start`` (default :attr:`start`) for ``duration`` seconds.
 
-        ``options`` go to :func:`designer.simulation.simulate` (``plant``, ``substeps``,
+        ``options`` go to :func:`designer.control.simulation.simulate` (``plant``, ``substeps``,
         ``stop_at_accuracy`` ...).
         """
-        from .simulation import simulate
+        from .control.simulation import simulate
 
         if duration is not None and not duration > 0:
             raise SettingsError(f"the duration must be positive, got {duration}.")
@@ -143,14 +143,14 @@ class Design:
 
     def controller_source(self) -> str:
         """The standalone controller module (needs only casadi and numpy)."""
-        from .codegen import render_controller_module
+        from .products.codegen import render_controller_module
 
         self._require_controller()
         return render_controller_module(self.control_model, self.cost, self.settings)
 
     def proof_tex(self) -> str:
         """The LaTeX proof sketch of Proposition 3.1 and Theorem 3.5 for this design."""
-        from .proof import proof_sketch
+        from .products.proof import proof_sketch
 
         return proof_sketch(self.analysis, self.certificate, self.settings if self.controllable else None)
 
@@ -170,7 +170,7 @@ class Design:
 
     def report(self) -> str:
         """The text report of ``designer analyze`` plus the certificate and controller lines."""
-        from .report import format_report
+        from .products.report import format_report
 
         lines = [format_report(self.analysis.to_dict())]
         if self.certificate is not None:
@@ -214,7 +214,7 @@ def design(
         vehicles its cost weights).
     controller_settings:
         Discretisation and solver of (6); default the paper's for its vehicles,
-        :class:`~designer.controller.ControllerSettings` defaults otherwise.
+        :class:`~designer.control.controller.ControllerSettings` defaults otherwise.
     certify:
         Certify the constants of the residual bound (4) (``rho``, ``eta`` as for
         :func:`designer.certificate.residual_certificate`; ``None`` lets it choose).
@@ -225,7 +225,7 @@ def design(
     progress:
         Optional ``progress(stage_name)`` callback, as for :func:`designer.analyze`.
     """
-    from .controller import ControllerSettings
+    from .control.controller import ControllerSettings
 
     if not isinstance(model, Model):
         raise SettingsError(f"design() needs a designer Model (see designer.load_model), got {type(model).__name__}.")
@@ -316,7 +316,7 @@ def write_design(
         installed and otherwise notes how to install it.
     progress: tqdm bar for the closed loop.
     """
-    from .proof import INSTALL_HINT, write_proof
+    from .products.proof import INSTALL_HINT, write_proof
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -330,8 +330,8 @@ def write_design(
     files["analysis"].write_text(json.dumps(d.to_dict(), indent=2) + "\n", encoding="utf-8")
 
     if d.controllable:
-        from .codegen import write_controller_module
-        from .plots import save_figure
+        from .products.codegen import write_controller_module
+        from .products.plots import save_figure
 
         files["controller"] = write_controller_module(d.control_model, d.cost, d.settings, out / "controller.py")
         if simulate:

@@ -34,7 +34,7 @@ Entry syntax
   (``cos(theta), 0``); ``f``: one entry per line;
 * a state bound is ``phi = pi/3`` (meaning ``[-pi/3, pi/3]``) or ``phi = -1 : 2``.
 
-Expressions use the whitelist of :mod:`designer.parsing` (``sin``, ``cos``, ``tan``,
+Expressions use the whitelist of :mod:`designer.model._parsing` (``sin``, ``cos``, ``tan``,
 ``sqrt``, ``exp``, ``pi``, ...); nothing the user types is evaluated as Python.
 """
 
@@ -51,8 +51,8 @@ import numpy as np
 import sympy as sp
 
 from .errors import DesignerError, DomainError, NotBracketGenerating
-from .loading import library_models, load_model, model_from_strings
-from .model import Model
+from .model._loading import library_models, load_model, model_from_strings
+from .model._model import Model
 
 try:  # the widgets are an optional extra
     import ipywidgets as W
@@ -190,7 +190,7 @@ def _bounds(text: str, field: str) -> dict[str, Any]:
 
 
 def _number(text: str, field: str, *, integer: bool = False, positive: bool = True) -> float | int:
-    from .parsing import parse_number
+    from .model._parsing import parse_number
 
     try:
         value = parse_number(text.strip(), where=FIELDS[field][0])
@@ -260,7 +260,7 @@ class ModelDesigner:
         ``live_trace`` holds its data ``(times, values)``.
     export_output: ``HTML`` with download links of the exported files.
     design: the last :class:`designer.design.Design`, or ``None``.
-    result: the last :class:`designer.simulation.SimulationResult`, or ``None``.
+    result: the last :class:`designer.control.simulation.SimulationResult`, or ``None``.
     figures: the figures of the last simulation.
     exported: ``{"controller": path, "proof": path}`` of the last export.
     """
@@ -359,7 +359,7 @@ class ModelDesigner:
     def fill(self, model: Model | str) -> None:
         """Fill the form from a model (or a library name), with the paper's controller
         settings for its three vehicles."""
-        from .scenarios import SCENARIOS
+        from .paper.scenarios import SCENARIOS
         from .design import default_start
 
         self._clear_errors()
@@ -449,7 +449,7 @@ class ModelDesigner:
 
     def read(self) -> _Entries:
         """The model, controller settings, start and duration the form describes."""
-        from .controller import ControllerSettings
+        from .control.controller import ControllerSettings
 
         model = self.read_model()
         f = {key: widget.value for key, widget in self.fields.items()}

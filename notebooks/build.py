@@ -112,7 +112,7 @@ print("rank at the setpoint:", A.rank())
     md("""
 At the origin the two fields span a plane ($n_1 = 2$) and the bracket adds the third direction
 ($n_2 = 3$): the **growth vector** is $(2, 3)$ and the **degree of non-holonomy** is $r = 2$. This is the
-Lie algebra rank condition: the model is controllable near the setpoint. `designer.lie_algebra` does the
+Lie algebra rank condition: the model is controllable near the setpoint. `designer.symbolic.lie_algebra` does the
 same for any model, enumerating brackets along a Lyndon basis so that redundant ones are skipped.
 
 A direction that needs a bracket of length $s$ is reached *slowly*: moving a distance $\\varepsilon$ along
@@ -534,7 +534,7 @@ Two experiments show what the design procedure buys:
     code(SETUP + '''
 
 from designer import build_controller, simulate
-from designer.plots import plot_values
+from designer.products.plots import plot_values
 '''),
     md("""
 ## 1. A quadratic cost fails on the differential drive

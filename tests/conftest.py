@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import sympy as sp
 
-from designer.model import Actuation, Model
+from designer.model._model import Actuation, Model
 
 
 @pytest.fixture(scope="session")

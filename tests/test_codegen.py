@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from designer.codegen import render_controller_module, write_controller_module
-from designer.templating import load_template
-from designer.controller import ControllerSettings, build_controller
+from designer.products.codegen import render_controller_module, write_controller_module
+from designer.products._templating import load_template
+from designer.control.controller import ControllerSettings, build_controller
 from designer.errors import ModelError
-from designer.stage_cost import stage_cost
+from designer.symbolic.stage_cost import stage_cost
 
 
 SETTINGS = ControllerSettings(dt=0.1, horizon=20, input_bounds={"u1": 0.2, "u2": "pi/5"})

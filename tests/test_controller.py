@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from designer.casadi_bridge import to_casadi, to_casadi_function
-from designer.controller import ControllerSettings, build_controller
+from designer.control._casadi import to_casadi, to_casadi_function
+from designer.control.controller import ControllerSettings, build_controller
 from designer.errors import DomainError, ModelError, SettingsError
-from designer.model import Actuation, Model
-from designer.stage_cost import stage_cost
+from designer.model._model import Actuation, Model
+from designer.symbolic.stage_cost import stage_cost
 
 x, u = sp.symbols("x u")
 

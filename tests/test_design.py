@@ -16,7 +16,7 @@ from designer import load_model
 from designer.cli import main
 from designer.design import default_start, design, write_design
 from designer.errors import SettingsError
-from designer.simulation import SimulationResult
+from designer.control.simulation import SimulationResult
 
 
 @pytest.fixture(scope="module")

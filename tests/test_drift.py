@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from designer.analysis import AnalysisSettings, analyze
-from designer.approximation import is_homogeneous
+from designer.symbolic.approximation import is_homogeneous
 from designer.drift import (
     DriftAnalysis,
     NoHomogeneityFound,
@@ -29,8 +29,8 @@ from designer.drift import (
     taylor_monomials,
 )
 from designer.errors import DesignerError, ModelError, SettingsError
-from designer.loading import load_model
-from designer.model import Model
+from designer.model._loading import load_model
+from designer.model._model import Model
 
 x1, x2, x3, u, w = sp.symbols("x1 x2 x3 u w")
 

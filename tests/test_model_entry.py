@@ -13,15 +13,15 @@ import sympy as sp
 
 from designer.cli import main
 from designer.errors import DomainError, ModelError, ParseError
-from designer.loading import (
+from designer.model._loading import (
     library_models,
     load_model,
     model_from_strings,
     model_from_sympy,
     model_from_toml,
 )
-from designer.model import Actuation, Model
-from designer.parsing import parse_expression, parse_number, parse_value
+from designer.model._model import Actuation, Model
+from designer.model._parsing import parse_expression, parse_number, parse_value
 
 x, y, theta, phi, l = sp.symbols("x y theta phi l")
 NAMES = {"x": x, "y": y, "theta": theta, "phi": phi, "l": l}

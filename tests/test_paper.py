@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from designer.cli import main
-from designer.scenarios import SCENARIOS, run_scenario, value_increase
+from designer.paper.scenarios import SCENARIOS, run_scenario, value_increase
 
 KEYS = {
     "first_accuracy_time",

@@ -27,7 +27,7 @@ from designer import (
     privileged_coordinates,
     stage_cost,
 )
-from designer.approximation import is_homogeneous
+from designer.symbolic.approximation import is_homogeneous
 from designer.cli import main
 
 x, y, th, phi, l = sp.symbols("x y theta phi l")

@@ -18,8 +18,8 @@ import sympy as sp
 from designer import analyze, load_model
 from designer.certificate import analysis_certificate, format_constant
 from designer.cli import main
-from designer.controller import ControllerSettings
-from designer.proof import LINE_WIDTH, LatexError, LatexNotFound, _lines, _visible_length, proof_sketch, write_proof
+from designer.control.controller import ControllerSettings
+from designer.products.proof import LINE_WIDTH, LatexError, LatexNotFound, _lines, _visible_length, proof_sketch, write_proof
 
 MODELS = ("diffdrive", "car", "boat", "car-trailer-1", "car-trailer-3")
 
@@ -206,7 +206,7 @@ def test_the_tex_alone_needs_no_latex(tmp_path, monkeypatch):
 
 @needs_latex
 def test_a_latex_failure_quotes_the_log(tmp_path, monkeypatch):
-    import designer.proof as proof
+    import designer.products.proof as proof
 
     monkeypatch.setattr(
         proof, "proof_sketch", lambda *a, **k: "\\documentclass{article}\\begin{document}\\nosuchmacro\\end{document}\n"

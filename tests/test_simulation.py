@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from designer.controller import ControllerSettings, build_controller
+from designer.control.controller import ControllerSettings, build_controller
 from designer.errors import SettingsError
-from designer.model import Model
-from designer.simulation import SimulationResult, simulate
-from designer.stage_cost import stage_cost
+from designer.model._model import Model
+from designer.control.simulation import SimulationResult, simulate
+from designer.symbolic.stage_cost import stage_cost
 
 x, u = sp.symbols("x u")
 
@@ -79,7 +79,7 @@ def test_save_load_and_csv(tmp_path, integrator_run):
 def test_plots_return_figures(tmp_path, integrator_run):
     from matplotlib.figure import Figure
 
-    from designer.plots import plot_values, save_figure
+    from designer.products.plots import plot_values, save_figure
 
     for fig in (integrator_run.plot(), integrator_run.plot_value(), plot_values({"a": integrator_run, "b": integrator_run})):
         assert isinstance(fig, Figure)

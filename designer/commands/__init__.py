@@ -1,1 +1,0 @@
-"""Sub-commands of the ``designer`` CLI, one module each (see :mod:`designer.cli`)."""

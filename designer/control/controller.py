@@ -1,0 +1,719 @@
+"""The MPC controller: the optimal control problem (6) as a CasADi NLP.
+
+:func:`build_controller` turns a model with drift (the second-order extension (5)
+of a kinematic model, or a model like the boat (16)) and a stage cost (7) into an
+:class:`MPCController`.  Its :meth:`MPCController.solve` returns a frozen
+:class:`Solution` for one measured state.
+
+Transcription (theory note, Sections 10 and 11):
+
+* multiple shooting with ``N`` intervals of length ``dt`` and a zero-order hold on
+  the input;
+* on each interval the dynamics and the stage cost are integrated together (the
+  cost as a quadrature state), with RK4 (``steps`` sub-steps), CVODES or
+  collocation;
+* decision variables and constraints are ordered stage by stage
+  (``x0, u0, x1, u1, ..., xN``; per stage the dynamics gap first), the layout
+  fatrop needs and that also suits Ipopt;
+* the integral of the stage cost over an interval is the integrator's quadrature
+  (default) or a rectangle rule (``cost_rule``);
+* with ``jit`` the interval map is compiled to C and called once per interval from an
+  MX NLP (exact Hessians at machine-code speed, compiled in seconds whatever ``N``);
+* input box bounds, optional state bounds on ``x1 ... xN``;
+* warm start from the previous solution shifted by one interval (primal and,
+  for Ipopt, dual); the very first guess respects the bounds and is not ``u = 0``
+  (a stationary point of the parking problem).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+import sympy as sp
+
+from ._casadi import to_casadi_function
+from ..errors import DomainError, ModelError, SettingsError
+from ..model._model import Model
+
+__all__ = ["ControllerSettings", "MPCController", "Solution", "build_controller", "INTEGRATORS", "SOLVERS"]
+
+INTEGRATORS = ("rk4", "cvodes", "collocation")
+SOLVERS = ("ipopt", "fatrop", "sqpmethod")
+WARM_STARTS = ("none", "primal", "primal-dual")
+COST_RULES = ("integrated", "sampled", "sampled-end")
+#: A measured state may cross a state bound by this much (relative) before solve() refuses it.
+_MEASURED_SLACK = 1e-6
+_IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+
+
+def _number(value: object, what: str) -> float:
+    try:
+        out = float(sp.sympify(value))
+    except (TypeError, ValueError, sp.SympifyError) as exc:
+        raise SettingsError(f"{what} must be a number (e.g. 0.2 or 'pi/5'), got {value!r}.") from exc
+    if math.isnan(out):
+        raise SettingsError(f"{what} is NaN.")
+    return out
+
+
+def _bounds_pairs(bounds: object, what: str) -> tuple[tuple[str, tuple[float, float]], ...]:
+    """Normalise ``{name: (lo, hi)}`` or ``{name: b}`` (meaning ``|.| <= b``) to sorted pairs."""
+    if bounds is None:
+        return ()
+    items = bounds.items() if isinstance(bounds, Mapping) else bounds
+    out = []
+    for name, value in items:
+        name = getattr(name, "name", name)
+        if not isinstance(name, str):
+            raise SettingsError(f"{what}: keys must be variable names, got {name!r}.")
+        if isinstance(value, (tuple, list)):
+            if len(value) != 2:
+                raise SettingsError(f"{what} of {name!r} must be (lower, upper), got {value!r}.")
+            lo, hi = (_number(v, f"{what} of {name!r}") for v in value)
+        else:
+            b = _number(value, f"{what} of {name!r}")
+            if b <= 0:
+                raise SettingsError(f"{what} of {name!r}: a single number means |{name}| <= b and must be positive, got {b}.")
+            lo, hi = -b, b
+        if not lo < hi:
+            raise SettingsError(f"{what} of {name!r}: the lower bound {lo} must be below the upper bound {hi}.")
+        out.append((name, (lo, hi)))
+    return tuple(sorted(out))
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """How the optimal control problem (6) is discretised and solved.
+
+    Validated on construction; every field has a default except the ones that
+    describe the problem itself.
+    """
+
+    dt: float = 0.1
+    """Sampling time (length of one zero-order-hold interval), seconds, > 0."""
+
+    horizon: int = 20
+    """Number of intervals ``N`` of the prediction horizon ``T = N dt``, >= 1."""
+
+    input_bounds: Mapping[str, object] | tuple = ()
+    """Box bounds on the inputs: ``{name: (lo, hi)}`` or ``{name: b}`` for ``|u| <= b``;
+    inputs not named are unbounded.  Stored as sorted ``(name, (lo, hi))`` pairs."""
+
+    state_bounds: Mapping[str, object] | tuple = ()
+    """Bounds on states (e.g. the car's ``|phi| <= pi/3``), same format; merged with the
+    model's own ``state_bounds`` (these settings win)."""
+
+    integrator: str = "rk4"
+    """Integration of dynamics and cost over one interval: ``"rk4"`` (fixed-step,
+    ``steps`` sub-steps, fully symbolic), ``"cvodes"`` (adaptive BDF) or
+    ``"collocation"`` (Legendre, ``steps`` finite elements)."""
+
+    steps: int = 4
+    """Sub-steps per interval for ``rk4`` / finite elements for ``collocation``."""
+
+    cost_rule: str = "integrated"
+    """How the integral of (6) over one interval is discretised: ``"integrated"`` (the
+    stage cost is a quadrature state of the integrator, exact up to its accuracy),
+    ``"sampled"`` (rectangle rule, ``dt * l(x_k, u_k)`` at the interval's start) or
+    ``"sampled-end"`` (``dt * l(x_{k+1}, u_k)``, the state at the interval's end)."""
+
+    solver: str = "ipopt"
+    """NLP solver: ``"ipopt"`` (interior point, default), ``"fatrop"`` (structure-exploiting
+    interior point) or ``"sqpmethod"`` (CasADi SQP with exact Hessian)."""
+
+    tolerance: float = 1e-13
+    """Convergence tolerance.  For Ipopt it is applied to ``tol``, ``dual_inf_tol``,
+    ``constr_viol_tol`` and ``compl_inf_tol`` alike (theory note, Section 11)."""
+
+    max_iterations: int = 3000
+    """Iteration limit per solve."""
+
+    mu_strategy: str = "monotone"
+    """Barrier update of Ipopt: ``"monotone"`` or ``"adaptive"`` (fatrop is always monotone)."""
+
+    objective_scale: float | str = 1.0
+    """Factor multiplying the objective inside the NLP (values are reported unscaled), or
+    ``"value"``: divide by the cost of each solve's initial guess, so that the solver sees
+    an objective of order one however far the value has fallen (the car's scaled cost
+    spans 30 orders of magnitude along a run)."""
+
+    expand: bool | None = None
+    """Expand the NLP to SX (exact Hessians, fast evaluation).  ``None``: yes for ``rk4``,
+    no otherwise (CVODES and collocation cannot be expanded)."""
+
+    warm_start: str = "primal-dual"
+    """Initial guess of each solve after the first: ``"none"`` (cold, from the measured
+    state), ``"primal"`` (previous solution shifted by one interval) or ``"primal-dual"``
+    (also the shifted multipliers, which Ipopt uses; fatrop takes the primal part only)."""
+
+    warm_mu_init: float | None = None
+    """Initial barrier parameter of the warm-started solves (Ipopt with ``"primal-dual"``
+    warm start, and fatrop); ``None`` keeps the solver's default (0.1 for Ipopt)."""
+
+    jit: bool = False
+    """Compile the interval map ``F`` of one sampling interval and its derivatives to C with
+    CasADi's JIT (needs a C compiler; ``rk4`` only).  The NLP is then an MX graph calling the
+    compiled ``F`` once per interval (``expand`` is off): the code compiled is that of one
+    interval, so it builds in seconds whatever ``N``, while the exact Hessian is evaluated
+    as machine code instead of by CasADi's SX virtual machine."""
+
+    solver_options: Mapping[str, object] | tuple = ()
+    """Extra options passed verbatim to the solver (e.g. ``{"print_level": 5}``)."""
+
+    def __post_init__(self) -> None:
+        dt = _number(self.dt, "dt")
+        if not (dt > 0 and math.isfinite(dt)):
+            raise SettingsError(f"dt must be a positive sampling time in seconds, got {self.dt!r}.")
+        object.__setattr__(self, "dt", dt)
+        if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 1:
+            raise SettingsError(f"the horizon N must be a positive integer number of intervals, got {self.horizon!r}.")
+        object.__setattr__(self, "horizon", int(self.horizon))
+        object.__setattr__(self, "input_bounds", _bounds_pairs(self.input_bounds, "input bound"))
+        object.__setattr__(self, "state_bounds", _bounds_pairs(self.state_bounds, "state bound"))
+        if self.integrator not in INTEGRATORS:
+            raise SettingsError(f"unknown integrator {self.integrator!r}; choose one of {', '.join(INTEGRATORS)}.")
+        if int(self.steps) != self.steps or self.steps < 1:
+            raise SettingsError(f"steps must be a positive integer, got {self.steps!r}.")
+        object.__setattr__(self, "steps", int(self.steps))
+        if self.cost_rule not in COST_RULES:
+            raise SettingsError(f"unknown cost_rule {self.cost_rule!r}; choose one of {', '.join(COST_RULES)}.")
+        if self.solver not in SOLVERS:
+            raise SettingsError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}.")
+        if not (self.tolerance > 0):
+            raise SettingsError(f"the tolerance must be positive, got {self.tolerance!r}.")
+        if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
+            raise SettingsError(f"max_iterations must be a positive integer, got {self.max_iterations!r}.")
+        if self.mu_strategy not in ("monotone", "adaptive"):
+            raise SettingsError(f"mu_strategy must be 'monotone' or 'adaptive', got {self.mu_strategy!r}.")
+        if self.objective_scale != "value":
+            scale = _number(self.objective_scale, "objective_scale")
+            if not (scale > 0 and math.isfinite(scale)):
+                raise SettingsError(f"objective_scale must be a positive number or 'value', got {self.objective_scale!r}.")
+            object.__setattr__(self, "objective_scale", scale)
+        if self.warm_mu_init is not None and not self.warm_mu_init > 0:
+            raise SettingsError(f"warm_mu_init must be positive, got {self.warm_mu_init!r}.")
+        if self.warm_start not in WARM_STARTS:
+            raise SettingsError(f"warm_start must be one of {', '.join(WARM_STARTS)}, got {self.warm_start!r}.")
+        if self.jit and self.integrator != "rk4":
+            raise SettingsError(
+                f"jit=True compiles the RK4 interval map; {self.integrator!r} calls a numerical integrator. "
+                "Use integrator='rk4' or jit=False."
+            )
+        if self.jit and self.expand:
+            raise SettingsError(
+                "jit=True keeps the NLP as MX calls of the compiled interval map; expand=True would inline "
+                "them again. Leave expand unset (or False) with jit=True."
+            )
+        if self.expand and self.integrator != "rk4":
+            raise SettingsError(
+                f"expand=True needs a symbolic integrator; {self.integrator!r} calls a numerical one. "
+                "Use integrator='rk4' or expand=False."
+            )
+        opts = self.solver_options
+        opts = tuple(sorted((opts.items() if isinstance(opts, Mapping) else opts), key=lambda kv: kv[0]))
+        object.__setattr__(self, "solver_options", opts)
+
+    @property
+    def expanded(self) -> bool:
+        """Whether the NLP is built in SX (``expand`` resolved: ``None`` means yes for ``rk4``
+        without ``jit``)."""
+        if self.expand is None:
+            return self.integrator == "rk4" and not self.jit
+        return bool(self.expand)
+
+    @property
+    def input_bounds_dict(self) -> dict[str, tuple[float, float]]:
+        return dict(self.input_bounds)
+
+    @property
+    def state_bounds_dict(self) -> dict[str, tuple[float, float]]:
+        return dict(self.state_bounds)
+
+    def replace(self, **changes: object) -> "ControllerSettings":
+        """A copy with some fields changed (validated again)."""
+        from dataclasses import replace
+
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class Solution:
+    """The result of one solve of (6).
+
+    Attributes
+    ----------
+    u: the input to apply now (the first input of the plan; after a failed solve,
+        the first input of the previous plan shifted by one interval).
+    x_pred: predicted states, shape ``(N + 1, n)``.
+    u_pred: predicted inputs, shape ``(N, m)``.
+    value: optimal value of (6) (unscaled) as reported by the solver.
+    status: the solver's return status.
+    iterations: solver iterations.
+    solve_time: wall time of the solver call, seconds.
+    success: whether the solver reported convergence.
+    """
+
+    u: np.ndarray
+    x_pred: np.ndarray
+    u_pred: np.ndarray
+    value: float
+    status: str
+    iterations: int
+    solve_time: float
+    success: bool
+
+
+def _rk4(f_aug: ca.Function, x: ca.SX, u: ca.SX, dt: float, steps: int) -> tuple[ca.SX, ca.SX]:
+    """RK4 on ``[xdot; qdot] = f_aug(x, u)`` from ``(x, 0)``: final state and accumulated cost."""
+    n = x.shape[0]
+    h = dt / steps
+    q = 0
+    for _ in range(steps):
+        k1 = f_aug(x, u)
+        k2 = f_aug(x + h / 2 * k1[:n], u)
+        k3 = f_aug(x + h / 2 * k2[:n], u)
+        k4 = f_aug(x + h * k3[:n], u)
+        inc = h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = x + inc[:n]
+        q = q + inc[n]
+    return x, q
+
+
+def interval_map(
+    f_aug: ca.Function, n: int, m: int, dt: float, integrator: str, steps: int, name: str = "F"
+) -> ca.Function:
+    """``F(x, u) -> (x_next, cost)`` over one interval for ``f_aug(x, u) = [f; l]``.
+
+    Shared by the controller and the simulator (which uses it with CVODES).
+    """
+    if integrator == "rk4":
+        x = ca.SX.sym("x", n)
+        u = ca.SX.sym("u", m)
+        xf, qf = _rk4(f_aug, x, u, dt, steps)
+        return ca.Function(name, [x, u], [xf, qf], ["x", "u"], ["xf", "qf"])
+    x = ca.SX.sym("x", n)
+    u = ca.SX.sym("u", m)
+    rhs = f_aug(x, u)
+    dae = {"x": x, "p": u, "ode": rhs[:n], "quad": rhs[n]}
+    if integrator == "cvodes":
+        opts = {"abstol": 1e-12, "reltol": 1e-12, "max_num_steps": 100000, "quad_err_con": True}
+    else:
+        opts = {"number_of_finite_elements": steps, "interpolation_order": 3, "collocation_scheme": "legendre"}
+    I = ca.integrator(f"{name}_int", integrator, dae, 0.0, dt, opts)
+    xs = ca.MX.sym("x", n)
+    us = ca.MX.sym("u", m)
+    res = I(x0=xs, p=us)
+    return ca.Function(name, [xs, us], [res["xf"], res["qf"]], ["x", "u"], ["xf", "qf"])
+
+
+def _compiled(F: ca.Function) -> ca.Function:
+    """``F`` (an SX function) compiled to C by CasADi's JIT, its derivatives compiled too.
+
+    The C sources and libraries are written to the temporary folder and removed by
+    CasADi (``jit_cleanup``).
+    """
+    import shutil
+    import tempfile
+
+    if shutil.which("gcc") is None:
+        raise SettingsError(
+            "jit=True compiles the interval map with gcc, which is not on PATH; install it "
+            "(e.g. apt-get install gcc) or use jit=False."
+        )
+    folder = tempfile.gettempdir()
+    jit = {"jit": True, "compiler": "shell", "jit_cleanup": True,
+           "jit_options": {"flags": ["-O2"], "directory": folder + "/", "cleanup": True, "verbose": False}}
+    x, u = ca.SX.sym("x", F.size1_in(0)), ca.SX.sym("u", F.size1_in(1))
+    return ca.Function(f"{F.name()}_jit", [x, u], F(x, u), F.name_in(), F.name_out(), {**jit, "der_options": jit})
+
+
+class MPCController:
+    """Model predictive controller solving (6) for a measured state.
+
+    Build it with :func:`build_controller`.  ``solve(x)`` is stateful only through
+    the warm start (the previous solution); :meth:`reset` forgets it.
+
+    Attributes
+    ----------
+    model: the model with drift it controls.
+    cost: the stage cost (SymPy, in the model's states and inputs).
+    settings: the :class:`ControllerSettings`.
+    setpoint: numeric setpoint (the state the cost is minimal at).
+    """
+
+    def __init__(self, model: Model, cost: sp.Expr, settings: ControllerSettings) -> None:
+        self.model = model
+        self.cost = cost
+        self.settings = settings
+        n, m, N = model.n, model.m, settings.horizon
+        self.n, self.m, self.N = n, m, N
+        self.setpoint = np.array([float(v) for v in model.setpoint])
+        params = model.parameter_values
+        self.f = to_casadi_function(model.f, [model.states, model.inputs], "f", params, ["x", "u"])
+        self.l = to_casadi_function([cost], [model.states, model.inputs], "l", params, ["x", "u"])
+        x = ca.SX.sym("x", n)
+        u = ca.SX.sym("u", m)
+        f_aug = ca.Function("f_aug", [x, u], [ca.vertcat(self.f(x, u), self.l(x, u))])
+        self.F = interval_map(f_aug, n, m, settings.dt, settings.integrator, settings.steps)
+        if settings.cost_rule != "integrated":
+            sym = ca.SX if settings.integrator == "rk4" else ca.MX
+            xs, us = sym.sym("x", n), sym.sym("u", m)
+            xf = self.F(xs, us)[0]
+            at = xs if settings.cost_rule == "sampled" else xf
+            self.F = ca.Function("F", [xs, us], [xf, settings.dt * self.l(at, us)], ["x", "u"], ["xf", "qf"])
+        self._F_nlp = _compiled(self.F) if settings.jit else self.F
+
+        self.u_lb, self.u_ub = self._box(model.inputs, settings.input_bounds_dict, "input")
+        merged = {}
+        for sym, bound in model.state_bounds:
+            lo, hi = (bound.start, bound.end) if isinstance(bound, sp.Interval) else bound
+            merged[sym.name] = (float(sp.sympify(lo).subs(params)), float(sp.sympify(hi).subs(params)))
+        merged.update(settings.state_bounds_dict)
+        self.x_lb, self.x_ub = self._box(model.states, merged, "state")
+        self._check_setpoint()
+        self._build_nlp()
+        self._solvers: dict[str, ca.Function] = {}
+        self._previous: dict[str, np.ndarray] | None = None
+
+    # -- construction ---------------------------------------------------------
+    def _box(self, symbols: Sequence[sp.Symbol], bounds: Mapping[str, tuple[float, float]], what: str):
+        names = [s.name for s in symbols]
+        unknown = sorted(set(bounds) - set(names))
+        if unknown:
+            raise SettingsError(f"{what} bounds name {unknown}, which are not {what}s of the model; its {what}s are {names}.")
+        lb = np.array([bounds.get(nm, (-np.inf, np.inf))[0] for nm in names])
+        ub = np.array([bounds.get(nm, (-np.inf, np.inf))[1] for nm in names])
+        return lb, ub
+
+    def _check_setpoint(self) -> None:
+        for sym, lo, hi in zip(self.model.inputs, self.u_lb, self.u_ub):
+            if not lo < 0 < hi:
+                raise SettingsError(
+                    f"the bounds [{lo}, {hi}] on input {sym.name!r} exclude 0, the input that holds the "
+                    "vehicle at its setpoint; widen them so that 0 lies strictly inside."
+                )
+        for sym, v, lo, hi in zip(self.model.states, self.setpoint, self.x_lb, self.x_ub):
+            if not lo < v < hi:
+                raise SettingsError(
+                    f"the bounds [{lo}, {hi}] on state {sym.name!r} exclude its setpoint value {v}; "
+                    "the controller could never reach the setpoint. Widen the bounds or move the setpoint."
+                )
+        fx = np.array(self.f(self.setpoint, np.zeros(self.m))).ravel()
+        if np.max(np.abs(fx)) > 1e-9:
+            raise ModelError(
+                f"model {self.model.name!r}: the setpoint {self.model.setpoint_dict_str()} is not an "
+                f"equilibrium with zero input (f = {fx.tolist()}); MPC with cost (7) needs f(p, 0) = 0."
+            )
+
+    def _build_nlp(self) -> None:
+        n, m, N, s = self.n, self.m, self.N, self.settings
+        sym = ca.SX if s.expanded else ca.MX
+        p = sym.sym("x_init", n)
+        scale = sym.sym("objective_scale")
+        w, g, lbw, ubw = [], [], [], []
+        J = 0
+        X = [sym.sym(f"x{k}", n) for k in range(N + 1)]
+        U = [sym.sym(f"u{k}", m) for k in range(N)]
+        for k in range(N):
+            w += [X[k], U[k]]
+            lbw += [np.full(n, -np.inf) if k == 0 else self.x_lb, self.u_lb]
+            ubw += [np.full(n, np.inf) if k == 0 else self.x_ub, self.u_ub]
+            xf, qf = self._F_nlp(X[k], U[k])
+            J = J + qf
+            g.append(X[k + 1] - xf)  # dynamics gap of stage k first (fatrop's form) ...
+            if k == 0:
+                g.append(X[0] - p)  # ... then the stage's path constraints
+        w.append(X[N])
+        lbw.append(self.x_lb)
+        ubw.append(self.x_ub)
+        self._w = ca.vertcat(*w)
+        self._J_fun = ca.Function("J", [self._w], [J])
+        self._nlp = {"x": self._w, "p": ca.vertcat(p, scale), "f": J * scale, "g": ca.vertcat(*g)}
+        self._lbw = np.concatenate(lbw)
+        self._ubw = np.concatenate(ubw)
+        self._ng = N * n + n
+        self._layout = (n, m, N)
+
+    def _solver(self, warm: bool) -> ca.Function:
+        key = "warm" if warm else "cold"
+        if key not in self._solvers:
+            self._solvers[key] = ca.nlpsol("mpc", self.settings.solver, self._nlp, self.solver_options(warm))
+        return self._solvers[key]
+
+    def solver_options(self, warm: bool) -> dict:
+        """The options given to ``nlpsol`` for the first (cold) or the warm-started solves."""
+        s = self.settings
+        tol = s.tolerance
+        opts: dict = {"expand": s.expanded}
+        extra = dict(s.solver_options)
+        if s.solver == "ipopt":
+            ip = {
+                "tol": tol,
+                "dual_inf_tol": tol,
+                "constr_viol_tol": tol,
+                "compl_inf_tol": tol,
+                # "acceptable" (15 iterations in a row) must still mean an accurate solution
+                "acceptable_tol": max(tol, 1e-9),
+                "acceptable_constr_viol_tol": max(tol, 1e-9),
+                "acceptable_dual_inf_tol": max(tol, 1e-6),
+                "acceptable_compl_inf_tol": max(tol, 1e-9),
+                "max_iter": s.max_iterations,
+                "mu_strategy": s.mu_strategy,
+                "print_level": 0,
+                "sb": "yes",
+            }
+            if warm and s.warm_mu_init is not None:
+                ip["mu_init"] = s.warm_mu_init
+            if warm and s.warm_start == "primal-dual":
+                ip.update(
+                    {
+                        "warm_start_init_point": "yes",
+                        "warm_start_bound_push": 1e-9,
+                        "warm_start_bound_frac": 1e-9,
+                        "warm_start_slack_bound_push": 1e-9,
+                        "warm_start_slack_bound_frac": 1e-9,
+                        "warm_start_mult_bound_push": 1e-9,
+                    }
+                )
+
+            ip.update(extra)
+            opts["ipopt"] = ip
+            opts["print_time"] = False
+        elif s.solver == "fatrop":
+            # fatrop has no dual warm start and no adaptive barrier through CasADi.
+            fo = {"tol": tol, "constr_viol_tol": tol, "compl_inf_tol": tol, "max_iter": s.max_iterations, "print_level": 0}
+            if warm and s.warm_mu_init is not None:
+                fo.update({"mu_init": s.warm_mu_init, "bound_push": 1e-9, "bound_frac": 1e-9})
+            fo.update(extra)
+            opts.update(
+                {
+                    "structure_detection": "auto",
+                    "equality": [True] * self._ng,
+                    "fatrop": fo,
+                    "print_time": False,
+                }
+            )
+        else:
+            opts.update(
+                {
+                    "hessian_approximation": "exact",
+                    "max_iter": s.max_iterations,
+                    "tol_pr": tol,
+                    "tol_du": tol,
+                    "print_header": False,
+                    "print_iteration": False,
+                    "print_status": False,
+                    "print_time": False,
+                    "qpsol": "qrqp",
+                    "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
+                    "error_on_fail": False,
+                }
+            )
+            opts.update(extra)
+        return opts
+
+    # -- warm start ---------------------------------------------------------------
+    def _split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n, m, N = self._layout
+        body = w[: N * (n + m)].reshape(N, n + m)
+        X = np.vstack([body[:, :n], w[N * (n + m):][None, :]])
+        return X, body[:, n:]
+
+    def _join(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.hstack([X[:-1], U]).ravel(), X[-1]])
+
+    def _cold_guess(self, x: np.ndarray) -> np.ndarray:
+        n, m, N = self._layout
+        xg = np.clip(x, self.x_lb, self.x_ub)
+        X = np.tile(xg, (N + 1, 1))
+        X[0] = x
+        # Inside the bounds, not u = 0 (a stationary point of the parking problem).
+        lo = np.where(np.isfinite(self.u_lb), self.u_lb, -1.0)
+        hi = np.where(np.isfinite(self.u_ub), self.u_ub, 1.0)
+        U = np.tile((lo + hi) / 2 + 0.01 * (hi - lo) / 2, (N, 1))
+        return self._join(X, U)
+
+    def _shifted(self, x: np.ndarray) -> dict[str, np.ndarray]:
+        prev = self._previous
+        assert prev is not None
+        n, m, N = self._layout
+        X, U = self._split(prev["w"])
+        Xn = np.vstack([X[1:], np.array(self.F(X[-1], U[-1])[0]).ravel()[None, :]])
+        Xn[1:] = np.clip(Xn[1:], self.x_lb, self.x_ub)
+        Xn[0] = x
+        Un = np.vstack([U[1:], U[-1:]])
+        out = {"w": self._join(Xn, Un), "scale": prev["scale"]}
+        LX, LU = self._split(prev["lam_x"])
+        out["lam_x"] = self._join(np.vstack([LX[1:], LX[-1:]]), np.vstack([LU[1:], LU[-1:]]))
+        lg = prev["lam_g"]
+        gaps = lg[:N * n + n]
+        gap = np.concatenate([gaps[:n], gaps[2 * n:]]).reshape(N, n)  # drop the initial-state block
+        init = lg[n:2 * n]
+        new_gap = np.vstack([gap[1:], gap[-1:]])
+        new_init = gap[0] if np.any(gap[0]) else init  # the costate at the new x0
+        out["lam_g"] = np.concatenate([new_gap[0], new_init, new_gap[1:].ravel()])
+        return out
+
+    def reset(self) -> None:
+        """Forget the previous solution: the next solve starts cold."""
+        self._previous = None
+
+    # -- solving -----------------------------------------------------------------
+    def check_state(self, x: Sequence[float], slack: float = 0.0) -> np.ndarray:
+        """Validate a measured state (finite, inside the bounds and the model's domain).
+
+        Parameters
+        ----------
+        x: the state.
+        slack: how far (relative to ``max(1, |bound|)``) the state may lie outside a
+            state bound.  A start must lie inside (0); a measured state in closed loop
+            may cross a bound by the solver's tolerance, as the plan it follows does
+            (:meth:`solve` allows ``1e-6``).
+        """
+        x = np.asarray(x, dtype=float).ravel()
+        if x.shape != (self.n,):
+            raise SettingsError(
+                f"the state has {x.size} entries; the model {self.model.name!r} has {self.n} states "
+                f"{[s.name for s in self.model.states]}."
+            )
+        names = [s.name for s in self.model.states]
+        if not np.all(np.isfinite(x)):
+            raise DomainError(f"the state {dict(zip(names, x.tolist()))} is not finite.")
+        def margin(b: float) -> float:
+            return slack * max(1.0, abs(b)) if math.isfinite(b) else 0.0
+
+        outside = [
+            (nm, v, lo, hi)
+            for nm, v, lo, hi in zip(names, x, self.x_lb, self.x_ub)
+            if not lo - margin(lo) <= v <= hi + margin(hi)
+        ]
+        if outside:
+            nm, v, lo, hi = outside[0]
+            raise DomainError(
+                f"the start lies outside the domain: {nm} = {v} is outside its bounds [{lo}, {hi}]; "
+                "start inside the bounds."
+            )
+        fx = np.array(self.f(x, np.zeros(self.m))).ravel()
+        if not np.all(np.isfinite(fx)):
+            raise DomainError(
+                f"the dynamics are not defined at the start {dict(zip(names, x.tolist()))}; "
+                "start inside the model's domain."
+            )
+        return x
+
+    def solve(self, x: Sequence[float]) -> Solution:
+        """Solve (6) from the measured state ``x`` and return the :class:`Solution`."""
+        x = self.check_state(x, slack=_MEASURED_SLACK)
+        s = self.settings
+        shifted = self._shifted(x) if self._previous is not None else None
+        warm = shifted is not None and s.warm_start != "none"
+        dual = warm and s.warm_start == "primal-dual"
+        w0 = shifted["w"] if warm else self._cold_guess(x)
+        scale = self._scale(w0)
+        args = {"x0": w0, "p": np.append(x, scale), "lbx": self._lbw, "ubx": self._ubw, "lbg": 0.0, "ubg": 0.0}
+        if dual:
+            ratio = scale / shifted["scale"]  # multipliers scale with the objective
+            args["lam_x0"] = shifted["lam_x"] * ratio
+            args["lam_g0"] = shifted["lam_g"] * ratio
+        solver = self._solver(warm)
+        t0 = time.perf_counter()
+        res = solver(**args)
+        elapsed = time.perf_counter() - t0
+        stats = solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        success = bool(stats.get("success", False)) or status in _IPOPT_SUCCESS
+        iterations = int(stats.get("iter_count", -1))
+        w = np.array(res["x"]).ravel()
+        value = float(res["f"]) / scale
+        if success or shifted is None:
+            self._previous = {
+                "w": w,
+                "lam_x": np.array(res["lam_x"]).ravel(),
+                "lam_g": np.array(res["lam_g"]).ravel(),
+                "scale": scale,
+            }
+        else:  # follow the previous plan, shifted; it is also the next initial guess
+            self._previous = shifted
+            w = shifted["w"]
+            value = float(self._J_fun(w))
+        X, U = self._split(w)
+        return Solution(
+            u=U[0].copy(),
+            x_pred=X,
+            u_pred=U,
+            value=value,
+            status=status,
+            iterations=iterations,
+            solve_time=elapsed,
+            success=success,
+        )
+
+    def _scale(self, w0: np.ndarray) -> float:
+        if self.settings.objective_scale != "value":
+            return float(self.settings.objective_scale)
+        J0 = float(self._J_fun(w0))
+        return 1.0 / J0 if J0 > 1e-300 and math.isfinite(J0) else 1.0
+
+    def value_of(self, X: np.ndarray, U: np.ndarray) -> float:
+        """The discretised cost (6) of a given plan (states ``(N+1, n)``, inputs ``(N, m)``)."""
+        return float(self._J_fun(self._join(np.asarray(X, float), np.asarray(U, float))))
+
+
+def _cost_expression(model: Model, cost: object) -> sp.Expr:
+    expr = getattr(cost, "in_states", cost)
+    expr = sp.sympify(expr)
+    allowed = set(model.states) | set(model.inputs) | set(model.parameter_values)
+    extra = expr.free_symbols - allowed
+    if extra:
+        raise ModelError(
+            f"the stage cost uses {sorted(map(str, extra))}, which are not states or inputs of "
+            f"{model.name!r} (states {[s.name for s in model.states]}, inputs {[u.name for u in model.inputs]}); "
+            "write the cost in the control model's variables (StageCost.in_states)."
+        )
+    return expr
+
+
+def build_controller(model: Model, cost_expr: object, settings: ControllerSettings | None = None) -> MPCController:
+    """Build the MPC controller for ``model`` with stage cost ``cost_expr``.
+
+    Parameters
+    ----------
+    model:
+        A model with drift (``model.kind == "drift"``): the second-order extension
+        ``model.second_order()`` of a driftless model, or a model like the boat.
+    cost_expr:
+        The stage cost (7) as a SymPy expression in the model's states and inputs, or a
+        :class:`designer.symbolic.stage_cost.StageCost` (its ``in_states`` is used).
+    settings:
+        :class:`ControllerSettings`; defaults if omitted.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> from designer.model._model import Model
+    >>> x, u = sp.symbols("x u")
+    >>> plant = Model(name="integrator", states=(x,), inputs=(u,), f=sp.ImmutableMatrix([u]))
+    >>> ctrl = build_controller(plant, x**2 + u**2, ControllerSettings(dt=0.1, horizon=10))
+    >>> round(float(ctrl.solve([1.0]).u[0]), 3)
+    -0.713
+    """
+    settings = settings if settings is not None else ControllerSettings()
+    if not isinstance(settings, ControllerSettings):
+        raise SettingsError(f"settings must be ControllerSettings, got {type(settings).__name__}.")
+    if model.kind != "drift":
+        if model.actuation is None:
+            raise ModelError(
+                f"a model without [actuation] asked for a second-order controller: {model.name!r} is driftless "
+                "kinematics. Add an [actuation] section (e.g. D = [\"1/m\", \"1/J\"], inputs = [\"u1\", \"u2\"]) "
+                "so that its second-order extension (5) can be controlled."
+            )
+        raise ModelError(
+            f"model {model.name!r} is driftless kinematics; control its second-order extension: "
+            "pass model.second_order() (or analyze(model).control_model)."
+        )
+    return MPCController(model, _cost_expression(model, cost_expr), settings)

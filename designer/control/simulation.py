@@ -1,0 +1,413 @@
+"""Closed-loop simulation of an :class:`~designer.control.controller.MPCController`.
+
+At each sampling instant the controller solves (6) for the measured state and its
+first input is held for one interval; the plant (the controller's own model) is
+integrated accurately over that interval (CVODES at tight tolerances, or fine
+RK4), with the state recorded on a fine grid inside the interval.  The first time
+the parking pose is reached to a given accuracy (by default ``|x| < 1 mm``,
+``|y| < 1 mm``, ``|theta| < 1 deg`` relative to the setpoint) is read off that
+fine grid, as the paper's Section 5 reports it.
+
+The result is a frozen :class:`SimulationResult` of NumPy arrays with
+``save``/``load`` (``.npz`` plus JSON metadata, and a CSV of the samples) and
+``plot`` methods returning Matplotlib figures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .controller import MPCController
+from ..errors import SettingsError
+
+__all__ = ["SimulationResult", "simulate", "DEFAULT_ACCURACY", "NUMBERED_ACCURACY", "first_accuracy_time"]
+
+#: The paper's parking accuracy: 1 mm in x and y, 1 degree in theta.
+DEFAULT_ACCURACY: tuple[tuple[str, float], ...] = (("x", 1e-3), ("y", 1e-3), ("theta", math.pi / 180))
+
+#: The same accuracy for models in numbered states (position x1, x2, heading x3, as the boat (16)).
+NUMBERED_ACCURACY: tuple[tuple[str, float], ...] = (("x1", 1e-3), ("x2", 1e-3), ("x3", math.pi / 180))
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """A closed-loop run.
+
+    Attributes
+    ----------
+    t: sampling instants, shape ``(K + 1,)``.
+    x: states at the sampling instants, ``(K + 1, n)``.
+    u: applied inputs, ``(K, m)``.
+    V: optimal value of (6) at each sampling instant, ``(K,)``.
+    iterations: solver iterations per step, ``(K,)``.
+    solve_time: solver wall time per step (s), ``(K,)``.
+    success: whether each solve converged, ``(K,)``; a failed step applied the
+        previous plan shifted by one interval.
+    status: solver return status per step.
+    fine_t, fine_x: the plant's trajectory on the fine grid inside the intervals.
+    first_accuracy_time: first time on the fine grid with every watched state within
+        its tolerance of the setpoint (``None`` if never reached).
+    accuracy: the watched states and their tolerances.
+    state_names, input_names: variable names.
+    setpoint: numeric setpoint.
+    wall_time: wall time of the whole run (s).
+    interrupted: the run was stopped early (KeyboardInterrupt); arrays are partial.
+    metadata: model name, settings and other descriptive data (JSON-able).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    V: np.ndarray
+    iterations: np.ndarray
+    solve_time: np.ndarray
+    success: np.ndarray
+    status: tuple[str, ...]
+    fine_t: np.ndarray
+    fine_x: np.ndarray
+    first_accuracy_time: float | None
+    accuracy: tuple[tuple[str, float], ...]
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    setpoint: np.ndarray
+    wall_time: float
+    interrupted: bool = False
+    metadata: Mapping[str, object] = field(default_factory=dict)
+
+    # -- summaries ------------------------------------------------------------
+    @property
+    def failures(self) -> int:
+        """Number of steps whose solve did not converge."""
+        return int(np.count_nonzero(~self.success))
+
+    def summary(self) -> dict[str, object]:
+        """Numbers that describe the run (JSON-able)."""
+        st = self.solve_time
+        return {
+            "steps": int(self.u.shape[0]),
+            "duration": float(self.t[-1] - self.t[0]) if self.t.size else 0.0,
+            "first_accuracy_time": self.first_accuracy_time,
+            "final_value": float(self.V[-1]) if self.V.size else None,
+            "final_state": dict(zip(self.state_names, map(float, self.x[-1]))) if self.x.size else {},
+            "wall_time": self.wall_time,
+            "solve_time_median": float(np.median(st)) if st.size else None,
+            "solve_time_max": float(np.max(st)) if st.size else None,
+            "iterations_median": float(np.median(self.iterations)) if st.size else None,
+            "iterations_max": int(np.max(self.iterations)) if st.size else None,
+            "failed_steps": self.failures,
+            "interrupted": self.interrupted,
+        }
+
+    def __str__(self) -> str:
+        s = self.summary()
+        t = s["first_accuracy_time"]
+        acc = "not reached" if t is None else f"{t:.3f} s"
+        return (
+            f"closed loop: {s['steps']} steps over {s['duration']:.2f} s, accuracy {acc}, final value "
+            f"{s['final_value']:.3e}, wall {s['wall_time']:.1f} s, solve median {s['solve_time_median'] * 1e3:.1f} ms "
+            f"max {s['solve_time_max'] * 1e3:.1f} ms, failed steps {s['failed_steps']}"
+            + (" (interrupted)" if s["interrupted"] else "")
+        )
+
+    # -- persistence ----------------------------------------------------------------
+    _ARRAYS = ("t", "x", "u", "V", "iterations", "solve_time", "success", "fine_t", "fine_x", "setpoint")
+
+    def save(self, path: str | Path) -> Path:
+        """Write ``path`` (``.npz`` arrays + JSON metadata) and a CSV of the samples beside it.
+
+        Returns the path of the ``.npz`` file.
+        """
+        path = Path(path).with_suffix(".npz")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {
+            "status": list(self.status),
+            "first_accuracy_time": self.first_accuracy_time,
+            "accuracy": [list(a) for a in self.accuracy],
+            "state_names": list(self.state_names),
+            "input_names": list(self.input_names),
+            "wall_time": self.wall_time,
+            "interrupted": self.interrupted,
+            "metadata": dict(self.metadata),
+            "summary": self.summary(),
+        }
+        np.savez_compressed(path, **{k: getattr(self, k) for k in self._ARRAYS}, meta=np.array(json.dumps(meta)))
+        self.to_csv(path.with_suffix(".csv"))
+        return path
+
+    def to_csv(self, path: str | Path) -> Path:
+        """One row per sampling instant: t, states, inputs applied from t, V, iterations, solve time, success."""
+        path = Path(path)
+        K = self.u.shape[0]
+        cols = ["t", *self.state_names, *self.input_names, "V", "iterations", "solve_time", "success"]
+        nan_m = np.full((1, len(self.input_names)), np.nan)
+        table = np.column_stack(
+            [
+                self.t,
+                self.x,
+                np.vstack([self.u, nan_m]),
+                np.append(self.V, np.nan),
+                np.append(self.iterations, -1),
+                np.append(self.solve_time, np.nan),
+                np.append(self.success.astype(int), -1),
+            ]
+        )[: K + 1]
+        np.savetxt(path, table, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "SimulationResult":
+        """Read a result written by :meth:`save`."""
+        with np.load(Path(path).with_suffix(".npz"), allow_pickle=False) as data:
+            arrays = {k: data[k] for k in cls._ARRAYS}
+            meta = json.loads(str(data["meta"]))
+        return cls(
+            **arrays,
+            status=tuple(meta["status"]),
+            first_accuracy_time=meta["first_accuracy_time"],
+            accuracy=tuple((str(a), float(b)) for a, b in meta["accuracy"]),
+            state_names=tuple(meta["state_names"]),
+            input_names=tuple(meta["input_names"]),
+            wall_time=float(meta["wall_time"]),
+            interrupted=bool(meta["interrupted"]),
+            metadata=meta["metadata"],
+        )
+
+    # -- plots ------------------------------------------------------------------------
+    def plot(self):
+        """States, inputs and value function over time (a Matplotlib figure)."""
+        from ..products.plots import plot_result
+
+        return plot_result(self)
+
+    def plot_value(self):
+        """The optimal value over time on a log axis."""
+        from ..products.plots import plot_values
+
+        return plot_values({self.metadata.get("model", "run"): self})
+
+    def plot_path(self, **kwargs):
+        """The path in the plane with the pose drawn at intervals."""
+        from ..products.plots import plot_path
+
+        return plot_path(self, **kwargs)
+
+
+def first_accuracy_time(
+    t: np.ndarray, x: np.ndarray, indices: Sequence[int], tolerances: Sequence[float], setpoint: np.ndarray
+) -> float | None:
+    """The first ``t[i]`` with ``|x[i, j] - setpoint[j]| < tol_j`` for every watched ``j``."""
+    if not len(indices):
+        return None
+    dev = np.abs(x[:, indices] - setpoint[list(indices)])
+    ok = np.all(dev < np.asarray(tolerances), axis=1)
+    hit = np.flatnonzero(ok)
+    return float(t[hit[0]]) if hit.size else None
+
+
+def _plant(controller: MPCController, plant: str, substeps: int) -> ca.Function:
+    """``P(x, u) -> states on the fine grid`` (``n x substeps``, excluding the start)."""
+    n, m, dt = controller.n, controller.m, controller.settings.dt
+    x = ca.SX.sym("x", n)
+    u = ca.SX.sym("u", m)
+    ode = controller.f(x, u)
+    grid = [dt * (k + 1) / substeps for k in range(substeps)]
+    if plant == "cvodes":
+        I = ca.integrator(
+            "plant", "cvodes", {"x": x, "p": u, "ode": ode}, 0.0, grid,
+            {"abstol": 1e-13, "reltol": 1e-13, "max_num_steps": 1_000_000},
+        )
+        xs, us = ca.MX.sym("x", n), ca.MX.sym("u", m)
+        return ca.Function("P", [xs, us], [I(x0=xs, p=us)["xf"]])
+    if plant == "rk4":
+        f = ca.Function("f", [x, u], [ode])
+        h = dt / substeps / 10
+        cols, xk = [], x
+        for _ in range(substeps):
+            for _ in range(10):
+                k1 = f(xk, u)
+                k2 = f(xk + h / 2 * k1, u)
+                k3 = f(xk + h / 2 * k2, u)
+                k4 = f(xk + h * k3, u)
+                xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            cols.append(xk)
+        return ca.Function("P", [x, u], [ca.horzcat(*cols)])
+    raise SettingsError(f"unknown plant integrator {plant!r}; use 'cvodes' or 'rk4'.")
+
+
+def _start_vector(controller: MPCController, x0: object) -> np.ndarray:
+    names = [s.name for s in controller.model.states]
+    if isinstance(x0, Mapping):
+        unknown = sorted(set(x0) - set(names))
+        if unknown:
+            raise SettingsError(f"the start names {unknown}, which are not states; the states are {names}.")
+        return np.array([float(x0.get(nm, 0.0)) for nm in names])
+    return np.asarray(x0, dtype=float).ravel()
+
+
+def _accuracy(controller: MPCController, accuracy: object) -> tuple[tuple[str, float], ...]:
+    names = [s.name for s in controller.model.states]
+    if accuracy is None:
+        default = DEFAULT_ACCURACY if "x" in names or "x1" not in names else NUMBERED_ACCURACY
+        return tuple((nm, tol) for nm, tol in default if nm in names)
+    items = tuple((str(k), float(v)) for k, v in (accuracy.items() if isinstance(accuracy, Mapping) else accuracy))
+    for nm, tol in items:
+        if nm not in names:
+            raise SettingsError(f"accuracy watches {nm!r}, which is not a state; the states are {names}.")
+        if not tol > 0:
+            raise SettingsError(f"the accuracy tolerance of {nm!r} must be positive, got {tol}.")
+    return items
+
+
+def simulate(
+    controller: MPCController,
+    x0: Sequence[float] | Mapping[str, float],
+    duration: float,
+    *,
+    plant: str = "cvodes",
+    substeps: int = 100,
+    accuracy: Mapping[str, float] | Sequence[tuple[str, float]] | None = None,
+    stop_at_accuracy: bool = False,
+    progress: bool = True,
+    metadata: Mapping[str, object] | None = None,
+    on_step: Callable[[int, float, np.ndarray, float], None] | None = None,
+) -> SimulationResult:
+    """Run the closed loop from ``x0`` for ``duration`` seconds.
+
+    Parameters
+    ----------
+    controller:
+        The MPC controller (its model is also the plant).
+    x0:
+        Start state, as a vector or as ``{state name: value}`` (others 0).
+    duration:
+        Simulated time; ``round(duration / dt)`` steps.
+    plant:
+        ``"cvodes"`` (tolerances 1e-13, default) or ``"rk4"`` (10 RK4 steps per
+        fine-grid point).
+    substeps:
+        Points of the fine grid per interval (100 gives a resolution of ``dt / 100``).
+    accuracy:
+        ``{state name: tolerance}`` watched for :attr:`SimulationResult.first_accuracy_time`;
+        default the paper's 1 mm in ``x``, ``y`` and 1 degree in ``theta`` (those present), or
+        in ``x1``, ``x2``, ``x3`` for a model in numbered states without ``x``.
+    stop_at_accuracy:
+        Stop as soon as the accuracy is reached.
+    progress:
+        Show a tqdm progress bar.
+    metadata:
+        Extra JSON-able data stored in the result.
+    on_step:
+        Called after every step as ``on_step(step, t, x, V)`` (steps done, time, state,
+        optimal value of that step), e.g. to redraw a live plot.
+
+    Ctrl-C stops the run and returns the partial result (``interrupted=True``).
+    """
+    from tqdm.auto import tqdm
+
+    dt = controller.settings.dt
+    if not (duration > 0 and math.isfinite(duration)):
+        raise SettingsError(f"the duration must be a positive number of seconds, got {duration!r}.")
+    if int(substeps) != substeps or substeps < 1:
+        raise SettingsError(f"substeps must be a positive integer, got {substeps!r}.")
+    x = controller.check_state(_start_vector(controller, x0))
+    acc = _accuracy(controller, accuracy)
+    names = [s.name for s in controller.model.states]
+    watch = [names.index(nm) for nm, _ in acc]
+    tols = [tol for _, tol in acc]
+    sp_ = controller.setpoint
+    P = _plant(controller, plant, int(substeps))
+
+    K = max(1, int(round(duration / dt)))
+    n, m = controller.n, controller.m
+    t = dt * np.arange(K + 1)
+    X = np.empty((K + 1, n))
+    U = np.empty((K, m))
+    V = np.empty(K)
+    its = np.empty(K, dtype=int)
+    st = np.empty(K)
+    ok = np.empty(K, dtype=bool)
+    status: list[str] = []
+    fine_t = np.empty(K * substeps + 1)
+    fine_x = np.empty((K * substeps + 1, n))
+    X[0] = x
+    fine_t[0], fine_x[0] = 0.0, x
+    first = first_accuracy_time(t[:1], X[:1], watch, tols, sp_)
+    done = 0
+    interrupted = False
+    start = time.perf_counter()
+    bar = tqdm(total=K, disable=not progress, desc=controller.model.name, unit="step", leave=False)
+    try:
+        for k in range(K):
+            sol = controller.solve(X[k])
+            U[k], V[k], its[k], st[k], ok[k] = sol.u, sol.value, sol.iterations, sol.solve_time, sol.success
+            status.append(sol.status)
+            xs = np.array(P(X[k], sol.u)).T  # substeps x n
+            rows = slice(k * substeps + 1, (k + 1) * substeps + 1)
+            fine_t[rows] = t[k] + dt * np.arange(1, substeps + 1) / substeps
+            fine_x[rows] = xs
+            X[k + 1] = xs[-1]
+            done = k + 1
+            if first is None:
+                first = first_accuracy_time(fine_t[rows], fine_x[rows], watch, tols, sp_)
+            bar.update(1)
+            if on_step is not None:
+                on_step(done, float(t[done]), X[done].copy(), float(V[k]))
+            if not sol.success:
+                bar.set_postfix(failed=int(np.count_nonzero(~ok[:done])))
+            if stop_at_accuracy and first is not None:
+                break
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+    wall = time.perf_counter() - start
+    meta = {
+        "model": controller.model.name,
+        "settings": _settings_json(controller),
+        "plant": plant,
+        "substeps": int(substeps),
+        "x0": X[0].tolist(),
+    }
+    meta.update(metadata or {})
+    nf = done * substeps + 1
+    return SimulationResult(
+        t=t[: done + 1],
+        x=X[: done + 1],
+        u=U[:done],
+        V=V[:done],
+        iterations=its[:done],
+        solve_time=st[:done],
+        success=ok[:done],
+        status=tuple(status[:done]),
+        fine_t=fine_t[:nf],
+        fine_x=fine_x[:nf],
+        first_accuracy_time=first,
+        accuracy=acc,
+        state_names=tuple(names),
+        input_names=tuple(s.name for s in controller.model.inputs),
+        setpoint=sp_.copy(),
+        wall_time=wall,
+        interrupted=interrupted,
+        metadata=meta,
+    )
+
+
+def _settings_json(controller: MPCController) -> dict[str, object]:
+    from dataclasses import asdict
+
+    out = {}
+    for k, v in asdict(controller.settings).items():
+        try:
+            json.dumps(v)
+            out[k] = v
+        except TypeError:
+            out[k] = repr(v)
+    return out

@@ -1,0 +1,126 @@
+"""Figures of closed-loop runs (never calls ``plt.show()``).
+
+* :func:`plot_values`: optimal value function over time on a log axis, several
+  vehicles in one figure (the paper's Figure 1);
+* :func:`plot_path`: the path in the plane with the vehicle's pose drawn at intervals;
+* :func:`plot_result`: states, inputs and value over time;
+* :func:`save_figure`: write a figure as PNG.
+
+Matplotlib is imported lazily and switched to the Agg backend when no display is
+available, so the functions work on servers and in tests.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Mapping
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
+
+    from ..control.simulation import SimulationResult
+
+__all__ = ["plot_values", "plot_path", "plot_result", "save_figure"]
+
+
+def _pyplot():
+    import matplotlib
+
+    if not os.environ.get("DISPLAY") and not os.environ.get("MPLBACKEND"):
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_values(results: Mapping[str, "SimulationResult"], *, floor: float = 1e-300) -> "Figure":
+    """Value function ``V(x(t))`` over time, one line per run (Figure 1 of the paper).
+
+    Parameters
+    ----------
+    results: label -> result.
+    floor: values below it (zero or negative round-off) are drawn at ``floor``.
+    """
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for label, res in results.items():
+        V = np.maximum(np.asarray(res.V, float), floor)
+        ax.semilogy(res.t[: V.size], V, label=str(label))
+        if res.first_accuracy_time is not None:
+            ax.axvline(res.first_accuracy_time, ls=":", lw=0.8, color=ax.lines[-1].get_color())
+    ax.set_xlabel("time t in s")
+    ax.set_ylabel("optimal value V")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def _pose_indices(res: "SimulationResult") -> tuple[int, int, int | None]:
+    names = list(res.state_names)
+    candidates = [("x", "y", "theta"), ("x1", "x2", "x3"), ("q1", "q2", "q3")]
+    for a, b, c in candidates:
+        if a in names and b in names:
+            return names.index(a), names.index(b), names.index(c) if c in names else None
+    return 0, 1, 2 if len(names) > 2 else None
+
+
+def plot_path(res: "SimulationResult", *, poses: int = 12, length: float | None = None) -> "Figure":
+    """The path in the plane; the pose (position and heading) is drawn ``poses`` times."""
+    plt = _pyplot()
+    ix, iy, ith = _pose_indices(res)
+    x, y = res.fine_x[:, ix], res.fine_x[:, iy]
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    ax.plot(x, y, lw=1.2, label="path")
+    span = max(float(np.ptp(x)), float(np.ptp(y)), 1e-3)
+    length = length if length is not None else 0.08 * span
+    if ith is not None:
+        idx = np.linspace(0, res.x.shape[0] - 1, poses).astype(int)
+        for k in idx:
+            px, py, th = res.x[k, ix], res.x[k, iy], res.x[k, ith]
+            ax.arrow(px, py, length * math.cos(th), length * math.sin(th), width=0.12 * length,
+                     length_includes_head=True, color="C1", alpha=0.8)
+    ax.plot([res.setpoint[ix]], [res.setpoint[iy]], "k+", ms=12, label="setpoint")
+    ax.set_xlabel(f"{res.state_names[ix]}")
+    ax.set_ylabel(f"{res.state_names[iy]}")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    return fig
+
+
+def plot_result(res: "SimulationResult") -> "Figure":
+    """States, inputs (zero-order hold) and the value function over time."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 1, figsize=(7.0, 8.0), sharex=True)
+    for j, name in enumerate(res.state_names):
+        axes[0].plot(res.fine_t, res.fine_x[:, j], label=name)
+    axes[0].set_ylabel("states")
+    axes[0].legend(ncol=3, fontsize="small")
+    for j, name in enumerate(res.input_names):
+        if res.u.shape[0]:
+            axes[1].step(res.t[: res.u.shape[0] + 1], np.append(res.u[:, j], res.u[-1, j]), where="post", label=name)
+    axes[1].set_ylabel("inputs")
+    axes[1].legend(fontsize="small")
+    axes[2].semilogy(res.t[: res.V.size], np.maximum(res.V, 1e-300))
+    axes[2].set_ylabel("value V")
+    axes[2].set_xlabel("time t in s")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def save_figure(fig: "Figure", path: str | Path, dpi: int = 150) -> Path:
+    """Save ``fig`` as PNG at ``path`` (folders created) and close it."""
+    plt = _pyplot()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path

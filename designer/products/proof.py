@@ -1,0 +1,743 @@
+"""The proof sketch: a LaTeX document that walks through the stability argument.
+
+:func:`proof_sketch` arranges what the analysis computed (the model, the brackets and
+growth vector, weights and privileged coordinates with their verified orders, the
+homogeneous approximation and identity (2), the residual with certified constants of
+(4) in the style of (11)-(13), Proposition 3.1 with the actuation matrix ``D``, the stage
+cost (7) and the conclusion of Theorem 3.5) into ``templates/proof.tex.j2``;
+:func:`write_proof` writes it and optionally compiles it with ``pdflatex``.  For a model
+with drift (the boat) the document follows the paper's Section 4 instead (no brackets,
+the homogeneity parameters found by the search).
+
+The mathematics is only arranged here: every formula comes from the analysis objects
+(through ``sympy.latex``) and every constant from :mod:`designer.certificate`.
+
+Examples
+--------
+>>> from designer import analyze, load_model
+>>> tex = proof_sketch(analyze(load_model("diffdrive")))
+>>> tex.startswith("\\\\documentclass")
+True
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import unicodedata
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any, Iterable, Mapping, Sequence
+
+import sympy as sp
+
+from ..certificate import ResidualCertificate, analysis_certificate, format_constant, format_lower
+from ..errors import DesignerError
+from ._templating import load_template
+
+__all__ = ["INSTALL_HINT", "LatexError", "LatexNotFound", "ProofFiles", "proof_sketch", "write_proof", "TEX_PACKAGES"]
+
+TEMPLATE = "proof.tex.j2"
+
+#: Debian/Ubuntu packages that provide what the document and its tests need.
+TEX_PACKAGES = ("texlive-latex-base", "texlive-latex-recommended", "poppler-utils")
+"""``pdflatex`` and the packages the document uses (``geometry``, ``amsmath``, ``booktabs``,
+``listings``); ``poppler-utils`` gives ``pdftotext``, which the tests use to read the PDF."""
+
+INSTALL_HINT = f"apt-get install {' '.join(TEX_PACKAGES[:2])}"
+"""How to get ``pdflatex`` on Debian or Ubuntu (``sudo`` where needed)."""
+
+PDFLATEX_TIMEOUT = 180
+"""Seconds allowed for one pdflatex run."""
+
+LINE_WIDTH = 60
+"""About how many visible characters of a formula go on one displayed line."""
+
+
+class LatexNotFound(DesignerError, FileNotFoundError):
+    """``pdflatex`` is not installed; the ``.tex`` was written nevertheless.
+
+    Attributes
+    ----------
+    tex: the LaTeX source that was written (``None`` if raised before writing).
+    """
+
+    def __init__(self, message: str, tex: Path | None = None):
+        super().__init__(message)
+        self.tex = tex
+
+
+class LatexError(DesignerError, RuntimeError):
+    """``pdflatex`` failed on the generated document."""
+
+
+@dataclass(frozen=True)
+class ProofFiles:
+    """What :func:`write_proof` produced.
+
+    Attributes
+    ----------
+    tex: the LaTeX source.
+    pdf: the compiled PDF, or ``None`` when not compiled.
+    log: pdflatex's log file of the last run, or ``None``.
+    warnings: the ``LaTeX Warning`` lines of that log (empty for a clean run).
+    """
+
+    tex: Path
+    pdf: Path | None = None
+    log: Path | None = None
+    warnings: tuple[str, ...] = ()
+
+
+# ---------------------------------------------------------------------------------------
+# LaTeX pieces
+# ---------------------------------------------------------------------------------------
+_TEXT_ESCAPES = {
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+    "<": r"\textless{}",
+    ">": r"\textgreater{}",
+    "|": r"\textbar{}",
+}
+_UNICODE_TEXT = {
+    "≤": r"$\leq$",
+    "≥": r"$\geq$",
+    "−": "-",
+    "–": "--",
+    "—": "---",
+    "×": r"$\times$",
+    "·": r"$\cdot$",
+    "’": "'",
+    "‘": "`",
+    "“": "``",
+    "”": "''",
+    "°": r"$^\circ$",
+    "π": r"$\pi$",
+    "θ": r"$\theta$",
+    "φ": r"$\varphi$",
+    "α": r"$\alpha$",
+    "ρ": r"$\rho$",
+    "η": r"$\eta$",
+}
+
+
+def tex_escape(text: object) -> str:
+    """Plain text made safe for LaTeX (special characters, non-Latin-1 symbols)."""
+    out = []
+    for ch in str(text):
+        if ch in _TEXT_ESCAPES:
+            out.append(_TEXT_ESCAPES[ch])
+        elif ch in _UNICODE_TEXT:
+            out.append(_UNICODE_TEXT[ch])
+        elif ord(ch) < 128:
+            out.append(ch)
+        elif ord(ch) < 256 and unicodedata.category(ch).startswith("L"):
+            out.append(ch)  # Latin-1 letters: inputenc utf8 handles them
+        else:
+            out.append("?")
+    return "".join(out)
+
+
+def _tex(expr: object) -> str:
+    return sp.latex(sp.sympify(expr))
+
+
+def _signed_terms(expr: sp.Expr) -> list[tuple[str, sp.Expr]]:
+    """The terms of a sum as ``(sign, term)`` with ``term`` free of a leading minus."""
+    expr = sp.sympify(expr)
+    out = []
+    for t in expr.as_ordered_terms() if expr.is_Add else [expr]:
+        out.append(("-", -t) if t.could_extract_minus_sign() else ("+", t))
+    return out
+
+
+def _factor_pieces(term: sp.Expr) -> list[str]:
+    """The LaTeX of a product as pieces to put on separate lines if it is too long.
+
+    Symbols, numbers and their powers stay together in front (``\\frac{v_1}{d_2}``);
+    every other factor (a function, a sum in parentheses) is one piece of its own.
+    """
+    term = sp.sympify(term)
+    if not term.is_Mul:
+        return [_tex(term)]
+    simple, other = [], []
+    for f in term.as_ordered_factors():
+        base = f.base if f.is_Pow else f
+        (simple if base.is_Atom else other).append(f)
+    if len(other) < 2 and not simple:
+        return [_tex(term)]
+    pieces = [_tex(sp.Mul(*simple))] if simple else []
+    for f in other:
+        pieces.append(rf"\left({_tex(f)}\right)" if f.is_Add else _tex(f))
+    return pieces
+
+
+def _visible_length(tex: str) -> int:
+    """A rough count of the characters ``tex`` shows (commands count as one, scripts as half)."""
+    tex = re.sub(r"\\(left|right|quad|qquad|,|;)", "", tex)
+    tex = re.sub(r"\\(sin|cos|tan|exp|log|atan|sinh|cosh|tanh|operatorname\{[^{}]*\})(?![A-Za-z])", "xxx", tex)
+    tex = re.sub(r"\\[A-Za-z]+", "x", tex)
+    scripts = len(re.findall(r"[_^]\{[^{}]*\}", tex))
+    return len(re.sub(r"[{}_^ ]", "", tex)) - scripts // 2
+
+
+def _lines(expr: object, width: int = LINE_WIDTH) -> list[str]:
+    """The LaTeX of ``expr`` cut into lines of about ``width`` visible characters.
+
+    Sums are cut between terms; a term that is too long by itself is cut between the
+    factors of its product (continued with ``\\cdot``).  A single factor is never cut.
+    """
+    expr = sp.sympify(expr)
+    if _visible_length(_tex(expr)) <= width:
+        return [_tex(expr)]
+    lines: list[str] = []
+    current = ""
+
+    def put(piece: str, wrapped: str) -> None:
+        nonlocal current
+        if current and _visible_length(current) + _visible_length(piece) > width:
+            lines.append(current)
+            current = wrapped
+        else:
+            current = f"{current} {piece}".strip()
+
+    for i, (sign, term) in enumerate(_signed_terms(expr)):
+        prefix = ("-" if sign == "-" else "") if i == 0 else f"{sign} "
+        whole = _tex(term)
+        if _visible_length(whole) <= width:
+            put(prefix + whole, prefix + whole)
+            continue
+        for k, piece in enumerate(_factor_pieces(term)):
+            if k == 0:
+                put(prefix + piece, prefix + piece)
+            else:
+                put(piece, r"\cdot " + piece)
+    lines.append(current)
+    return lines
+
+
+def _rows(lhs: str, expr: object, rel: str = "=") -> list[str]:
+    """Rows for an ``align*``: ``lhs &= line1``, ``&\\quad line2``, ..."""
+    lines = _lines(expr)
+    rows = [f"{lhs} &{rel} {lines[0]}"]
+    rows += [f"&\\qquad {ln}" for ln in lines[1:]]
+    return rows
+
+
+def _dot(symbol: object) -> str:
+    """``\\dot`` over the base of a symbol: ``z_{1}`` -> ``\\dot{z}_{1}``."""
+    tex = sp.latex(symbol)
+    m = re.fullmatch(r"(\\?[A-Za-z]+)(_.*)?", tex)
+    if m:
+        return rf"\dot{{{m.group(1)}}}{m.group(2) or ''}"
+    return rf"\dot{{{tex}}}"
+
+
+def _vector(items: Iterable[object]) -> str:
+    """A column vector; strings are taken as LaTeX already."""
+    body = r" \\ ".join(x if isinstance(x, str) else _tex(x) for x in items)
+    return r"\begin{bmatrix} " + body + r" \end{bmatrix}"
+
+
+def _tuple(items: Iterable[object]) -> str:
+    """``(a, b, c)``: sized parentheses around fractions, else plain ones that may break after a comma."""
+    parts = [_tex(x) for x in items]
+    if any(r"\frac" in p for p in parts):
+        return r"\left(" + ", ".join(parts) + r"\right)"
+    return "(" + r",\allowbreak ".join(parts) + ")"
+
+
+def _plain_tuple(items: Iterable[object]) -> str:
+    return "(" + ", ".join(str(x) for x in items) + ")"
+
+
+def _frame_label(label: str) -> str:
+    """``[X1,[X1,X2]]`` -> ``[X_{1}, [X_{1}, X_{2}]]``."""
+    return re.sub(r"X(\d+)", r"X_{\1}", label).replace(",", ", ")
+
+
+def _number(x: object) -> str:
+    x = sp.sympify(x)
+    if x.is_Rational or x.is_number and x.free_symbols == set() and not x.is_Float:
+        return _tex(x)
+    return f"{float(x):.6g}"
+
+
+def _dilated_latex(expr: sp.Expr, weights: Mapping[sp.Symbol, object]) -> str:
+    """``expr`` with each variable ``x`` written as ``(alpha^w x)`` (not simplified)."""
+    names = {}
+    for v, w in weights.items():
+        w = sp.sympify(w)
+        power = r"\alpha" if w == 1 else rf"\alpha^{{{_tex(w)}}}"
+        names[v] = rf"\left({power} {_tex(v)}\right)"
+    return sp.latex(sp.sympify(expr), symbol_names=names)
+
+
+def _alpha_power(p: object) -> str:
+    p = sp.sympify(p)
+    if p == 0:
+        return ""
+    if p == 1:
+        return r"\alpha"
+    return rf"\alpha^{{{_tex(p)}}}"
+
+
+# ---------------------------------------------------------------------------------------
+# the context of the template
+# ---------------------------------------------------------------------------------------
+def _model_context(model) -> dict:
+    states = list(model.states)
+    ctx: dict[str, Any] = {
+        "name": tex_escape(model.name),
+        "description": [tex_escape(line) for line in model.description.strip().splitlines() if line.strip()],
+        "source": tex_escape(model.source or "given in code"),
+        "states": _tuple(states),
+        "inputs": _tuple(model.inputs),
+        "parameters": [(_tex(p), _tex(v)) for p, v in model.parameters],
+        "setpoint": ", ".join(f"{_tex(s)} = {_tex(v)}" for s, v in zip(states, model.setpoint)),
+        "setpoint_is_origin": all(sp.sympify(v) == 0 for v in model.setpoint),
+        "state_bounds": [
+            (_tex(s), _tex(iv.start), _tex(iv.end)) for s, iv in getattr(model, "state_bounds", ()) if hasattr(iv, "start")
+        ],
+        "n": model.n,
+        "m": model.m,
+        "actuation": None,
+    }
+    if model.G is not None:
+        ctx["G"] = _tex(model.G)
+        ctx["qdot"] = _vector(_dot(s) for s in states)
+        ctx["v"] = _vector(model.inputs)
+        ctx["fields"] = ", \\quad ".join(f"X_{{{i + 1}}} = {_vector(X)}" for i, X in enumerate(model.vector_fields))
+    else:
+        ctx["f_rows"] = [r for s, fi in zip(states, model.f) for r in _rows(_dot(s), fi)]
+    act = model.actuation
+    if act is not None:
+        ctx["actuation"] = {
+            "D": r"\operatorname{diag}" + _tuple(act.D),
+            "D_values": r"\operatorname{diag}" + _tuple(model.numeric(d) for d in act.D),
+            "inputs": _tuple(act.inputs),
+            "u": _vector(act.inputs),
+            "vdot": _vector(_dot(v) for v in model.inputs),
+        }
+    return ctx
+
+
+def _homogeneity_rows(states, inputs, h, r, s, tau, *, name: str = "h", start: int = 0) -> list[str]:
+    """Identity (2) component by component: ``h_j(Lambda x, Delta u) = alpha^(r_j + tau) h_j(x, u)``."""
+    weights = dict(zip(states, r)) | dict(zip(inputs, s))
+    rows = []
+    for j, (hj, rj) in enumerate(zip(h, r)):
+        if j < start:
+            continue
+        lhs = rf"{name}_{{{j + 1}}}(\Lambda_\alpha \boldsymbol x, \Delta_\alpha \boldsymbol u)"
+        hj = sp.sympify(hj)
+        if hj == 0:
+            rows.append(f"{lhs} &= 0")
+            continue
+        rows.append(f"{lhs} &= {_dilated_latex(hj, weights)} = {_alpha_power(sp.sympify(rj) + tau)}\\,{_tex(hj)}")
+    return rows
+
+
+def _domain_reason(adm) -> str:
+    """Why the radius is limited, in words with LaTeX formulas."""
+    sub, arg = getattr(adm, "subexpression", None), getattr(adm, "argument", None)
+    kind = getattr(adm, "kind", "")
+    if sub is None or arg is None:
+        return tex_escape(adm.reason)
+    if kind == "tan":
+        return rf"${_tex(sub)}$ needs ${_tex(arg)}$ to stay between two consecutive poles of $\tan$"
+    if kind == "positive":
+        return rf"${_tex(sub)}$ needs ${_tex(arg)} > 0$ on the box"
+    if kind == "atan2":
+        return rf"${_tex(sub)}$ needs its second argument positive or its first nonzero on the box"
+    return rf"${_tex(sub)}$ needs ${_tex(arg)} \neq 0$ on the box"
+
+
+def _residual_context(residual, cert: ResidualCertificate) -> dict:
+    states, inputs = tuple(residual.states), tuple(residual.inputs)
+    alpha = sp.Symbol("alpha", positive=True)
+    dil = {v: alpha ** sp.sympify(w) * v for v, w in zip(states, residual.r)}
+    dil |= {v: alpha ** sp.sympify(w) * v for v, w in zip(inputs, residual.s)}
+    tau_term = "" if sp.sympify(residual.tau) == 0 else r"+ \tau "
+    rows = []
+    for j, (c, order, rj) in enumerate(zip(residual.components, residual.orders, residual.r)):
+        c = sp.sympify(c)
+        if order is None or cert.components[j] is None:
+            rows.append({"j": j + 1, "zero": True})
+            continue
+        scaled = sp.factor_terms(c.xreplace(dil))  # the style of (11)-(13): alpha (cos(alpha^2 theta) - 1) v1
+        if _visible_length(_tex(scaled)) > LINE_WIDTH:
+            scaled = sp.expand(c.xreplace(dil), deep=False)  # a sum, to be cut between its terms
+        R_j = f"R_{{{j + 1}}}"
+        dilated = rf"{R_j}(\Lambda_\alpha \boldsymbol x, \Delta_\alpha \boldsymbol u)"
+        lines = _rows(R_j, c) + _rows(dilated, scaled)
+        lines.append(
+            rf"|{dilated}| &\le {format_constant(cert.components[j])}\, {_alpha_power(cert.exponents[j])}"
+            rf" \le M \alpha^{{{_tex(rj)} {tau_term}+ \eta}}"
+        )
+        rows.append(
+            {
+                "j": j + 1,
+                "zero": False,
+                "rows": lines,
+                "order": _tex(order),
+                "r": _tex(rj),
+                "K": _tex(cert.exponents[j]),
+                "Kpow": _alpha_power(cert.exponents[j]),
+                "M": format_constant(cert.components[j]),
+                "lower": format_lower(cert.lower[j]),
+            }
+        )
+    adm = cert.admissible
+    zeros = [f"R_{{{row['j']}}}" for row in rows if row["zero"]]
+    return {
+        "rows": [row for row in rows if not row["zero"]],
+        "zeros": " = ".join(zeros),
+        "rho": _tex(cert.rho),
+        "rho_float": f"{float(cert.rho):.6g}",
+        "rho_is_rational": sp.sympify(cert.rho).is_Rational,
+        "eta": _tex(cert.eta),
+        "M": format_constant(cert.M),
+        "margin": None if residual.eta is None else _tex(residual.eta),
+        "method": tex_escape(cert.method),
+        "admissible_finite": adm.is_finite,
+        "admissible": _tex(adm.bound) if adm.is_finite else r"\infty",
+        "admissible_float": f"{float(adm.bound):.6g}" if adm.is_finite else "",
+        "admissible_exact": adm.exact,
+        "admissible_reason": _domain_reason(adm),
+        "evaluations": cert.evaluations,
+        "tau": _tex(residual.tau),
+        "r": _tuple(residual.r),
+        "s": _tuple(residual.s),
+        "all_zero": not any(not row["zero"] for row in rows),
+    }
+
+
+def _cost_context(cost) -> dict:
+    vars_ = list(cost.variables)
+    terms = [
+        {"var": _tex(v), "r": _tex(rv), "exp": _tex(e), "weight": _tex(w)}
+        for v, rv, e, w in zip(vars_, cost.r, cost.exponents, cost.weights)
+    ]
+    in_states = sp.sympify(cost.in_states)
+    expression = sp.sympify(cost.expression)
+    rows = _rows(r"\ell", expression)
+    numbered = [row + r" \nonumber" for row in rows[:-1]] + [rows[-1] + r" \label{eq:cost}"]
+    return {
+        "d": _tex(cost.d),
+        "terms": terms,
+        "numbered_rows": numbered,
+        "in_states_rows": _rows(r"\ell", in_states) if in_states != expression else [],
+        "plain": str(expression),
+        "plain_in_states": str(in_states) if in_states != expression else "",
+        "variables": _tuple(vars_),
+        "weights_all_one": all(sp.sympify(w) == 1 for w in cost.weights),
+    }
+
+
+def _settings_context(settings) -> list[tuple[str, str]] | None:
+    if settings is None:
+        return None
+    if isinstance(settings, Mapping):
+        settings = SimpleNamespace(**settings)
+    rows: list[tuple[str, str]] = []
+    dt = getattr(settings, "dt", None)
+    N = getattr(settings, "horizon", None)
+    if dt is not None:
+        rows.append(("sampling time $\\delta_t$", f"${float(dt):g}$ s"))
+    if N is not None:
+        rows.append(("horizon (intervals)", f"$N = {int(N)}$"))
+    if dt is not None and N is not None:
+        rows.append(("prediction horizon", f"$T = N \\delta_t = {float(dt) * int(N):g}$ s"))
+
+    def bounds(pairs) -> str:
+        items = pairs.items() if isinstance(pairs, Mapping) else pairs
+        out = []
+        for name, value in items:
+            lo, hi = value if isinstance(value, (tuple, list)) else (-float(value), float(value))
+            sym = _tex(sp.Symbol(getattr(name, "name", str(name))))
+            out.append(f"${float(lo):g} \\le {sym} \\le {float(hi):g}$")
+        return ", ".join(out) if out else "none"
+
+    if hasattr(settings, "input_bounds"):
+        rows.append(("input bounds $\\mathcal U$", bounds(settings.input_bounds)))
+    if hasattr(settings, "state_bounds"):
+        rows.append(("state bounds", bounds(settings.state_bounds)))
+    for attr, label in (("integrator", "integrator"), ("steps", "integrator steps per interval"), ("solver", "NLP solver")):
+        if hasattr(settings, attr):
+            rows.append((label, tex_escape(getattr(settings, attr))))
+    if hasattr(settings, "tolerance"):
+        rows.append(("solver tolerance", f"${sp.latex(sp.Float(float(settings.tolerance), 3))}$"))
+    return rows
+
+
+def _frame_value(label: str, value) -> str:
+    """``Y_j(p)`` as a transposed row, or as a column where the row would not fit the line."""
+    row = f"{_tuple(value)}^{{\\top}}"
+    if _visible_length(_frame_label(label)) + _visible_length(row) <= LINE_WIDTH:
+        return row
+    return r"\begin{pmatrix}" + r" \\ ".join(_tex(v) for v in value) + r"\end{pmatrix}"
+
+
+def _lie_context(analysis) -> dict:
+    la = analysis.lie_algebra
+    pc = analysis.coordinates
+    frame = [
+        f"Y_{{{j + 1}}} &= {_frame_label(label)}, & Y_{{{j + 1}}}(p) &= {_frame_value(label, value)}, & w_{{{j + 1}}} &= {w}"
+        for j, (label, value, w) in enumerate(zip(la.frame_labels, la.frame_values, la.weights))
+    ]
+    z_rows = []
+    for zj, e, w, o in zip(pc.symbols, pc.z_of_q, pc.weights, pc.orders):
+        rows = _rows(_tex(zj), e)
+        rows[-1] += rf" && (w = {w},\ \operatorname{{ord}}_p = {o})"
+        z_rows += rows
+    inverse = [r for q, e in zip(analysis.model.states, pc.q_of_z) for r in _rows(_tex(q), e)]
+    identity = all(sp.sympify(e) == q for e, q in zip(pc.z_of_q, analysis.model.states))
+    return {
+        "growth_vector": _plain_tuple(la.growth_vector),
+        "degree": la.degree_of_nonholonomy,
+        "regular": la.regular,
+        "generic_growth_vector": _plain_tuple(la.generic_growth_vector),
+        "brackets_tried": la.brackets_tried,
+        "frame_rows": frame,
+        "weights": _plain_tuple(pc.weights),
+        "z_rows": z_rows,
+        "inverse": inverse,
+        "identity": identity,
+        "symbols": _tuple(pc.symbols),
+    }
+
+
+def _drift_context(analysis) -> dict:
+    hp = analysis.homogeneity
+    proposal = getattr(analysis, "proposal", None)
+    chosen = getattr(proposal, "chosen", None)
+    constraints = []
+    for c in getattr(chosen, "constraints", ()) or ():
+        eq = getattr(c, "equation", None)
+        constraints.append(
+            rf"{_dot(c.state)}&:\ {_tex(c.term)}\ \text{{(degree }} {_tex(c.degree)}\text{{)}}"
+            + (f", & {_tex(eq)}" if eq is not None else "")
+        )
+    rank = getattr(chosen, "accessibility_rank", None)
+    return {
+        "constraints": constraints,
+        "accessibility_rank": rank,
+        "n": len(hp.states),
+        "runners_up": len(getattr(proposal, "runners_up", ()) or ()),
+    }
+
+
+def _context(analysis, certificate: ResidualCertificate, controller_settings) -> dict:
+    model = analysis.model
+    drift = model.kind == "drift"
+    hp = analysis.homogeneity
+    ctx: dict[str, Any] = {
+        "drift": drift,
+        "model": _model_context(model),
+        "residual": _residual_context(analysis.residual, certificate),
+        "settings": _settings_context(controller_settings),
+        "version": _version(),
+    }
+    ctx["h_rows"] = [
+        r for x, hj in zip(hp.states, hp.h) for r in _rows(_dot(x), hj)
+    ]
+    ctx["homogeneity"] = {
+        "r": _tuple(hp.r),
+        "s": _tuple(hp.s),
+        "tau": _tex(hp.tau),
+        "tau_zero": sp.sympify(hp.tau) == 0,
+        "rows": _homogeneity_rows(hp.states, hp.inputs, hp.h, hp.r, hp.s, hp.tau),
+        "states": _tuple(hp.states),
+        "inputs": _tuple(hp.inputs),
+        "plain_r": _plain_tuple(hp.r),
+    }
+    if drift:
+        ctx["drift_info"] = _drift_context(analysis)
+        ctx["cost"] = _cost_context(analysis.stage_cost)
+        ctx["extension"] = None
+    else:
+        ctx["lie"] = _lie_context(analysis)
+        ext = analysis.extension
+        if ext is not None:
+            ehp = ext.homogeneity
+            ctx["extension"] = {
+                "states": _tuple(ehp.states),
+                "inputs": _tuple(ehp.inputs),
+                "r": _tuple(ehp.r),
+                "s": _tuple(ehp.s),
+                "tau": _tex(ehp.tau),
+                "h_rows": [r for x, hj in zip(ehp.states, ehp.h) for r in _rows(_dot(x), hj)],
+                "rows": _homogeneity_rows(
+                    ehp.states, ehp.inputs, ehp.h, ehp.r, ehp.s, ehp.tau, name=r"\bar h", start=len(hp.states)
+                ),
+                "n_kin": len(hp.states),
+                "plain_r": _plain_tuple(ehp.r),
+            }
+            ctx["cost"] = _cost_context(ext.stage_cost)
+        else:
+            ctx["extension"] = None
+            ctx["cost"] = _cost_context(analysis.stage_cost)
+    return ctx
+
+
+def _version() -> str:
+    try:
+        from .. import __version__
+
+        return __version__
+    except ImportError:  # pragma: no cover
+        return "unknown"
+
+
+# ---------------------------------------------------------------------------------------
+# rendering
+# ---------------------------------------------------------------------------------------
+def _environment():
+    import jinja2
+
+    env = jinja2.Environment(
+        block_start_string=r"\BLOCK{",
+        block_end_string="}",
+        variable_start_string=r"\VAR{",
+        variable_end_string="}",
+        comment_start_string=r"\#{",
+        comment_end_string="}",
+        line_comment_prefix="%#",
+        trim_blocks=True,
+        lstrip_blocks=True,
+        autoescape=False,
+        keep_trailing_newline=True,
+        undefined=jinja2.StrictUndefined,
+    )
+    env.filters["rows"] = lambda rows: " \\\\\n  ".join(rows)
+    return env
+
+
+def proof_sketch(analysis, certificate: ResidualCertificate | None = None, controller_settings=None) -> str:
+    """The LaTeX source of the proof sketch for one analysis.
+
+    Parameters
+    ----------
+    analysis:
+        :class:`designer.analysis.Analysis` (driftless) or the drift analysis
+        (:class:`designer.drift.DriftAnalysis`).
+    certificate:
+        Constants of (4); default :func:`designer.certificate.analysis_certificate`
+        with its defaults (``eta`` of the residual, ``rho = min(1, ...)``).
+    controller_settings:
+        Optional :class:`designer.control.controller.ControllerSettings` (or a mapping with the
+        same field names) to list the MPC settings.
+
+    Returns
+    -------
+    str
+        A complete LaTeX document (``pdflatex``, packages of TeX Live's
+        ``latex-base``/``latex-recommended``).
+    """
+    if certificate is None:
+        certificate = analysis_certificate(analysis)
+    ctx = _context(analysis, certificate, controller_settings)
+    template = _environment().from_string(load_template(TEMPLATE))
+    return template.render(**ctx).lstrip()  # the template's leading comment lines leave blank lines
+
+
+def _slug(model) -> str:
+    source = getattr(model, "source", "") or ""
+    base = source.split(":", 1)[1] if source.startswith("library:") else Path(source).stem if source else model.name
+    slug = re.sub(r"[^A-Za-z0-9]+", "-", base).strip("-").lower()
+    return slug or "model"
+
+
+def _warnings(log_text: str) -> tuple[str, ...]:
+    lines = log_text.splitlines()
+    out = []
+    for i, line in enumerate(lines):
+        if "LaTeX Warning:" in line or "Package rerunfilecheck Warning" in line:
+            # warnings wrap over following lines until an empty one
+            text = line
+            for nxt in lines[i + 1 : i + 4]:
+                if not nxt.strip():
+                    break
+                text += " " + nxt.strip()
+            out.append(text)
+    return tuple(out)
+
+
+def _errors(log_text: str) -> str:
+    lines = log_text.splitlines()
+    picked = [ln for i, ln in enumerate(lines) if ln.startswith("!") or re.match(r"^\S+\.tex:\d+:", ln)]
+    return "; ".join(picked[:5]) or "see the log"
+
+
+def write_proof(
+    analysis,
+    out_dir: str | Path,
+    pdf: bool = False,
+    *,
+    certificate: ResidualCertificate | None = None,
+    controller_settings=None,
+    stem: str | None = None,
+) -> ProofFiles:
+    """Write the proof sketch to ``out_dir/<stem>.tex`` and, with ``pdf=True``, compile it.
+
+    Parameters
+    ----------
+    analysis: the analysis (driftless or with drift).
+    out_dir: directory to write into (created if missing).
+    pdf: run ``pdflatex -interaction=nonstopmode -halt-on-error`` twice (for references).
+    certificate, controller_settings: as for :func:`proof_sketch`.
+    stem: file name without extension; default ``proof-<model>``.
+
+    Raises
+    ------
+    LatexNotFound
+        ``pdf=True`` but ``pdflatex`` is not installed.
+    LatexError
+        pdflatex failed (the message quotes the first errors of the log).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = stem or f"proof-{_slug(analysis.model)}"
+    tex_path = out / f"{stem}.tex"
+    tex_path.write_text(proof_sketch(analysis, certificate, controller_settings), encoding="utf-8")
+    if not pdf:
+        return ProofFiles(tex=tex_path)
+    exe = shutil.which("pdflatex")
+    if exe is None:
+        raise LatexNotFound(
+            f"pdflatex was not found on PATH, so the proof sketch was written as LaTeX only ({tex_path}). "
+            f"Install TeX Live (Debian/Ubuntu: `{INSTALL_HINT}`) and run again, or compile the .tex "
+            "elsewhere with `pdflatex` (twice, for the references).",
+            tex=tex_path,
+        )
+    log_path = out / f"{stem}.log"
+    for _ in range(2):
+        try:
+            run = subprocess.run(
+                [exe, "-interaction=nonstopmode", "-halt-on-error", "-file-line-error", tex_path.name],
+                cwd=out,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                timeout=PDFLATEX_TIMEOUT,
+                check=False,
+            )
+        except subprocess.TimeoutExpired as exc:
+            raise LatexError(f"pdflatex did not finish within {PDFLATEX_TIMEOUT} s on {tex_path}.") from exc
+        if run.returncode != 0:
+            text = log_path.read_text(encoding="latin-1") if log_path.exists() else run.stdout.decode("latin-1")
+            raise LatexError(f"pdflatex failed on {tex_path}: {_errors(text)} (log: {log_path}).")
+    text = log_path.read_text(encoding="latin-1")
+    pdf_path = out / f"{stem}.pdf"
+    return ProofFiles(tex=tex_path, pdf=pdf_path if pdf_path.exists() else None, log=log_path, warnings=_warnings(text))

@@ -1,0 +1,402 @@
+"""Truncated Taylor jets of vector fields and functions at a point.
+
+Every quantity the design needs at the setpoint ``p`` (brackets up to length ``r``,
+Lie derivatives of coordinates up to order ``r``, the weighted-degree ``w_j - 1``
+part of the fields in privileged coordinates) depends only on finitely many
+derivatives of the fields at ``p``.  Working with their Taylor polynomials in
+``xi = q - p``, truncated to the order that is still exact, replaces the
+expression swell of naive symbolic bracketing by sparse polynomial arithmetic
+(``sympy.polys.rings``).
+
+A :class:`Jet` is a polynomial together with its *precision*: every monomial of
+total degree ``<= precision`` is exact, higher ones are dropped.  Products keep the
+smaller precision, a derivative loses one order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import factorial
+from typing import Iterable, Sequence
+
+import sympy as sp
+from sympy.polys.constructor import construct_domain
+from sympy.polys.polyerrors import CoercionFailed
+from sympy.polys.rings import PolyElement, PolyRing, ring
+
+__all__ = ["Jet", "JetSpace", "VectorJet"]
+
+EXACT = 10**9  # precision of a polynomial known exactly
+
+
+@dataclass(frozen=True)
+class Jet:
+    """A function's Taylor polynomial, exact up to total degree ``precision``."""
+
+    poly: PolyElement
+    precision: int
+
+    def __add__(self, other: "Jet") -> "Jet":
+        prec = min(self.precision, other.precision)
+        return Jet(_truncate(self.poly + other.poly, prec), prec)
+
+    def __sub__(self, other: "Jet") -> "Jet":
+        prec = min(self.precision, other.precision)
+        return Jet(_truncate(self.poly - other.poly, prec), prec)
+
+    def scale(self, c) -> "Jet":
+        return Jet(self.poly * c, self.precision)
+
+    def value(self):
+        """The value at the expansion point (the constant term)."""
+        if self.precision < 0:
+            raise ValueError("jet precision exhausted: increase the expansion order")
+        return self.poly.coeff(1) if self.poly else self.poly.ring.domain.zero
+
+    def is_zero(self) -> bool:
+        return not self.poly
+
+
+def _truncate(p: PolyElement, order: int) -> PolyElement:
+    if order >= EXACT or not p:
+        return p
+    if order < 0:
+        return p.ring.zero
+    R = p.ring
+    return R({m: c for m, c in p.items() if sum(m) <= order})
+
+
+def _mul(a: PolyElement, b: PolyElement, order: int) -> PolyElement:
+    """Product truncated to total degree ``order`` without forming the dropped terms."""
+    if order >= EXACT:
+        return a * b
+    if not a or not b:
+        return a.ring.zero
+    R = a.ring
+    out: dict = {}
+    zero = R.domain.zero
+    b_items = sorted(((sum(m), m, c) for m, c in b.items()), key=lambda t: t[0])
+    for ma, ca in a.items():
+        da = sum(ma)
+        if da > order:
+            continue
+        for db, mb, cb in b_items:
+            if da + db > order:
+                break
+            m = tuple(i + j for i, j in zip(ma, mb))
+            out[m] = out.get(m, zero) + ca * cb
+    return R({m: c for m, c in out.items() if c})
+
+
+@dataclass(frozen=True)
+class VectorJet:
+    """A vector field ``sum_k a_k(xi) d/dxi_k`` as jets of its components."""
+
+    components: tuple[Jet, ...]
+
+    @property
+    def precision(self) -> int:
+        return min(c.precision for c in self.components)
+
+    def value(self) -> tuple:
+        return tuple(c.value() for c in self.components)
+
+    def __add__(self, other: "VectorJet") -> "VectorJet":
+        return VectorJet(tuple(a + b for a, b in zip(self.components, other.components)))
+
+    def scale(self, c) -> "VectorJet":
+        return VectorJet(tuple(a.scale(c) for a in self.components))
+
+
+class JetSpace:
+    """Polynomial ring in ``xi = q - p`` with the operations on jets.
+
+    Parameters
+    ----------
+    states: the model's state symbols ``q``.
+    point: the expansion point ``p`` (exact numbers or floats).
+    coefficients: sample of the coefficients to expect, used to pick the
+        coefficient domain (``QQ``, ``ZZ(l)``, ``QQ<sqrt(3)>``, ``EX``, ``RR``).
+    """
+
+    def __init__(self, states: Sequence[sp.Symbol], point: Sequence[sp.Expr], domain) -> None:
+        self.states = tuple(states)
+        self.point = tuple(point)
+        self.xi = tuple(sp.Dummy(f"xi_{s.name}") for s in self.states)
+        self.ring: PolyRing
+        self.ring, *self.gens = ring(self.xi, domain)
+        self.domain = domain
+
+    # -- construction ---------------------------------------------------------
+    @classmethod
+    def for_fields(
+        cls,
+        fields: Sequence[Sequence[sp.Expr]],
+        states,
+        point,
+        order: int,
+        numeric: bool = False,
+        xi: Sequence[sp.Symbol] | None = None,
+    ) -> tuple["JetSpace", list[VectorJet]]:
+        """Expand the fields (lists of components) at ``point`` to ``order``.
+
+        ``xi`` reuses the shift variables of another space, so that jets of both
+        live in one ring.
+        """
+        xi = tuple(xi) if xi is not None else tuple(sp.Dummy(f"xi_{s.name}") for s in states)
+        fields = [[sp.sympify(c) for c in X] for X in fields]
+        point = tuple(sp.sympify(p) for p in point)
+        polys = None
+        domain = _fast_domain(fields, states, point, numeric)
+        if domain is not None:
+            # Rational expansion point: the coefficients are rational functions of the
+            # parameters, and QQ(params) arithmetic is far cheaper than EX's cancel().
+            R, *gens = ring(xi, domain)
+            try:
+                polys = _expand_fields(fields, states, point, R, gens, order)
+            except (CoercionFailed, ValueError):
+                polys = None  # a value outside QQ(params, pi) (sqrt(3), sin(1), ...): use EX
+            if polys is not None and sp.pi in getattr(domain, "symbols", ()):
+                # pi enters only through the point (angles like pi/2); the jets' own
+                # coefficients are usually free of it, and QQ is much cheaper than QQ(pi).
+                coeffs = [domain.to_sympy(v) for X in polys for c in X for v in c.values()]
+                smaller = construct_domain(coeffs or [sp.Integer(1)], field=True)[0]
+                if smaller != domain:
+                    R2, *gens2 = ring(xi, smaller)
+                    polys = [[R2.from_dict({m: smaller.from_sympy(domain.to_sympy(v)) for m, v in c.items()}) for c in X]
+                             for X in polys]
+                    R, gens, domain = R2, gens2, smaller
+        if polys is None:
+            R, *gens = ring(xi, sp.EX)
+            ex_polys = _expand_fields(fields, states, point, R, gens, order)
+            coeffs = [v.ex for X in ex_polys for c in X for v in c.values()]
+            domain = sp.RR if numeric else construct_domain(coeffs or [sp.Integer(1)], field=True, extension=True)[0]
+            R, *gens = ring(xi, domain)
+            polys = [[R.from_dict({m: domain.from_sympy(v.ex) for m, v in c.items()}) for c in X] for X in ex_polys]
+        space = cls.__new__(cls)
+        space.states = tuple(states)
+        space.point = point
+        space.xi = xi
+        space.ring, space.gens, space.domain = R, gens, domain
+        jets = [VectorJet(tuple(Jet(c, order) for c in X)) for X in polys]
+        return space, jets
+
+    def convert(self, f: Jet) -> Jet:
+        """The same jet as an element of this space's ring."""
+        if f.poly.ring == self.ring:
+            return f
+        return Jet(self.ring.from_expr(f.poly.as_expr()) if f.poly else self.ring.zero, f.precision)
+
+    def exact(self, expr: sp.Expr) -> Jet:
+        """A polynomial in ``xi`` known exactly."""
+        expr = sp.expand(sp.sympify(expr))
+        return Jet(self.ring.from_expr(expr) if expr != 0 else self.ring.zero, EXACT)
+
+    def linear(self, coefficients: Sequence) -> Jet:
+        """The exact linear form ``sum c_k xi_k``."""
+        p = self.ring.zero
+        for c, g in zip(coefficients, self.gens):
+            c = sp.sympify(c)
+            if c != 0:
+                p += g * self.domain.from_sympy(c)
+        return Jet(p, EXACT)
+
+    # -- calculus ---------------------------------------------------------------
+    def derivative(self, f: Jet, k: int) -> Jet:
+        return Jet(f.poly.diff(self.gens[k]), f.precision - 1 if f.precision < EXACT else EXACT)
+
+    def lie_derivative(self, X: VectorJet, f: Jet) -> Jet:
+        """``X f = sum_k X_k df/dxi_k``."""
+        df_prec = f.precision - 1 if f.precision < EXACT else EXACT
+        prec = min(X.precision, df_prec)
+        out = self.ring.zero
+        for k, a in enumerate(X.components):
+            if not a.poly:
+                continue
+            d = f.poly.diff(self.gens[k])
+            if d:
+                out += _mul(a.poly, d, prec)
+        return Jet(out, prec)
+
+    def bracket(self, X: VectorJet, Y: VectorJet) -> VectorJet:
+        """``[X, Y] = DY X - DX Y`` (theory note, section 2)."""
+        return VectorJet(
+            tuple(self.lie_derivative(X, Yk) - self.lie_derivative(Y, Xk) for Xk, Yk in zip(X.components, Y.components))
+        )
+
+    def to_expr(self, coefficient) -> sp.Expr:
+        return self.domain.to_sympy(coefficient)
+
+    def poly_to_expr(self, p: PolyElement, variables: Iterable[sp.Symbol] | None = None) -> sp.Expr:
+        expr = p.as_expr()
+        if variables is not None:
+            expr = expr.xreplace(dict(zip(self.xi, variables)))
+        return expr
+
+
+def _fast_domain(fields, states, point, numeric: bool):
+    """``QQ(parameters)`` (with ``pi`` where the point has it, e.g. a trailer at ``pi/2``),
+    or ``RR`` for numeric jets; ``None`` when the point needs a richer domain."""
+    if numeric:
+        return sp.RR
+    params = sorted(set().union(*(c.free_symbols for X in fields for c in X)) - set(states), key=lambda s: s.name)
+    gens = params + ([sp.pi] if any(p.has(sp.pi) for p in point) else [])
+    domain = sp.QQ.frac_field(*gens) if gens else sp.QQ
+    try:
+        for p in point:
+            domain.from_sympy(p)
+    except CoercionFailed:
+        return None
+    return domain
+
+
+def _expand_fields(fields, states, point, R: PolyRing, gens, order: int) -> list[list[PolyElement]]:
+    shift = {q: (p, g) for q, p, g in zip(states, point, gens)}
+    cache: dict = {}
+    return [[taylor_polynomial(c, shift, R, order, cache) for c in X] for X in fields]
+
+
+def _constant(a: PolyElement) -> sp.Expr:
+    """The constant term of a polynomial as a SymPy number or expression."""
+    c = a.coeff(1)
+    return a.ring.domain.to_sympy(c) if c else sp.Integer(0)
+
+
+def _tan_like(c: sp.Expr, order: int, value: sp.Expr, sign: int) -> list[sp.Expr]:
+    """Taylor coefficients of ``tan`` (``sign = 1``) or ``tanh`` (``sign = -1``) at ``c``.
+
+    Their derivatives are polynomials in ``T = tan``: ``P_{k+1} = P_k'(T) (1 + sign T^2)``,
+    so no symbolic differentiation of nested quotients is needed.
+    """
+    T = sp.Dummy("T")
+    P = sp.Poly(T, T)
+    out = []
+    step = sp.Poly(1 + sign * T**2, T)
+    for k in range(order + 1):
+        out.append(sp.expand(P.as_expr().subs(T, value)) / factorial(k))
+        P = P.diff(T) * step
+    return out
+
+
+def _derivatives_at(f, c: sp.Expr, order: int, cache: dict) -> list[sp.Expr]:
+    """``f^(k)(c) / k!`` for ``k = 0..order``.
+
+    Closed forms for the whitelisted functions (their derivatives cycle or are
+    polynomials in the function itself); ``sympy.diff`` only for the rest.
+    """
+    key = (f, c)
+    if key in cache and len(cache[key]) > order:
+        return cache[key][: order + 1]
+    from ..errors import DomainError
+
+    def singular() -> DomainError:
+        return DomainError(f"{f(c)} is not analytic at the expansion point; choose another setpoint.")
+
+    ks = range(order + 1)
+    if f is sp.sin:
+        out = [sp.sin(c + k * sp.pi / 2) / factorial(k) for k in ks]
+    elif f is sp.cos:
+        out = [sp.cos(c + k * sp.pi / 2) / factorial(k) for k in ks]
+    elif f is sp.exp:
+        out = [sp.exp(c) / factorial(k) for k in ks]
+    elif f is sp.sinh or f is sp.cosh:
+        pair = (sp.sinh(c), sp.cosh(c)) if f is sp.sinh else (sp.cosh(c), sp.sinh(c))
+        out = [pair[k % 2] / factorial(k) for k in ks]
+    elif f is sp.tan:
+        value = sp.tan(c)
+        if value.has(sp.zoo, sp.oo, sp.nan):
+            raise singular()
+        out = _tan_like(c, order, value, 1)
+    elif f is sp.tanh:
+        out = _tan_like(c, order, sp.tanh(c), -1)
+    elif f is sp.log:
+        if c == 0:
+            raise singular()
+        out = [sp.log(c)] + [sp.Integer(-1) ** (k - 1) / (k * c**k) for k in ks if k > 0]
+    else:
+        t = sp.Dummy("t")
+        g = f(t)
+        out = []
+        for k in ks:
+            out.append(sp.simplify(g.subs(t, c)) / factorial(k))
+            g = sp.diff(g, t)
+    if any(sp.sympify(v).has(sp.zoo, sp.oo, -sp.oo, sp.nan) for v in out):
+        raise singular()
+    cache[key] = out
+    return out
+
+
+def _compose(coeffs: list[sp.Expr], delta: PolyElement, order: int) -> PolyElement:
+    """``sum_k coeffs[k] delta^k`` truncated (Horner), ``delta`` without constant term."""
+    R = delta.ring
+    out = R.zero
+    for c in reversed(coeffs):
+        out = _mul(out, delta, order) + R(c)
+    return out
+
+
+def taylor_polynomial(expr: sp.Expr, shift: dict, R: PolyRing, order: int, cache: dict) -> PolyElement:
+    """Truncated Taylor polynomial of ``expr`` by jet arithmetic on its expression tree.
+
+    Elementary functions are composed through their derivatives at the constant
+    term, which avoids ``sympy.series`` and its expression swell.
+    """
+    if expr in shift:
+        p, g = shift[expr]
+        return R(p) + g
+    if not expr.free_symbols & set(shift):
+        return R(expr)
+    if expr.is_Add:
+        out = R.zero
+        for a in expr.args:
+            out += taylor_polynomial(a, shift, R, order, cache)
+        return out
+    if expr.is_Mul:
+        out = R.one
+        for a in expr.args:
+            out = _mul(out, taylor_polynomial(a, shift, R, order, cache), order)
+        return out
+    if expr.is_Pow:
+        base, e = expr.args
+        if e.free_symbols & set(shift):
+            return taylor_polynomial(sp.exp(e * sp.log(base)), shift, R, order, cache)
+        b = taylor_polynomial(base, shift, R, order, cache)
+        if e.is_Integer and e >= 0:
+            out = R.one
+            for _ in range(int(e)):
+                out = _mul(out, b, order)
+            return out
+        c = _constant(b)
+        if c == 0:
+            from ..errors import DomainError
+
+            raise DomainError(f"{expr} is not analytic at the expansion point (base vanishes there).")
+        t = sp.Dummy("t")
+        coeffs = _derivatives_at(sp.Lambda(t, t**e), c, order, cache)
+        return _compose(coeffs, b - R(c), order)
+    if isinstance(expr, sp.Abs):
+        a = taylor_polynomial(expr.args[0], shift, R, order, cache)
+        c = _constant(a)
+        if c == 0:
+            from ..errors import DomainError
+
+            raise DomainError(f"{expr} is not analytic where its argument vanishes; choose another setpoint.")
+        return a * R(sp.sign(c))
+    if isinstance(expr, sp.atan2):
+        yv, xv = expr.args
+        at = {q: p for q, (p, _) in shift.items()}
+        y0, x0 = yv.xreplace(at), xv.xreplace(at)
+        if x0 != 0:  # atan(y/x) plus the branch constant
+            branch = sp.atan2(y0, x0) - sp.atan(y0 / x0)
+            return taylor_polynomial(sp.atan(yv / xv), shift, R, order, cache) + R(branch)
+        if y0 != 0:
+            return R(sp.pi / 2 * sp.sign(y0)) - taylor_polynomial(sp.atan(xv / yv), shift, R, order, cache)
+        from ..errors import DomainError
+
+        raise DomainError(f"{expr} is not defined where both arguments vanish; choose another setpoint.")
+    if isinstance(expr, sp.Function) and len(expr.args) == 1:
+        a = taylor_polynomial(expr.args[0], shift, R, order, cache)
+        c = _constant(a)
+        coeffs = _derivatives_at(expr.func, c, order, cache)
+        return _compose(coeffs, a - R(c), order)
+    raise TypeError(f"cannot expand {expr} in a Taylor series")

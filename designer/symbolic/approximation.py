@@ -1,0 +1,159 @@
+"""Nilpotent (homogeneous) approximation in privileged coordinates (theory §5).
+
+Each field written in ``z`` has components ``a_ij(z) = (X_i z_j)(q(z))``.  Expanded in
+weighted degree (``deg z_k = w_k``) the terms below ``w_j - 1`` vanish (this is what
+privileged means, and it is checked), and the approximation keeps the terms of
+degree exactly ``w_j - 1``: ``h(z, v) = sum_i v_i Xhat_i(z)``.  It is
+``(r, s, 0)``-homogeneous in the sense of Definition 2.1 with ``r = w``,
+``s = (1, ..., 1)``; that identity (2) is checked by substitution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import sympy as sp
+from sympy.polys.rings import PolyElement, ring
+
+from ..errors import VerificationError
+from ._jets import EXACT, Jet, JetSpace, VectorJet
+from .privileged import PrivilegedCoordinates
+from ._zero import is_zero
+
+__all__ = ["HomogeneousApproximation", "homogeneous_approximation", "weighted_components", "is_homogeneous"]
+
+
+@dataclass(frozen=True)
+class HomogeneousApproximation:
+    """``zdot = h(z, v)``, the homogeneous approximation of the kinematics.
+
+    Attributes
+    ----------
+    coordinates: the privileged coordinates it is written in.
+    states: ``z1..zn``.
+    inputs: the model's inputs ``v``.
+    h: ``h_j(z, v)`` per coordinate (output order).
+    fields: the approximating fields ``Xhat_i`` (tuples of components).
+    """
+
+    coordinates: PrivilegedCoordinates
+    states: tuple[sp.Symbol, ...]
+    inputs: tuple[sp.Symbol, ...]
+    h: tuple[sp.Expr, ...]
+    fields: tuple[tuple[sp.Expr, ...], ...]
+
+    def _repr_latex_(self) -> str:
+        rows = " \\\\ ".join(f"\\dot {sp.latex(s)} &= {sp.latex(e)}" for s, e in zip(self.states, self.h))
+        return f"$\\begin{{aligned}}{rows}\\end{{aligned}}$"
+
+
+def _wdeg(monom: Sequence[int], weights: Sequence[int]) -> int:
+    return sum(a * w for a, w in zip(monom, weights))
+
+
+def _wmul(a: PolyElement, b: PolyElement, weights: Sequence[int], maxdeg: int) -> PolyElement:
+    R = a.ring
+    out: dict = {}
+    zero = R.domain.zero
+    bl = [(_wdeg(m, weights), m, c) for m, c in b.items()]
+    for ma, ca in a.items():
+        da = _wdeg(ma, weights)
+        if da > maxdeg:
+            continue
+        for db, mb, cb in bl:
+            if da + db <= maxdeg:
+                m = tuple(i + j for i, j in zip(ma, mb))
+                out[m] = out.get(m, zero) + ca * cb
+    return R({m: c for m, c in out.items() if c})
+
+
+def weighted_components(space: JetSpace, pc: PrivilegedCoordinates, f: Jet, maxdeg: int) -> dict[int, sp.Expr]:
+    """``f(q(z))`` split by weighted degree ``<= maxdeg`` (exact up to ``f``'s precision).
+
+    Returns ``{degree: homogeneous part}`` as expressions in ``pc.symbols``.
+    """
+    if f.precision < maxdeg:
+        raise VerificationError(f"jet precision {f.precision} is below the weighted degree {maxdeg} asked for")
+    Rz, *zg = ring(pc.symbols, space.domain)
+    wts = pc.weights
+    xi_z = [Rz.from_expr(sp.expand(e)) if e != 0 else Rz.zero for e in pc.xi_of_z]
+    powers: dict[tuple[int, int], PolyElement] = {}
+
+    def power(k: int, e: int) -> PolyElement:
+        if e == 0:
+            return Rz.one
+        key = (k, e)
+        if key not in powers:
+            powers[key] = _wmul(power(k, e - 1), xi_z[k], wts, maxdeg)
+        return powers[key]
+
+    total = Rz.zero
+    for monom, c in f.poly.items():
+        if sum(monom) > maxdeg:
+            continue
+        term = Rz.one * c
+        for k, e in enumerate(monom):
+            if e:
+                term = _wmul(term, power(k, e), wts, maxdeg)
+                if not term:
+                    break
+        total += term
+    parts: dict[int, sp.Expr] = {}
+    for monom, c in total.items():
+        d = _wdeg(monom, wts)
+        parts[d] = parts.get(d, 0) + space.to_expr(c) * sp.Mul(*[s**e for s, e in zip(pc.symbols, monom)])
+    return parts
+
+
+def homogeneous_approximation(pc: PrivilegedCoordinates) -> HomogeneousApproximation:
+    """The nilpotent approximation ``h`` (theory §5), verified.
+
+    Raises
+    ------
+    VerificationError: if a component has terms of weighted degree below ``w_j - 1``
+        or the result is not homogeneous (Definition 2.1).
+    """
+    la = pc.algebra
+    model = la.model
+    space = la.space
+    n, m = model.n, model.m
+    params = model.parameter_values
+    out_index = pc.construction_order
+    fields: list[list[sp.Expr]] = [[sp.Integer(0)] * n for _ in range(m)]
+    for i, X in enumerate(la.field_jets):
+        for jc, zj in enumerate(pc.z_jets):
+            j = out_index[jc]
+            wj = pc.weights[j]
+            a = space.lie_derivative(X, zj)
+            parts = weighted_components(space, pc, a, wj - 1)
+            for d, e in parts.items():
+                if d < wj - 1 and not is_zero(e.subs(params)):
+                    raise VerificationError(
+                        f"field X{i + 1}, coordinate z{j + 1}: a term {e} of weighted degree {d} < w - 1 = {wj - 1}; "
+                        "the coordinates are not privileged."
+                    )
+            fields[i][j] = sp.simplify(parts.get(wj - 1, sp.Integer(0)))
+    h = tuple(sp.expand(sum(v * fields[i][j] for i, v in enumerate(model.inputs))) for j in range(n))
+    approx = HomogeneousApproximation(
+        coordinates=pc,
+        states=pc.symbols,
+        inputs=model.inputs,
+        h=h,
+        fields=tuple(tuple(F) for F in fields),
+    )
+    if not is_homogeneous(h, pc.symbols, model.inputs, pc.weights, [1] * m, 0):
+        raise VerificationError("the approximation fails the homogeneity identity (2); please report this model.")
+    return approx
+
+
+def is_homogeneous(h, states, inputs, r, s, tau) -> bool:
+    """Check (2): ``h(Lambda_a x, Delta_a u) == a^tau Lambda_a h(x, u)`` by substitution."""
+    a = sp.Symbol("alpha", positive=True)
+    sub = {x: a**ri * x for x, ri in zip(states, r)}
+    sub.update({u: a**si * u for u, si in zip(inputs, s)})
+    for hi, ri in zip(h, r):
+        lhs = sp.sympify(hi).xreplace(sub)
+        if not is_zero(lhs - a**tau * a**ri * hi):
+            return False
+    return True

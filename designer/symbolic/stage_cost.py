@@ -1,0 +1,160 @@
+"""Stage cost (7): ``l(x, u) = sum_i c_i |x_i|^(d/r_i) + sum_j c'_j |u_j|^(d/s_j)``.
+
+Any positive weights keep the cost homogeneous of degree ``d`` with respect to the
+dilation ``(Lambda_alpha, Delta_alpha)``, which is all Theorem 3.5 (via Coron, Grüne,
+Worthmann 2020, Thm. 4.4) needs.  With ``d`` chosen so that every exponent is an even
+integer the absolute values drop and the cost is a polynomial.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import reduce
+from math import gcd
+from typing import Mapping, Sequence
+
+import sympy as sp
+
+from ..errors import SettingsError
+
+__all__ = ["StageCost", "stage_cost", "cost_degree"]
+
+
+@dataclass(frozen=True)
+class StageCost:
+    """The mixed-exponent stage cost (7).
+
+    Attributes
+    ----------
+    d: the homogeneity degree of the cost.
+    variables: the cost's variables in order (privileged state coordinates, then inputs).
+    r: homogeneity weight of each variable (``r`` for states, ``s`` for inputs).
+    exponents: ``d / r_i`` per variable.
+    weights: positive coefficient ``c_i`` per variable.
+    expression: the cost in ``variables``.
+    in_states: the cost with the privileged coordinates replaced by ``z(q)`` (the
+        model's own states), or ``expression`` when no substitution was given.
+    """
+
+    d: sp.Rational
+    variables: tuple[sp.Symbol, ...]
+    r: tuple[sp.Rational, ...]
+    exponents: tuple[sp.Rational, ...]
+    weights: tuple[sp.Expr, ...]
+    expression: sp.Expr
+    in_states: sp.Expr
+
+    @property
+    def exponent_map(self) -> dict[str, sp.Rational]:
+        return {v.name: e for v, e in zip(self.variables, self.exponents)}
+
+    def _repr_latex_(self) -> str:
+        return f"$\\ell = {sp.latex(self.expression)}$"
+
+
+def _as_rational(value: object, what: str) -> sp.Rational:
+    q = sp.nsimplify(value, rational=True) if not isinstance(value, sp.Rational) else value
+    if not (isinstance(q, sp.Rational) and q > 0):
+        raise SettingsError(f"{what} must be a positive rational number, got {value!r}.")
+    return q
+
+
+def cost_degree(weights: Sequence[object], rule: str = "lcm") -> sp.Rational:
+    """The degree ``d`` of (7).
+
+    ``rule="lcm"``: the smallest ``d`` that makes every ``d / r_i`` an even integer,
+    ``2 lcm(r)`` (for rationals ``p_i/q_i``: ``2 lcm(p) / gcd(q)``).
+    ``rule="prod"``: the paper's ``2 prod(r)``.
+    """
+    rs = [_as_rational(w, "a homogeneity weight") for w in weights]
+    if rule == "lcm":
+        num = reduce(lambda a, b: a * b // gcd(a, b), (int(r.p) for r in rs), 1)
+        den = reduce(gcd, (int(r.q) for r in rs))
+        return sp.Rational(2 * num, den)
+    if rule == "prod":
+        return 2 * sp.Mul(*rs)
+    raise SettingsError(f"unknown rule for d: {rule!r}; use 'lcm', 'prod' or give d explicitly.")
+
+
+def stage_cost(
+    r: Sequence[object],
+    s: Sequence[object],
+    states: Sequence[sp.Symbol],
+    inputs: Sequence[sp.Symbol],
+    *,
+    d: object | None = None,
+    d_rule: str = "lcm",
+    weights: Sequence[object] | None = None,
+    sizes: Sequence[object] | None = None,
+    substitution: Mapping[sp.Symbol, sp.Expr] | None = None,
+) -> StageCost:
+    """Build the stage cost (7).
+
+    Parameters
+    ----------
+    r, s: homogeneity parameters of the states and inputs (Definition 2.1).
+    states, inputs: symbols of the (privileged) state coordinates and of the inputs.
+    d: degree of homogeneity of the cost; default from ``d_rule``.
+    d_rule: ``"lcm"`` (``2 lcm(r, s)``, default) or ``"prod"`` (``2 prod(r)``).
+    weights: positive ``c_i`` per variable (states then inputs); default all 1.
+    sizes: characteristic sizes ``eps_i`` instead of weights: ``c_i = eps_i^(-d/r_i)``.
+    substitution: ``z_j -> z_j(q)`` to write the cost in the model's states.
+
+    Examples
+    --------
+    >>> import sympy as sp
+    >>> x, y, th, v1, v2 = sp.symbols("x y theta v1 v2")
+    >>> stage_cost([1, 2, 1], [1, 1], [x, y, th], [v1, v2]).expression
+    theta**4 + v1**4 + v2**4 + x**4 + y**2
+    """
+    r = [_as_rational(v, "r_i") for v in r]
+    s = [_as_rational(v, "s_j") for v in s]
+    if len(r) != len(states) or len(s) != len(inputs):
+        raise SettingsError(
+            f"stage cost: {len(r)} state weights for {len(states)} states and "
+            f"{len(s)} input weights for {len(inputs)} inputs."
+        )
+    all_r = r + s
+    variables = tuple(states) + tuple(inputs)
+    if d is None:
+        d = cost_degree(all_r, d_rule)
+    d = _as_rational(d, "d")
+    exps = tuple(d / ri for ri in all_r)
+    if weights is not None and sizes is not None:
+        raise SettingsError("give either weights or characteristic sizes, not both.")
+    if weights is not None:
+        if len(weights) != len(variables):
+            raise SettingsError(f"{len(weights)} weights for {len(variables)} cost variables {list(map(str, variables))}.")
+        cs = []
+        for w, v in zip(weights, variables):
+            w = sp.nsimplify(w)
+            if not (w.is_number and w > 0):
+                raise SettingsError(f"the weight of {v} must be positive, got {w}.")
+            cs.append(w)
+    elif sizes is not None:
+        if len(sizes) != len(variables):
+            raise SettingsError(f"{len(sizes)} sizes for {len(variables)} cost variables {list(map(str, variables))}.")
+        cs = []
+        for eps, e, v in zip(sizes, exps, variables):
+            eps = sp.nsimplify(eps)
+            if not (eps.is_number and eps > 0):
+                raise SettingsError(f"the characteristic size of {v} must be positive, got {eps}.")
+            cs.append(sp.nsimplify(eps ** (-e)))
+    else:
+        cs = [sp.Integer(1)] * len(variables)
+
+    def term(c: sp.Expr, v: sp.Symbol, e: sp.Rational) -> sp.Expr:
+        base = v if (e.is_integer and e % 2 == 0) else sp.Abs(v)
+        return c * base**e
+
+    expression = sp.Add(*[term(c, v, e) for c, v, e in zip(cs, variables, exps)])
+    in_states = expression.xreplace(dict(substitution)) if substitution else expression
+    return StageCost(
+        d=d,
+        variables=variables,
+        r=tuple(all_r),
+        exponents=exps,
+        weights=tuple(cs),
+        expression=expression,
+        in_states=in_states,
+    )
