@@ -21,41 +21,10 @@ from .symbolic.lie_algebra import LieAlgebra, lie_algebra
 from .model._model import Model
 from .symbolic.privileged import PrivilegedCoordinates, privileged_coordinates
 from .symbolic.residual import Residual, residual
-from .symbolic.stage_cost import StageCost, stage_cost
+from .symbolic.settings import AnalysisSettings
+from .symbolic.stage_cost import StageCost, json_number, stage_cost
 
 __all__ = ["AnalysisSettings", "Analysis", "analyze"]
-
-
-@dataclass(frozen=True)
-class AnalysisSettings:
-    """Choices of the symbolic design.
-
-    Attributes
-    ----------
-    tau: degree of homogeneity (Remark 3.2); 0 as in the paper.
-    d: degree of the stage cost (7); default from ``d_rule``.
-    d_rule: ``"lcm"`` (``d = 2 lcm(r, s)``, default) or ``"prod"`` (``d = 2 prod(r)``).
-    weights: positive weights ``c_i`` of the controlled system's cost (extension
-        states, then inputs); default all 1.
-    sizes: characteristic sizes ``eps_i`` instead (``c_i = eps_i^(-d/r_i)``).
-    kinematic_weights, kinematic_sizes: the same for the kinematic cost.
-    max_length: longest bracket tried for the rank condition.
-    """
-
-    tau: object = 0
-    d: object | None = None
-    d_rule: str = "lcm"
-    weights: tuple | None = None
-    sizes: tuple | None = None
-    kinematic_weights: tuple | None = None
-    kinematic_sizes: tuple | None = None
-    max_length: int | None = None
-
-    def __post_init__(self) -> None:
-        if self.d_rule not in ("lcm", "prod"):
-            raise SettingsError(f"d_rule must be 'lcm' or 'prod', got {self.d_rule!r}.")
-        if self.max_length is not None and (not isinstance(self.max_length, int) or self.max_length < 1):
-            raise SettingsError(f"max_length must be a positive integer, got {self.max_length!r}.")
 
 
 @dataclass(frozen=True)
@@ -110,25 +79,6 @@ class Analysis:
         return analysis_to_dict(self, certificate)
 
 
-def _cost_dict(c: StageCost) -> dict:
-    return {
-        "d": _num(c.d),
-        "expression": str(c.expression),
-        "in_states": str(c.in_states),
-        "exponents": {v.name: _num(e) for v, e in zip(c.variables, c.exponents)},
-        "weights": {v.name: str(w) for v, w in zip(c.variables, c.weights)},
-    }
-
-
-def _num(x) -> int | float | str:
-    x = sp.sympify(x)
-    if x.is_Integer:
-        return int(x)
-    if x.is_Rational:
-        return str(x)
-    return float(x)
-
-
 def analysis_to_dict(a: Analysis, certificate=None) -> dict:
     """The JSON document of an analysis; with ``certificate`` (a
     :class:`designer.certificate.ResidualCertificate` of ``a.residual``) it gains
@@ -147,16 +97,16 @@ def analysis_to_dict(a: Analysis, certificate=None) -> dict:
         "orders": list(a.coordinates.orders),
         "approximation": [str(e) for e in a.approximation.h],
         "homogeneity": {
-            "r": [_num(x) for x in a.homogeneity.r],
-            "s": [_num(x) for x in a.homogeneity.s],
-            "tau": _num(a.homogeneity.tau),
+            "r": [json_number(x) for x in a.homogeneity.r],
+            "s": [json_number(x) for x in a.homogeneity.s],
+            "tau": json_number(a.homogeneity.tau),
         },
         "residual": {
-            "eta": None if a.residual.eta is None else _num(a.residual.eta),
-            "orders": [None if o is None else _num(o) for o in a.residual.orders],
+            "eta": None if a.residual.eta is None else json_number(a.residual.eta),
+            "orders": [None if o is None else json_number(o) for o in a.residual.orders],
             "components": [str(e) for e in a.residual.components],
         },
-        "stage_cost": _cost_dict(a.stage_cost),
+        "stage_cost": a.stage_cost.to_dict(),
     }
     if a.extension is not None:
         e = a.extension
@@ -164,10 +114,10 @@ def analysis_to_dict(a: Analysis, certificate=None) -> dict:
             "states": [s.name for s in e.homogeneity.states],
             "inputs": [s.name for s in e.homogeneity.inputs],
             "approximation": [str(x) for x in e.homogeneity.h],
-            "r": [_num(x) for x in e.homogeneity.r],
-            "s": [_num(x) for x in e.homogeneity.s],
-            "tau": _num(e.homogeneity.tau),
-            "stage_cost": _cost_dict(e.stage_cost),
+            "r": [json_number(x) for x in e.homogeneity.r],
+            "s": [json_number(x) for x in e.homogeneity.s],
+            "tau": json_number(e.homogeneity.tau),
+            "stage_cost": e.stage_cost.to_dict(),
         }
     if certificate is not None:
         out["residual"]["certificate"] = certificate.to_dict()
@@ -220,7 +170,7 @@ def analyze(model: Model, settings: AnalysisSettings | None = None, *, progress=
         model.inputs,
         d=settings.d,
         d_rule=settings.d_rule,
-        weights=_tuple_or_none(settings.kinematic_weights),
+        cost_weights=_tuple_or_none(settings.kinematic_cost_weights),
         sizes=_tuple_or_none(settings.kinematic_sizes),
         substitution=sub,
     )
@@ -234,7 +184,7 @@ def analyze(model: Model, settings: AnalysisSettings | None = None, *, progress=
             ehp.inputs,
             d=settings.d,
             d_rule=settings.d_rule,
-            weights=_tuple_or_none(settings.weights),
+            cost_weights=_tuple_or_none(settings.cost_weights),
             sizes=_tuple_or_none(settings.sizes),
             substitution=sub,
         )

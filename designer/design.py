@@ -26,7 +26,8 @@ from typing import TYPE_CHECKING, Callable, Mapping
 
 import sympy as sp
 
-from .analysis import AnalysisSettings, analyze
+from .analysis import analyze
+from .symbolic.settings import AnalysisSettings
 from .errors import SettingsError
 from .model._model import Model
 
@@ -231,7 +232,7 @@ def design(
         raise SettingsError(f"design() needs a designer Model (see designer.load_model), got {type(model).__name__}.")
     scenario = _scenario(model)
     if analysis_settings is None:
-        analysis_settings = AnalysisSettings(weights=scenario.weights if scenario else None)
+        analysis_settings = AnalysisSettings(cost_weights=scenario.weights if scenario else None)
     analysis = analyze(model, analysis_settings, progress=progress)
     certificate = None
     if certify:

@@ -36,12 +36,12 @@ import sympy as sp
 from sympy.polys.constructor import construct_domain
 from sympy.polys.rings import ring
 
-from .analysis import AnalysisSettings, _cost_dict, _num
+from .symbolic.settings import AnalysisSettings
 from .errors import DesignerError, ModelError, SettingsError, VerificationError
 from .symbolic.homogeneity import HomogeneityParameters
 from .model._model import Model
 from .symbolic.residual import Residual
-from .symbolic.stage_cost import StageCost, cost_degree, stage_cost
+from .symbolic.stage_cost import StageCost, cost_degree, json_number, stage_cost
 from .symbolic._zero import is_zero
 
 __all__ = [
@@ -619,7 +619,7 @@ class ActiveConstraint:
             "state": self.state.name,
             "monomial": str(self.monomial),
             "term": str(self.term),
-            "degree": _num(self.degree),
+            "degree": json_number(self.degree),
             "equation": str(self.equation),
         }
 
@@ -657,10 +657,10 @@ class Candidate:
 
     def to_dict(self) -> dict:
         return {
-            "r": [_num(v) for v in self.r],
-            "s": [_num(v) for v in self.s],
-            "tau": _num(self.tau),
-            "d": _num(self.d),
+            "r": [json_number(v) for v in self.r],
+            "s": [json_number(v) for v in self.s],
+            "tau": json_number(self.tau),
+            "d": json_number(self.d),
             "constraints": [c.to_dict() for c in self.constraints],
             "approximation": [str(e) for e in self.h],
         }
@@ -1115,13 +1115,13 @@ class DriftAnalysis:
         out = {
             **m.header(),
             "approximation": [str(e) for e in hp.h],
-            "homogeneity": {"r": [_num(v) for v in hp.r], "s": [_num(v) for v in hp.s], "tau": _num(hp.tau)},
+            "homogeneity": {"r": [json_number(v) for v in hp.r], "s": [json_number(v) for v in hp.s], "tau": json_number(hp.tau)},
             "residual": {
-                "eta": None if res.eta is None else _num(res.eta),
-                "orders": [None if o is None else _num(o) for o in res.orders],
+                "eta": None if res.eta is None else json_number(res.eta),
+                "orders": [None if o is None else json_number(o) for o in res.orders],
                 "components": [str(e) for e in res.components],
             },
-            "stage_cost": _cost_dict(self.stage_cost),
+            "stage_cost": self.stage_cost.to_dict(),
             "candidates": [c.to_dict() for c in self.proposal.candidates],
         }
         if certificate is not None:
@@ -1176,7 +1176,7 @@ def analyze_drift(model: Model, settings=None, progress: Callable[[str], None] |
         model.inputs,
         d=settings.d,
         d_rule=settings.d_rule,
-        weights=_tuple_or_none(settings.weights),
+        cost_weights=_tuple_or_none(settings.cost_weights),
         sizes=_tuple_or_none(settings.sizes),
         substitution=shift or None,
     )

@@ -182,7 +182,7 @@ def test_cli_analyze_boat_json():
 
 
 def test_settings_reach_the_stage_cost(boat):
-    a = analyze_drift(boat, AnalysisSettings(d=8, weights=(1, 2, 3, 4, 5, 6, 7, 8)))
+    a = analyze_drift(boat, AnalysisSettings(d=8, cost_weights=(1, 2, 3, 4, 5, 6, 7, 8)))
     X = boat.states[0]
     assert a.stage_cost.d == 8
     assert a.stage_cost.exponent_map["x2"] == 4

@@ -132,7 +132,7 @@ def test_paper_scaled_car_cost_from_sizes():
     """The paper's scaled car cost as characteristic sizes eps_i (c_i = eps_i^(-d/r_i))."""
     a = analyze(load_model("car"), AnalysisSettings(sizes=("1/10", "10**(-3/2)", "1/10", 1, 1, 1, "10**(1/6)", "10**(1/6)")))
     c = a.extension.stage_cost
-    assert [sp.nsimplify(w) for w in c.weights] == [10**12, 10**6, 10**6, 1, 1, 1, sp.Rational(1, 100), sp.Rational(1, 100)]
+    assert [sp.nsimplify(w) for w in c.cost_weights] == [10**12, 10**6, 10**6, 1, 1, 1, sp.Rational(1, 100), sp.Rational(1, 100)]
 
 
 # ---------------------------------------------------------------- independent checks
@@ -298,12 +298,12 @@ def test_stage_cost_options():
     c = stage_cost([1, 2, 1], [1, 1], zs, (v1, v2), d=6)
     assert list(c.exponents) == [6, 3, 6, 6, 6]
     assert c.expression.has(sp.Abs)  # odd exponent keeps the absolute value
-    c = stage_cost([1, 2, 1], [1, 1], zs, (v1, v2), weights=[2, 3, 4, 5, 6])
+    c = stage_cost([1, 2, 1], [1, 1], zs, (v1, v2), cost_weights=[2, 3, 4, 5, 6])
     assert c.expression == 2 * zs[0] ** 4 + 3 * zs[1] ** 2 + 4 * zs[2] ** 4 + 5 * v1**4 + 6 * v2**4
     with pytest.raises(SettingsError, match="must be positive"):
-        stage_cost([1, 2, 1], [1, 1], zs, (v1, v2), weights=[1, -1, 1, 1, 1])
-    with pytest.raises(SettingsError, match="either weights or characteristic sizes"):
-        stage_cost([1, 2, 1], [1, 1], zs, (v1, v2), weights=[1] * 5, sizes=[1] * 5)
+        stage_cost([1, 2, 1], [1, 1], zs, (v1, v2), cost_weights=[1, -1, 1, 1, 1])
+    with pytest.raises(SettingsError, match="either cost weights or characteristic sizes"):
+        stage_cost([1, 2, 1], [1, 1], zs, (v1, v2), cost_weights=[1] * 5, sizes=[1] * 5)
 
 
 def test_rational_weights_give_even_exponents():

@@ -88,7 +88,7 @@ class Scenario:
         """The paper's stage cost in the control model's own states (privileged for these vehicles)."""
         from ..symbolic.stage_cost import stage_cost
 
-        return stage_cost(self.r, self.s, model.states, model.inputs, weights=self.weights).in_states
+        return stage_cost(self.r, self.s, model.states, model.inputs, cost_weights=self.weights).in_states
 
 
 IPOPT_ACCEPTABLE_DEFAULTS = {
@@ -184,7 +184,7 @@ def control_problem(scenario: Scenario) -> tuple[Model, sp.Expr, dict[str, objec
     from ..analysis import AnalysisSettings, analyze
     from ..model._loading import load_model
 
-    analysis = analyze(load_model(scenario.name), AnalysisSettings(weights=scenario.weights))
+    analysis = analyze(load_model(scenario.name), AnalysisSettings(cost_weights=scenario.weights))
     control, cost = analysis.control_model, analysis.control_cost.in_states
     info: dict[str, object] = {
         "cost_matches_paper": sp.expand(cost - scenario.paper_cost(control)) == 0,

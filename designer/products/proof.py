@@ -427,7 +427,7 @@ def _cost_context(cost) -> dict:
     vars_ = list(cost.variables)
     terms = [
         {"var": _tex(v), "r": _tex(rv), "exp": _tex(e), "weight": _tex(w)}
-        for v, rv, e, w in zip(vars_, cost.r, cost.exponents, cost.weights)
+        for v, rv, e, w in zip(vars_, cost.r, cost.exponents, cost.cost_weights)
     ]
     in_states = sp.sympify(cost.in_states)
     expression = sp.sympify(cost.expression)
@@ -441,7 +441,7 @@ def _cost_context(cost) -> dict:
         "plain": str(expression),
         "plain_in_states": str(in_states) if in_states != expression else "",
         "variables": _tuple(vars_),
-        "weights_all_one": all(sp.sympify(w) == 1 for w in cost.weights),
+        "weights_all_one": all(sp.sympify(w) == 1 for w in cost.cost_weights),
     }
 
 

@@ -17,7 +17,7 @@ import sympy as sp
 
 from ..errors import SettingsError
 
-__all__ = ["StageCost", "stage_cost", "cost_degree"]
+__all__ = ["StageCost", "stage_cost", "cost_degree", "json_number"]
 
 
 @dataclass(frozen=True)
@@ -30,7 +30,8 @@ class StageCost:
     variables: the cost's variables in order (privileged state coordinates, then inputs).
     r: homogeneity weight of each variable (``r`` for states, ``s`` for inputs).
     exponents: ``d / r_i`` per variable.
-    weights: positive coefficient ``c_i`` per variable.
+    cost_weights: positive coefficient ``c_i`` per variable (not the nonholonomic weights
+        ``w_j`` of :class:`~designer.symbolic.lie_algebra.LieAlgebra`).
     expression: the cost in ``variables``.
     in_states: the cost with the privileged coordinates replaced by ``z(q)`` (the
         model's own states), or ``expression`` when no substitution was given.
@@ -40,7 +41,7 @@ class StageCost:
     variables: tuple[sp.Symbol, ...]
     r: tuple[sp.Rational, ...]
     exponents: tuple[sp.Rational, ...]
-    weights: tuple[sp.Expr, ...]
+    cost_weights: tuple[sp.Expr, ...]
     expression: sp.Expr
     in_states: sp.Expr
 
@@ -51,6 +52,26 @@ class StageCost:
     def _repr_latex_(self) -> str:
         return f"$\\ell = {sp.latex(self.expression)}$"
 
+    def to_dict(self) -> dict:
+        """The ``stage_cost`` entry of the analysis JSON (docs/json-schema.md)."""
+        return {
+            "d": json_number(self.d),
+            "expression": str(self.expression),
+            "in_states": str(self.in_states),
+            "exponents": {v.name: json_number(e) for v, e in zip(self.variables, self.exponents)},
+            "cost_weights": {v.name: str(w) for v, w in zip(self.variables, self.cost_weights)},
+        }
+
+
+def json_number(x: object) -> int | float | str:
+    """A SymPy number for JSON: an int, a rational as ``"p/q"``, otherwise a float."""
+    x = sp.sympify(x)
+    if x.is_Integer:
+        return int(x)
+    if x.is_Rational:
+        return str(x)
+    return float(x)
+
 
 def _as_rational(value: object, what: str) -> sp.Rational:
     q = sp.nsimplify(value, rational=True) if not isinstance(value, sp.Rational) else value
@@ -59,14 +80,14 @@ def _as_rational(value: object, what: str) -> sp.Rational:
     return q
 
 
-def cost_degree(weights: Sequence[object], rule: str = "lcm") -> sp.Rational:
+def cost_degree(r: Sequence[object], rule: str = "lcm") -> sp.Rational:
     """The degree ``d`` of (7).
 
     ``rule="lcm"``: the smallest ``d`` that makes every ``d / r_i`` an even integer,
     ``2 lcm(r)`` (for rationals ``p_i/q_i``: ``2 lcm(p) / gcd(q)``).
     ``rule="prod"``: the paper's ``2 prod(r)``.
     """
-    rs = [_as_rational(w, "a homogeneity weight") for w in weights]
+    rs = [_as_rational(w, "a homogeneity weight") for w in r]
     if rule == "lcm":
         num = reduce(lambda a, b: a * b // gcd(a, b), (int(r.p) for r in rs), 1)
         den = reduce(gcd, (int(r.q) for r in rs))
@@ -84,7 +105,7 @@ def stage_cost(
     *,
     d: object | None = None,
     d_rule: str = "lcm",
-    weights: Sequence[object] | None = None,
+    cost_weights: Sequence[object] | None = None,
     sizes: Sequence[object] | None = None,
     substitution: Mapping[sp.Symbol, sp.Expr] | None = None,
 ) -> StageCost:
@@ -96,8 +117,8 @@ def stage_cost(
     states, inputs: symbols of the (privileged) state coordinates and of the inputs.
     d: degree of homogeneity of the cost; default from ``d_rule``.
     d_rule: ``"lcm"`` (``2 lcm(r, s)``, default) or ``"prod"`` (``2 prod(r)``).
-    weights: positive ``c_i`` per variable (states then inputs); default all 1.
-    sizes: characteristic sizes ``eps_i`` instead of weights: ``c_i = eps_i^(-d/r_i)``.
+    cost_weights: positive ``c_i`` per variable (states then inputs); default all 1.
+    sizes: characteristic sizes ``eps_i`` instead of cost weights: ``c_i = eps_i^(-d/r_i)``.
     substitution: ``z_j -> z_j(q)`` to write the cost in the model's states.
 
     Examples
@@ -120,16 +141,16 @@ def stage_cost(
         d = cost_degree(all_r, d_rule)
     d = _as_rational(d, "d")
     exps = tuple(d / ri for ri in all_r)
-    if weights is not None and sizes is not None:
-        raise SettingsError("give either weights or characteristic sizes, not both.")
-    if weights is not None:
-        if len(weights) != len(variables):
-            raise SettingsError(f"{len(weights)} weights for {len(variables)} cost variables {list(map(str, variables))}.")
+    if cost_weights is not None and sizes is not None:
+        raise SettingsError("give either cost weights or characteristic sizes, not both.")
+    if cost_weights is not None:
+        if len(cost_weights) != len(variables):
+            raise SettingsError(f"{len(cost_weights)} cost weights for {len(variables)} cost variables {list(map(str, variables))}.")
         cs = []
-        for w, v in zip(weights, variables):
+        for w, v in zip(cost_weights, variables):
             w = sp.nsimplify(w)
             if not (w.is_number and w > 0):
-                raise SettingsError(f"the weight of {v} must be positive, got {w}.")
+                raise SettingsError(f"the cost weight of {v} must be positive, got {w}.")
             cs.append(w)
     elif sizes is not None:
         if len(sizes) != len(variables):
@@ -154,7 +175,7 @@ def stage_cost(
         variables=variables,
         r=tuple(all_r),
         exponents=exps,
-        weights=tuple(cs),
+        cost_weights=tuple(cs),
         expression=expression,
         in_states=in_states,
     )
