@@ -20,6 +20,7 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
+from ._design import Design, design, write_design
 from .analysis import Analysis, AnalysisSettings, analyze
 from .symbolic.approximation import HomogeneousApproximation, homogeneous_approximation
 from .errors import (
@@ -35,6 +36,7 @@ from .symbolic.homogeneity import HomogeneityParameters, homogeneity_parameters,
 from .symbolic.lie_algebra import LieAlgebra, lie_algebra
 from .model._loading import library_models, load_model, model_from_strings, model_from_sympy, model_from_toml
 from .model._model import Actuation, Model
+from .settings import DesignSettings, design_settings
 from .symbolic.privileged import PrivilegedCoordinates, privileged_coordinates
 from .symbolic.residual import Residual, residual
 from .symbolic.stage_cost import StageCost, stage_cost
@@ -52,12 +54,14 @@ _LAZY = {
     "write_proof": "products.proof",
     "write_controller_module": "products.codegen",
     "propose_homogeneity": "drift",
-    "Design": "design",
-    "design": "design",
-    "write_design": "design",
 }
 
 __all__ = [
+    "Design",
+    "DesignSettings",
+    "design",
+    "design_settings",
+    "write_design",
     "Actuation",
     "Analysis",
     "AnalysisSettings",

@@ -3,9 +3,16 @@
 Each class also subclasses the matching built-in so that callers who catch
 ``ValueError`` keep working.  The CLI turns any :class:`DesignerError` into one
 line on stderr and exit code 2.
+
+Besides its message, every error may say *where* the mistake is: ``field`` (which
+model-file field, form field or setting) and ``entry`` (which entry inside it).  The
+widget and the CLI read these attributes, never the message, so that a message can
+be reworded without breaking the red mark beside a form field.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 __all__ = [
     "DesignerError",
@@ -14,12 +21,41 @@ __all__ = [
     "DomainError",
     "NotBracketGenerating",
     "VerificationError",
+    "FieldError",
+    "LatexNotFound",
+    "LatexError",
     "SettingsError",
+    "NoHomogeneityFound",
 ]
 
 
 class DesignerError(Exception):
-    """Base class: a problem the user can fix, with a message saying how."""
+    """Base class: a problem the user can fix, with a message saying how.
+
+    Parameters
+    ----------
+    *args:
+        The message, as for any exception; ``str(exc)`` is the message.
+    field:
+        Which field is wrong: a model-file field (``"name"``, ``"states"``, ``"inputs"``,
+        ``"parameters"``, ``"G"``, ``"f"``, ``"setpoint"``, ``"bounds"``, ``"actuation_D"``,
+        ``"actuation_inputs"``, ``"mechanics_M"``, ..., or a section such as
+        ``"actuation"``), a field of the form in :mod:`designer.widgets` (``"input_bounds"``,
+        ``"start"``, ``"dt"``, ...) or a setting; ``None`` if no single field is at fault.
+    entry:
+        Which entry inside ``field``: a name (``"phi"``, ``"l"``) or a position
+        (``"row 2, column 1"`` of a matrix, ``"entry 3"`` of a vector, ``"row 2"``); ``None``
+        if unknown or the whole field.
+    """
+
+    # class defaults too, for a subclass whose __init__ does not pass them on
+    field: str | None = None
+    entry: str | None = None
+
+    def __init__(self, *args: object, field: str | None = None, entry: str | None = None) -> None:
+        super().__init__(*args)
+        self.field = field
+        self.entry = entry
 
 
 class ModelError(DesignerError, ValueError):
@@ -42,5 +78,42 @@ class VerificationError(DesignerError, RuntimeError):
     """A computed object failed its independent check (never silently ignored)."""
 
 
+class FieldError(DesignerError, ValueError):
+    """An entry of the form in :mod:`designer.widgets` could not be read; ``field`` names it.
+
+    Called as ``FieldError(field, message)``: a form always knows which of its fields it
+    was reading, so ``field`` is required here.
+    """
+
+    def __init__(self, field: str, message: str, *, entry: str | None = None) -> None:
+        super().__init__(message, field=field, entry=entry)
+
+    def __reduce__(self):
+        # unpickling calls the class with ``args`` (the message only), which lacks the field
+        return type(self), (self.field, str(self)), self.__dict__
+
+
+class LatexNotFound(DesignerError, FileNotFoundError):
+    """``pdflatex`` is not installed; the ``.tex`` was written nevertheless.
+
+    Attributes
+    ----------
+    tex: the LaTeX source that was written (``None`` if raised before writing).
+    """
+
+    def __init__(self, message: str, tex: Path | None = None, *, field: str | None = None,
+                 entry: str | None = None) -> None:
+        super().__init__(message, field=field, entry=entry)
+        self.tex = tex
+
+
+class LatexError(DesignerError, RuntimeError):
+    """``pdflatex`` failed on the generated document."""
+
+
 class SettingsError(DesignerError, ValueError):
     """A numerical setting (horizon, dt, bounds, d, ...) is invalid."""
+
+
+class NoHomogeneityFound(DesignerError, ValueError):
+    """No homogeneity parameters within the search bounds give a usable approximation."""

@@ -5,7 +5,7 @@ parameters, the kinematics ``G(q)`` (or the dynamics ``f(x, u)`` of a system wit
 drift), setpoint, state bounds, actuator dynamics and the controller's settings.
 A drop-down fills the form from a library model.  Three buttons run the design:
 
-* **Analyze**: :func:`designer.design.design` and the results as LaTeX (growth
+* **Analyze**: :func:`designer.design` and the results as LaTeX (growth
   vector, weights, privileged coordinates, homogeneous approximation, ``(r, s, tau)``,
   residual bound (4), stage cost (7));
 * **Simulate**: the closed loop with a progress bar and a live plot of the optimal
@@ -50,7 +50,7 @@ from typing import Any, Mapping
 import numpy as np
 import sympy as sp
 
-from .errors import DesignerError, DomainError, NotBracketGenerating
+from .errors import DesignerError, DomainError, FieldError, NotBracketGenerating
 from .model._loading import library_models, load_model, model_from_strings
 from .model._model import Model
 
@@ -62,7 +62,7 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
         "(or `pip install ipywidgets jupyterlab`)."
     ) from exc
 
-__all__ = ["FieldError", "ModelDesigner", "FIELDS", "SOLVER_DEFAULTS", "field_of_message", "split_top_level"]
+__all__ = ["FieldError", "ModelDesigner", "FIELDS", "split_top_level"]
 
 #: The form's fields: key -> (label, placeholder, multi-line).
 FIELDS: Mapping[str, tuple[str, str, bool]] = {
@@ -84,42 +84,14 @@ FIELDS: Mapping[str, tuple[str, str, bool]] = {
     "duration": ("Duration (s)", "20", False),
 }
 
-#: Solver choices of the form's controller: high-degree costs (7) span many orders of
-#: magnitude, and an objective scaled by each solve's initial value with an adaptive
-#: barrier update keeps Ipopt's iteration counts low (theory note, Section 11).
-SOLVER_DEFAULTS: Mapping[str, Any] = {"objective_scale": "value", "mu_strategy": "adaptive"}
-
 LIVE_FRAMES = 25
 """How often the live plot of a running simulation is redrawn (frames per run)."""
 
 _KINDS = (("driftless: qdot = G(q) v", "driftless"), ("with drift: xdot = f(x, u)", "drift"))
 
-#: Which field a library error message concerns: (pattern, field), tried in order on
-#: the message with its ``model '<name>': `` prefix removed.
-_MESSAGE_FIELDS: tuple[tuple[str, str], ...] = (
-    (r"^'name'", "name"),
-    (r"^(mechanics )?G\b|^\[kinematics\]|^G\(q\)", "G"),
-    (r"^f\b|^\[dynamics\]", "f"),
-    (r"^states\b|no states declared", "states"),
-    (r"^inputs\b|no inputs declared", "inputs"),
-    (r"^parameters?\b", "parameters"),
-    (r"^actuation inputs", "actuation_inputs"),
-    (r"^(actuation( D| entry)?|\[actuation\])", "actuation_D"),
-    (r"the setpoint .* lies outside its bounds", "bounds"),
-    (r"^setpoint|is not defined at the setpoint|^the setpoint", "setpoint"),
-    (r"^bounds", "bounds"),
-    (r"declared twice", "states"),
-    (r"\bG uses\b|\bG must\b", "G"),
-    (r"\bf uses\b|\bf must\b", "f"),
-)
-
-
-class FieldError(DesignerError, ValueError):
-    """An entry of the form could not be read; ``field`` names it."""
-
-    def __init__(self, field: str, message: str) -> None:
-        super().__init__(message)
-        self.field = field
+#: The model-file fields (an error's ``field``) that the form names differently; the
+#: others (``"G"``, ``"states"``, ``"setpoint"``, ``"actuation_D"``, ...) are the same.
+_FORM_FIELDS: Mapping[str, str] = {"kinematics": "G", "dynamics": "f", "actuation": "actuation_D"}
 
 
 # -- reading the entries -----------------------------------------------------------------
@@ -163,9 +135,9 @@ def _assignments(text: str, field: str) -> dict[str, str]:
         name, sep, value = piece.partition("=")
         name, value = name.strip(), value.strip()
         if not sep or not name or not value:
-            raise FieldError(field, f"{piece!r} is not an assignment; write name = value, e.g. l = 1.")
+            raise FieldError(field, f"{piece!r} is not an assignment; write name = value, e.g. l = 1.", entry=piece)
         if name in out:
-            raise FieldError(field, f"{name!r} is given twice.")
+            raise FieldError(field, f"{name!r} is given twice.", entry=name)
         out[name] = value
     return out
 
@@ -206,15 +178,6 @@ def _number(text: str, field: str, *, integer: bool = False, positive: bool = Tr
     return number
 
 
-def field_of_message(message: str) -> str | None:
-    """The form field a library error message is about, or ``None``."""
-    text = re.sub(r"^(model '[^']*'|[^:]*\.toml):\s*", "", message.strip())
-    for pattern, field in _MESSAGE_FIELDS:
-        if re.search(pattern, text):
-            return field
-    return None
-
-
 def _strings(exprs) -> str:
     return ", ".join(sp.sstr(e) for e in exprs)
 
@@ -225,12 +188,10 @@ def _tuple(items) -> str:
 
 @dataclass(frozen=True)
 class _Entries:
-    """What the form holds, read and checked (the arguments of the design)."""
+    """What the form holds, read and checked: the model and the settings of its design."""
 
     model: Model
     settings: Any
-    start: dict[str, float]
-    duration: float
 
 
 # -- the form ----------------------------------------------------------------------------
@@ -259,7 +220,7 @@ class ModelDesigner:
     live_output: ``Output`` area of the live plot of ``V(t)`` while a simulation runs;
         ``live_trace`` holds its data ``(times, values)``.
     export_output: ``HTML`` with download links of the exported files.
-    design: the last :class:`designer.design.Design`, or ``None``.
+    design: the last :class:`designer.Design`, or ``None``.
     result: the last :class:`designer.control.simulation.SimulationResult`, or ``None``.
     figures: the figures of the last simulation.
     exported: ``{"controller": path, "proof": path}`` of the last export.
@@ -357,18 +318,20 @@ class ModelDesigner:
             self.fill(change["new"])
 
     def fill(self, model: Model | str) -> None:
-        """Fill the form from a model (or a library name), with the paper's controller
-        settings for its three vehicles."""
-        from .paper.scenarios import SCENARIOS
-        from .design import default_start
+        """Fill the form from a model (or a library name), with the settings of its design
+        (the ones its file states, e.g. the paper's for the paper's vehicles)."""
+        from ._design import default_start
+        from .settings import design_settings
 
         self._clear_errors()
-        name = model if isinstance(model, str) else None
         try:
             model = load_model(model) if isinstance(model, str) else model
+            settings = design_settings(model)
         except DesignerError as exc:
             self._set_status(str(exc))
             return
+        # the pose and the file's settings are not fields of the form: they stay with it
+        self._base = model
         f = self.fields
         f["name"].value = model.name
         f["states"].value = ", ".join(s.name for s in model.states)
@@ -392,23 +355,24 @@ class ModelDesigner:
         act = model.actuation
         f["actuation_D"].value = _strings(act.D) if act else ""
         f["actuation_inputs"].value = ", ".join(u.name for u in act.inputs) if act else ""
-        scenario = SCENARIOS.get(name or "")
-        if scenario is not None:
-            s = scenario.settings
-            f["dt"].value = f"{s.dt:g}"
-            f["horizon"].value = str(s.horizon)
-            f["input_bounds"].value = ", ".join(
-                f"{k} = {hi:g}" if lo == -hi else f"{k} = {lo:g} : {hi:g}" for k, (lo, hi) in s.input_bounds
-            )
-            f["duration"].value = f"{scenario.duration:g}"
-        else:
-            f["dt"].value, f["horizon"].value, f["input_bounds"].value = "0.1", "20", ""
-            f["duration"].value = "20"
-        f["start"].value = ", ".join(f"{k} = {v:g}" for k, v in default_start(model))
+        s = settings.controller
+        f["dt"].value = f"{s.dt:g}"
+        f["horizon"].value = str(s.horizon)
+        f["input_bounds"].value = ", ".join(
+            f"{k} = {hi:g}" if lo == -hi else f"{k} = {lo:g} : {hi:g}" for k, (lo, hi) in s.input_bounds
+        )
+        f["duration"].value = f"{settings.closed_loop.duration:g}"
+        start = settings.closed_loop.start
+        f["start"].value = ", ".join(f"{k} = {v:g}" for k, v in (start if start is not None else default_start(model)))
 
     # -- reading the form ----------------------------------------------------------------------
     def read_model(self) -> Model:
-        """The model the form describes; raises :class:`~designer.errors.DesignerError`."""
+        """The model the form describes.
+
+        Raises :class:`~designer.errors.DesignerError`: a :class:`FieldError` (``field`` a
+        key of :data:`FIELDS`) for an entry the form cannot read, otherwise the loader's
+        error, whose ``field`` is the model file's name of the wrong field.
+        """
         f = {key: widget.value for key, widget in self.fields.items()}
         arguments: dict[str, Any] = {
             "name": f["name"].strip() or "my vehicle",
@@ -419,6 +383,12 @@ class ModelDesigner:
             "state_bounds": _bounds(f["bounds"], "bounds") or None,
             "source": "designer.widgets",
         }
+        base = getattr(self, "_base", None)
+        if base is not None and {s.name for s in base.states} == set(arguments["states"]):
+            # the form was filled from this model: keep what the form does not show
+            arguments["pose"] = base.pose and {"position": base.pose.position, "heading": base.pose.heading}
+            arguments["settings"] = {section: dict(pairs) for section, pairs in base.settings}
+            arguments["source"] = base.source
         if not arguments["states"]:
             raise FieldError("states", "declare at least one state, e.g. x, y, theta.")
         if not arguments["inputs"]:
@@ -440,40 +410,50 @@ class ModelDesigner:
             for line in lines:
                 split_top_level(line, "", field="f", what="entry")  # parenthesis check
             arguments["f"] = lines
-        try:
-            return model_from_strings(**arguments)
-        except FieldError:
-            raise
-        except DesignerError as exc:
-            raise _located(exc, self.fields["kind"].value) from None
+        return model_from_strings(**arguments)
 
     def read(self) -> _Entries:
-        """The model, controller settings, start and duration the form describes."""
-        from .control.controller import ControllerSettings
+        """The model and the settings of its design the form describes: the model's own
+        settings, with the form's entries where they differ (origin ``form``)."""
+        from .settings import design_settings
 
         model = self.read_model()
+        base = design_settings(model)
         f = {key: widget.value for key, widget in self.fields.items()}
-        dt = _number(f["dt"] or "0.1", "dt")
-        horizon = _number(f["horizon"] or "20", "horizon", integer=True)
-        duration = _number(f["duration"] or "20", "duration")
-        input_bounds = _bounds(f["input_bounds"], "input_bounds")
-        control_inputs = [u.name for u in (model.actuation.inputs if model.actuation else model.inputs)]
-        unknown = sorted(set(input_bounds) - set(control_inputs))
-        if unknown:
-            raise FieldError("input_bounds", f"{', '.join(unknown)} is not an input of the controlled system; "
-                                             f"its inputs are {', '.join(control_inputs)}.")
-        try:
-            settings = ControllerSettings(dt=dt, horizon=horizon, input_bounds=input_bounds, **SOLVER_DEFAULTS)
-        except DesignerError as exc:
-            raise FieldError("input_bounds", str(exc)) from None
+        entries: dict[str, Any] = {
+            "dt": float(_number(f["dt"], "dt")) if f["dt"].strip() else base.controller.dt,
+            "horizon": _number(f["horizon"], "horizon", integer=True) if f["horizon"].strip() else base.controller.horizon,
+            "duration": float(_number(f["duration"], "duration")) if f["duration"].strip() else base.closed_loop.duration,
+        }
+        entries["input_bounds"] = _bounds(f["input_bounds"], "input_bounds")
         start = {}
         for name, value in _assignments(f["start"], "start").items():
             start[name] = float(_number(value, "start", positive=False))
-        names = [s.name for s in model.states] + [u.name for u in model.inputs if model.actuation]
-        unknown = sorted(set(start) - set(names))
-        if unknown:
-            raise FieldError("start", f"{', '.join(unknown)} is not a state; the states are {', '.join(names)}.")
-        return _Entries(model=model, settings=settings, start=start, duration=duration)
+        if start:
+            entries["start"] = start
+        current = {
+            "dt": base.controller.dt,
+            "horizon": base.controller.horizon,
+            "duration": base.closed_loop.duration,
+            "input_bounds": dict(base.controller.input_bounds),
+            "start": dict(base.closed_loop.start) if base.closed_loop.start is not None else None,
+        }
+        changes = {}
+        for key, value in entries.items():
+            if key == "input_bounds":
+                try:
+                    same = dict(base.with_changes({key: value}).controller.input_bounds) == current[key]
+                except DesignerError as exc:
+                    raise FieldError(key, str(exc)) from None
+            else:
+                same = value == current[key]
+            if not same:
+                changes[key] = value
+        try:
+            settings = base.with_changes(changes, origin="form")
+        except DesignerError as exc:
+            raise FieldError(next(iter(changes), "dt"), str(exc)) from None
+        return _Entries(model=model, settings=settings)
 
     # -- the buttons ---------------------------------------------------------------------------
     def analyze(self) -> bool:
@@ -489,12 +469,9 @@ class ModelDesigner:
         d = self._design()
         if d is None:
             return False
-        if not d.controllable:
-            self._set_error("actuation_D", d.reason)
-            return False
         self.plot_output.clear_output()
         self.live_trace = ([], [])
-        every = max(1, int(round(d.duration / d.settings.dt)) // LIVE_FRAMES)
+        every = max(1, int(round(d.duration / d.settings.controller.dt)) // LIVE_FRAMES)
 
         def on_step(step: int, t: float, x, value: float) -> None:
             self.live_trace[0].append(t)
@@ -557,9 +534,8 @@ class ModelDesigner:
         files: dict[str, Path] = {}
         try:
             folder.mkdir(parents=True, exist_ok=True)
-            if d.controllable:
-                files["controller"] = folder / "controller.py"
-                files["controller"].write_text(d.controller_source(), encoding="utf-8")
+            files["controller"] = folder / "controller.py"
+            files["controller"].write_text(d.controller_source(), encoding="utf-8")
             files["proof"] = folder / f"proof-{_slug(d.model.name)}.tex"
             files["proof"].write_text(d.proof_tex(), encoding="utf-8")
         except DesignerError as exc:
@@ -573,7 +549,7 @@ class ModelDesigner:
             return False
         self.exported = files
         links = [_download_link(path) for path in files.values()]
-        note = "" if d.controllable else f"<br><i>No controller module: {html.escape(d.reason)}</i>"
+        note = "".join(f"<br><i>{html.escape(n)}</i>" for n in d.notes)
         self.export_output.value = "Exported: " + " &nbsp; ".join(links) + note
         self._set_status(f"wrote {', '.join(str(p) for p in files.values())}", ok=True)
         return True
@@ -581,13 +557,13 @@ class ModelDesigner:
     # -- rendering --------------------------------------------------------------------------------
     @staticmethod
     def analysis_html(d) -> str:
-        """The analysis of a :class:`~designer.design.Design` as HTML with LaTeX (for ``HTMLMath``)."""
+        """The analysis of a :class:`~designer.Design` as HTML with LaTeX (for ``HTMLMath``)."""
         return "".join(f"<p>{line}</p>" for line in analysis_lines(d))
 
     # -- internals ----------------------------------------------------------------------------------
     def _design(self):
         """The design for the current entries (cached while they do not change), or ``None``."""
-        from .design import design
+        from ._design import design
 
         self._clear_errors()
         key = tuple(w.value for w in self.fields.values())
@@ -595,8 +571,10 @@ class ModelDesigner:
             return self.design
         try:
             entries = self.read()
-            d = design(entries.model, controller_settings=entries.settings, certify=self.certify,
-                       start=entries.start or None, duration=entries.duration)
+            settings = entries.settings
+            if not self.certify:
+                settings = settings.with_changes({"certify": False}, origin="form")
+            d = design(entries.model, settings)
         except DesignerError as exc:
             self._report(exc)
             return None
@@ -608,16 +586,8 @@ class ModelDesigner:
         return d
 
     def _report(self, exc: DesignerError) -> None:
-        field = getattr(exc, "field", None)
-        if field is None:
-            field = field_of_message(str(exc))
-            if isinstance(exc, NotBracketGenerating):
-                field = "G" if self.fields["kind"].value == "driftless" else "f"
-            elif isinstance(exc, DomainError) and field is None:
-                field = "setpoint"
-        if field == "G" and self.fields["kind"].value == "drift":
-            field = "f"
-        if field in self.errors:
+        field = _form_field(exc, self.fields["kind"].value)
+        if field is not None:
             self._set_error(field, str(exc))
             self._set_status(f"please correct the entry {FIELDS[field][0]!r}.")
         else:
@@ -637,14 +607,19 @@ class ModelDesigner:
 
 
 
-def _located(exc: DesignerError, kind: str) -> DesignerError:
-    field = field_of_message(str(exc))
-    if field == "G" and kind == "drift":
-        field = "f"
+def _form_field(exc: DesignerError, kind: str) -> str | None:
+    """The field of the form that ``exc`` concerns (``kind``: the form's model kind), or ``None``."""
+    field = _FORM_FIELDS.get(exc.field, exc.field)
     if field is None:
-        return exc
-    located = FieldError(field, str(exc))
-    return located
+        # Both fail at the setpoint without a wrong entry: the rank condition is a
+        # property of the dynamics, a point outside the domain one of the setpoint.
+        if isinstance(exc, NotBracketGenerating):
+            field = "G"
+        elif isinstance(exc, DomainError):
+            field = "setpoint"
+    if field == "G" and kind == "drift":
+        field = "f"  # a drift model's form has no G; its f plays G's part
+    return field if field in FIELDS else None
 
 
 def analysis_lines(d) -> list[str]:
@@ -691,11 +666,10 @@ def analysis_lines(d) -> list[str]:
     lines.append(f"stage cost (7), $d = {sp.latex(cost.d)}$: $$\\ell = {sp.latex(cost.expression)}$$")
     if ext is not None:
         lines.append(f"stage cost of the extension (controller): $$\\ell = {sp.latex(ext.stage_cost.in_states)}$$")
-    elif model.kind == "driftless":
-        lines.append("<i>no actuation: add D and its inputs to build a controller (second-order extension (5)).</i>")
-    if d.controllable:
-        s = d.settings
-        lines.append(f"controller (6): $\\Delta t = {s.dt:g}$ s, $N = {s.horizon}$, solver {s.solver}")
+    for note in d.notes:
+        lines.append(f"<i>{html.escape(note)}</i>")
+    s = d.settings.controller
+    lines.append(f"controller (6): $\\Delta t = {s.dt:g}$ s, $N = {s.horizon}$, solver {s.solver}")
     return lines
 
 

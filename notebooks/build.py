@@ -23,7 +23,7 @@ import sympy as sp
 from IPython.display import Math, display
 
 from designer import analyze, load_model
-from designer.design import design
+from designer._design import design
 
 # DESIGNER_NOTEBOOK_QUICK=1 shortens the simulations (the tests use it); unset, the runs are the paper's.
 QUICK = os.environ.get("DESIGNER_NOTEBOOK_QUICK", "") not in ("", "0")
@@ -74,7 +74,7 @@ example, the differential-drive robot (8). We go through the design procedure on
 7. the mixed-exponent stage cost (7);
 8. the closed loop of the MPC (6), compared with the paper's Section 5.
 
-Each step is one function of `designer`; `designer.design.design(model)` runs them all.
+Each step is one function of `designer`; `designer.design(model)` runs them all.
 """),
     code(SETUP),
     md("""
@@ -214,11 +214,10 @@ The full run takes about a minute.
 
 """ + QUICK_NOTE),
     code('''
-settings, duration = d.settings, d.duration
-if QUICK:
-    settings, duration = replace(settings, horizon=30), 3.0
+run = design(model, {"horizon": 30, "duration": 3.0, "certify": False}) if QUICK else d
+settings, duration = run.settings.controller, run.duration
 print(f"dt = {settings.dt} s, N = {settings.horizon}, input bounds {settings.input_bounds_dict}, {duration} s")
-result = replace(d, settings=settings).simulate(duration=duration)
+result = run.simulate()
 print(result)
 '''),
     code('''
@@ -322,12 +321,10 @@ so the full run takes far longer than those of the other two vehicles (see `docs
 """ + QUICK_NOTE + """ In quick mode the horizon is 40 and each solve's objective is scaled by its initial
 value (`objective_scale="value"`), which keeps Ipopt fast with a cost that spans 30 orders of magnitude."""),
     code('''
-settings, duration = d.settings, d.duration
-if QUICK:
-    settings, duration = replace(settings, horizon=40, objective_scale="value"), 1.0
-print(f"dt = {settings.dt} s, N = {settings.horizon}, input bounds {settings.input_bounds_dict}, "
-      f"state bounds {settings.state_bounds_dict}, {duration} s")
-result = replace(d, settings=settings).simulate(duration=duration)
+run = design(model, {"horizon": 40, "duration": 1.0, "certify": False}) if QUICK else d
+settings, duration = run.settings.controller, run.duration
+print(f"dt = {settings.dt} s, N = {settings.horizon}, input bounds {settings.input_bounds_dict}, {duration} s")
+result = run.simulate()
 print(result)
 '''),
     code('''
@@ -409,11 +406,10 @@ $|u_2| \\le 0.5$ N m, from $x_1 = -1.5$ m, $x_2 = 0.75$ m at rest. First sub-mm,
 
 """ + QUICK_NOTE),
     code('''
-settings, duration = d.settings, d.duration
-if QUICK:
-    settings, duration = replace(settings, horizon=30), 3.0
+run = design(model, {"horizon": 30, "duration": 3.0, "certify": False}) if QUICK else d
+settings, duration = run.settings.controller, run.duration
 print(f"dt = {settings.dt} s, N = {settings.horizon}, input bounds {settings.input_bounds_dict}, {duration} s")
-result = replace(d, settings=settings).simulate(duration=duration)
+result = run.simulate()
 print(result)
 '''),
     code('''
@@ -550,13 +546,13 @@ powers, so both sides of the trade-off scale alike.
 
 """ + QUICK_NOTE),
     code('''
-d = design(load_model("diffdrive"), certify=False)
+d = design(load_model("diffdrive"), {"horizon": 30 if QUICK else 60, "certify": False})
 model = d.control_model
 quadratic = sum(s**2 for s in model.states) + sum(s**2 for s in model.inputs)
 costs = {"quadratic": quadratic, "designed (7)": d.cost}
 for label, cost in costs.items():
     display(Math(r"\\text{" + label + r"}:\\quad \\ell = " + sp.latex(cost)))
-settings = replace(d.settings, horizon=30 if QUICK else 60)
+settings = d.settings.controller
 duration = 10.0 if QUICK else 30.0
 results = {}
 for label, cost in costs.items():

@@ -41,7 +41,9 @@ def generated(tmp_path_factory, diffdrive_model):
     model = diffdrive_model.second_order()
     cost = stage_cost([1, 2, 1, 1, 1], [1, 1], model.states, model.inputs)
     folder = tmp_path_factory.mktemp("gen")
-    path = write_controller_module(model, cost, SETTINGS, folder / "generated.py", demo_duration=0.3)
+    path = write_controller_module(
+        build_controller(model, cost, SETTINGS), folder / "generated.py", demo_duration=0.3, start={"x": -1.5, "y": 0.75}
+    )
     return model, cost, path
 
 
@@ -79,16 +81,18 @@ def test_template_is_found():
     assert "class Controller" in load_template("controller.py.j2")
 
 
-def test_codegen_refuses_driftless_models(diffdrive_model):
+def test_codegen_writes_a_controller_of_the_extension_only(diffdrive_model):
+    # the module is written from a built controller, and none is built for kinematics
     with pytest.raises(ModelError, match=r"second_order\(\)"):
-        render_controller_module(diffdrive_model, sp.Symbol("x") ** 2, SETTINGS)
+        build_controller(diffdrive_model, sp.Symbol("x") ** 2, SETTINGS)
 
 
 def test_a_compiled_design_is_written_without_a_compiler(generated):
     model, cost, _ = generated
-    text = render_controller_module(model, cost, SETTINGS.replace(jit=True), start={"x": 1.0})
+    text = render_controller_module(build_controller(model, cost, SETTINGS.replace(jit=True)), start={"x": 1.0})
     assert "EXPAND = True" in text and "'jit'" not in text
-    assert "START = {'x': 1.0}" in text
+    # one meaning of a start: absolute values, unlisted states at the setpoint
+    assert "START = {'x': 1.0, 'y': 0.0, 'theta': 0.0, 'v1': 0.0, 'v2': 0.0}" in text
 
 
 def test_start_must_name_states(generated):
@@ -96,5 +100,5 @@ def test_start_must_name_states(generated):
 
     model, cost, _ = generated
     with pytest.raises(SettingsError, match="the start names"):
-        render_controller_module(model, cost, SETTINGS, start={"q": 1.0})
+        render_controller_module(build_controller(model, cost, SETTINGS), start={"q": 1.0})
 

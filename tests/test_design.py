@@ -14,21 +14,23 @@ import sympy as sp
 
 from designer import load_model
 from designer.cli import main
-from designer.design import default_start, design, write_design
+from designer._design import default_start, design, write_design
 from designer.errors import SettingsError
 from designer.control.simulation import SimulationResult
 
 
 @pytest.fixture(scope="module")
 def diffdrive_design():
-    return design(load_model("diffdrive"), duration=1.0)
+    return design(load_model("diffdrive"), {"duration": 1.0})
 
 
 def test_design_uses_the_papers_settings_and_certificate(diffdrive_design):
     d = diffdrive_design
     # Section 5: dt = 0.1 s, N = 60, |u1| <= 0.2, |u2| <= pi/5, start (-1.5, 0.75)
-    assert (d.settings.dt, d.settings.horizon) == (0.1, 60)
-    assert d.settings.input_bounds_dict["u2"] == pytest.approx((-np.pi / 5, np.pi / 5))
+    c = d.settings.controller
+    assert (c.dt, c.horizon) == (0.1, 60)
+    assert c.input_bounds_dict["u2"] == pytest.approx((-np.pi / 5, np.pi / 5))
+    assert d.settings.origin("dt").origin == "paper" and d.settings.origin("duration").origin == "argument"
     assert dict(d.start) == {"x": -1.5, "y": 0.75}
     x, y, theta, v1, v2, u1, u2 = sp.symbols("x y theta v1 v2 u1 u2")
     assert sp.expand(d.cost - (x**4 + y**2 + theta**4 + v1**4 + v2**4 + u1**4 + u2**4)) == 0
@@ -36,7 +38,8 @@ def test_design_uses_the_papers_settings_and_certificate(diffdrive_design):
     doc = d.to_dict()
     json.dumps(doc)
     assert doc["residual"]["certificate"]["eta"] == 2
-    assert doc["controller"]["horizon"] == 60 and doc["closed_loop"]["start"] == {"x": -1.5, "y": 0.75}
+    assert doc["settings"]["controller"]["horizon"] == 60 and doc["closed_loop"]["start"] == {"x": -1.5, "y": 0.75}
+    assert doc["settings"]["origins"]["horizon"]["origin"] == "paper"
     assert "Controller (6)" in d.report() and "rho = " in d.report()
 
 
@@ -64,14 +67,16 @@ def test_generated_controller_of_the_design_runs(diffdrive_design, tmp_path):
     assert "x" in run.stdout
 
 
-def test_kinematics_without_actuation_get_analysis_and_proof_but_no_controller(tmp_path):
-    d = design(load_model("unicycle"))
-    assert not d.controllable and "[actuation]" in d.reason
-    with pytest.raises(SettingsError, match=r"no \[actuation\] section"):
-        d.controller()
-    files = write_design(d, tmp_path, pdf=False)
-    assert "controller" not in files.files and files.files["tex"].exists()
-    assert any("[actuation]" in n for n in files.notes)
+def test_kinematics_without_actuation_get_the_unit_gain_extension(tmp_path):
+    d = design(load_model("unicycle"), {"duration": 0.3})
+    # the second-order extension (5) with vdot = u, said in the notes
+    assert [s.name for s in d.control_model.states] == ["x", "y", "theta", "v1", "v2"]
+    assert [u.name for u in d.control_model.inputs] == ["u1", "u2"]
+    assert sp.Matrix(d.control_model.f)[3:, :] == sp.Matrix(sp.symbols("u1 u2"))
+    assert any("unit" in n and "[actuation]" in n for n in d.notes)
+    files = write_design(d, tmp_path, pdf=False, progress=False)
+    assert files.files["controller"].exists() and files.files["tex"].exists()
+    assert any("unit" in n for n in files.notes)
 
 
 def test_default_start_for_other_models():
@@ -85,24 +90,44 @@ def test_default_start_for_other_models():
 
 
 def test_bad_design_settings():
-    with pytest.raises(SettingsError, match="duration must be positive"):
-        design(load_model("diffdrive"), duration=0, certify=False)
-    with pytest.raises(SettingsError, match="unknown state"):
-        design(load_model("diffdrive"), start={"q": 1.0}, certify=False)
+    with pytest.raises(SettingsError, match="duration must be a positive"):
+        design(load_model("diffdrive"), {"duration": 0, "certify": False})
+    with pytest.raises(SettingsError, match="'q' is not a state"):
+        design(load_model("diffdrive"), {"start": {"q": 1.0}, "certify": False})
+    with pytest.raises(SettingsError, match="unknown setting 'horizn'.*did you mean 'horizon'"):
+        design(load_model("diffdrive"), {"horizn": 10})
+
+
+def test_start_leaves_unlisted_states_at_the_setpoint():
+    model = load_model("unicycle").with_setpoint({"theta": "pi/2", "x": 1})
+    d = design(model, {"start": {"y": 0.5}, "certify": False})
+    assert dict(d.start) == {"y": 0.5}
+    res = d.simulate(duration=0.1, progress=False)
+    assert res.x[0] == pytest.approx([1.0, 0.5, np.pi / 2, 0.0, 0.0])
+    # the default start: the parking offsets from the setpoint, on the declared position
+    assert dict(design(model, {"certify": False}).start) == {"x": -0.5, "y": 0.75}
+
+
+def test_a_start_outside_the_bounds_is_refused():
+    from designer.errors import DomainError
+
+    with pytest.raises(DomainError, match="outside the bounds"):
+        design(load_model("car"), {"start": {"phi": 2}, "certify": False})
 
 
 def test_cli_design(tmp_path, capsys):
     out = tmp_path / "dd"
     rc = main(["design", "diffdrive", "--out", str(out), "--duration", "0.5", "--no-pdf", "--no-progress"])
     text = capsys.readouterr().out
-    assert rc == 0
+    assert rc == 3  # half a second does not park it: the run is kept, and the exit code says so
+    assert "DID NOT PARK" in text and "longer horizon" in text
     assert "Growth vector".lower() in text.lower() and "wrote controller" in text
     assert (out / "controller.py").exists() and (out / "value.png").exists() and (out / "proof-diffdrive.tex").exists()
 
 
 def test_cli_design_without_latex_says_how_to_get_it(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path / "empty"))
-    rc = main(["design", "unicycle", "--out", str(tmp_path / "u"), "--no-progress"])
+    rc = main(["design", "unicycle", "--out", str(tmp_path / "u"), "--no-progress", "--no-simulation"])
     text = capsys.readouterr().out
     assert rc == 0
     assert "pdflatex not found" in text and "apt-get install texlive-latex-base" in text

@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 
 from designer.cli import main
-from designer.paper.scenarios import SCENARIOS, run_scenario, value_increase
+from designer import load_model
+from designer.control.simulation import default_accuracy, value_increase
+from designer.paper import SCENARIOS, run_scenario
+from designer.settings import design_settings
 
 KEYS = {
     "first_accuracy_time",
@@ -31,7 +34,7 @@ def test_value_increase_is_relative_to_the_first_value():
 def test_paper_json_has_the_issue_keys(tmp_path, capsys):
     code = main(["paper", "--vehicle", "diffdrive", "--duration", "0.3", "--json", "--out", str(tmp_path)])
     out = json.loads(capsys.readouterr().out)
-    assert code == 1  # 0.3 s is far too short to park: not a reproduction
+    assert code == 3  # 0.3 s is far too short to park: ran, but not a reproduction
     (row,) = out["vehicles"]
     assert KEYS <= set(row)
     assert row["vehicle"] == "diffdrive" and row["paper_time"] == 26.51
@@ -50,10 +53,19 @@ def test_paper_rejects_a_non_positive_duration(tmp_path, capsys):
 
 
 def test_boat_scenario_watches_its_own_states():
-    boat = SCENARIOS["boat"]
-    assert dict(boat.start) == {"x1": -1.5, "x2": 0.75}
-    assert [name for name, _ in boat.accuracy] == ["x1", "x2", "x3"]
-    assert dict(SCENARIOS["car"].accuracy) == {"x": 1e-3, "y": 1e-3, "theta": np.pi / 180}
+    boat = load_model(SCENARIOS["boat"].name)
+    assert dict(design_settings(boat).closed_loop.start) == {"x1": -1.5, "x2": 0.75}
+    assert [name for name, _ in default_accuracy(boat)] == ["x1", "x2", "x3"]
+    assert dict(default_accuracy(load_model("car"))) == {"x": 1e-3, "y": 1e-3, "theta": np.pi / 180}
+
+
+def test_the_papers_settings_are_data_in_the_library_files():
+    # the car's file states the paper's Section 5 settings; no code looks the name up
+    s = design_settings(load_model("car"))
+    assert (s.controller.dt, s.controller.horizon) == (0.25, 400)
+    assert dict(s.controller.input_bounds) == {"u1": (-5.0, 5.0), "u2": (-2.5, 2.5)}
+    assert s.analysis.cost_weights[0] == 10**12 and s.origin("horizon").origin == "paper"
+    assert (s.closed_loop.start, s.closed_loop.duration) == ((("x", -1.5), ("y", 0.75)), 150.0)
 
 
 @pytest.mark.slow

@@ -19,6 +19,7 @@ from designer import analyze, load_model
 from designer.certificate import analysis_certificate, format_constant
 from designer.cli import main
 from designer.control.controller import ControllerSettings
+from designer import design
 from designer.products.proof import LINE_WIDTH, LatexError, LatexNotFound, _lines, _visible_length, proof_sketch, write_proof
 
 MODELS = ("diffdrive", "car", "boat", "car-trailer-1", "car-trailer-3")
@@ -50,8 +51,9 @@ def compiled(tmp_path_factory):
     out = {}
     for name in MODELS:
         d = tmp_path_factory.mktemp(f"proof-{name}")
-        assert main(["proof", name, "--out", str(d), "--pdf"]) == 0
-        out[name] = (d, analyze(load_model(name)))
+        assert main(["proof", name, "--out", str(d), "--pdf", "--no-progress"]) == 0
+        # the document describes the design's analysis: the model file's settings included
+        out[name] = (d, design(load_model(name), {"certify": False}).analysis)
     return out
 
 

@@ -136,11 +136,11 @@ def test_default_accuracy_watches_the_pose_states_present():
 @pytest.mark.parametrize(
     "argv, match",
     [
-        (["simulate", "unicycle"], r"no \[actuation\] section.*second-order extension \(5\)"),
+        (["simulate", "unicycle", "--start", "q=1"], r"start: 'q' is not a state; the states are x, y, theta, v1, v2"),
         (["simulate", "diffdrive", "--horizon", "0"], "horizon N must be a positive integer"),
         (["simulate", "diffdrive", "--dt", "-0.1"], "dt must be a positive sampling time"),
         (["simulate", "diffdrive", "--bounds", "u1=0.1:1"], r"bounds \[0.1, 1.0\] on input 'u1' exclude 0"),
-        (["simulate", "car", "--start", "phi=2"], r"outside the domain: phi = 2.0 is outside its bounds"),
+        (["simulate", "car", "--start", "phi=2"], r"start: phi = 2 lies outside the bounds \[-1.0472, 1.0472\]"),
         (["simulate", "diffdrive", "--duration", "0"], "duration must be a positive"),
     ],
 )

@@ -9,7 +9,8 @@ import pytest
 
 pytest.importorskip("ipywidgets")
 
-from designer.widgets import FIELDS, FieldError, ModelDesigner, field_of_message, split_top_level  # noqa: E402
+from designer.errors import DesignerError  # noqa: E402
+from designer.widgets import FIELDS, FieldError, ModelDesigner, split_top_level  # noqa: E402
 
 TRAILER_G = "\n".join(
     [
@@ -160,13 +161,15 @@ def test_drift_model_is_analyzed(form):
     assert "r = (1, 2, 1, 1, 2, 1)" in form.analysis_view.value
 
 
-def test_simulate_and_export_without_actuation_say_why(form):
+def test_kinematics_without_actuation_get_unit_gains_and_say_so(form):
     fill_trailer(form)
-    assert form.simulate() is False
-    assert "actuation" in plain(form.errors["actuation_D"].value)
-    form.export_button.click()  # the proof sketch is still written
-    assert set(form.exported) == {"proof"}
-    assert "No controller module" in form.export_output.value
+    form.fields["duration"].value = "0.3"
+    assert form.analyze() is True
+    assert "unit gains" in plain(form.analysis_view.value)
+    assert form.simulate() is True and form.result.u.shape[1] == 2
+    form.export_button.click()
+    assert set(form.exported) == {"controller", "proof"}
+    assert "unit gains" in form.export_output.value
 
 
 def test_simulate_shows_a_result(form):
@@ -222,19 +225,41 @@ def test_split_top_level_respects_parentheses():
         split_top_level("theta), 0", field="G")
 
 
+# The loader's errors name their field (exc.field); these are the mistakes whose messages
+# the form once matched by their wording, now marked by that field alone.
 @pytest.mark.parametrize(
-    "message, field",
+    "library, entries, field, message",
     [
-        ("G[1][1]: unknown name 'q'", "G"),
-        ("model 'm': G must have one row per state", "G"),
-        ("f[2]: syntax error", "f"),
-        ("parameter 'l': 'x' is not a number", "parameters"),
-        ("setpoint 'phi': not a number", "setpoint"),
-        ("model 'm': the setpoint phi = 2 lies outside its bounds [-1, 1]; move it", "bounds"),
-        ("actuation inputs: 'u 1' is not a valid name", "actuation_inputs"),
-        ("model 'm': [actuation] needs one entry of D", "actuation_D"),
-        ("something else entirely", None),
+        (None, {"G": TRAILER_G.replace("cos(theta0)", "q", 1)}, "G", "G[1][1]: unknown name 'q'"),
+        (None, {"G": "\n".join(TRAILER_G.splitlines()[:4])}, "G", "G must have one row per state"),
+        ("boat", {"f": "x4\nx5 +"}, "f", "f[2]: syntax error"),
+        (None, {"parameters": "l = x, d1 = 1"}, "parameters", "parameter 'l': non-numeric value"),
+        (None, {"setpoint": "phi = q"}, "setpoint", "setpoint 'phi': non-numeric value"),
+        (None, {"setpoint": "phi = 2"}, "bounds", "the setpoint phi = 2 lies outside its bounds"),
+        (None, {"actuation_D": "1, 1", "actuation_inputs": "u 1, u2"}, "actuation_inputs",
+         "actuation inputs: 'u 1' is not a valid name"),
+        (None, {"actuation_D": "1", "actuation_inputs": "u1, u2"}, "actuation_D", "[actuation] needs one entry of D"),
     ],
 )
-def test_messages_are_mapped_to_fields(message, field):
-    assert field_of_message(message) == field
+def test_loader_errors_are_marked_by_their_field(form, library, entries, field, message):
+    if library:
+        form.library.value = library
+    else:
+        fill_trailer(form)
+    if library == "boat":  # f has one entry per state: keep the other four
+        entries = {"f": "\n".join(entries["f"].splitlines() + form.fields["f"].value.splitlines()[2:])}
+    for key, value in entries.items():
+        form.fields[key].value = value
+    assert form.analyze() is False
+    found = errors(form)
+    assert list(found) == [field], found
+    assert message in plain(found[field]).replace("&#x27;", "'")
+
+
+def test_an_error_of_no_field_goes_to_the_status_line(form):
+    form._report(DesignerError("something else entirely"))
+    assert errors(form) == {}
+    assert "something else entirely" in form.status.value
+    form._report(DesignerError("the mass matrix is singular", field="mechanics_M"))  # no such field in the form
+    assert errors(form) == {}
+    assert "singular" in form.status.value

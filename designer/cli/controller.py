@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .simulate import add_controller_arguments, control_setup
+from ._common import add_closed_loop_arguments, add_controller_arguments, add_model_argument, make_design
 
 
 def add_parser(sub) -> None:
@@ -12,20 +12,23 @@ def add_parser(sub) -> None:
         "controller",
         help="write a standalone Python controller module (needs only casadi and numpy)",
         description="Design the MPC for MODEL and write it as a Python module defining class Controller "
-        "with step(x) -> u; `python FILE.py` simulates a short closed loop from the paper's start x=-1.5, y=0.75.",
+        "with step(x) -> u; `python FILE.py` simulates a short closed loop from the design's start.",
     )
-    p.add_argument("model", metavar="MODEL", help="library name or path to a .toml model file")
+    add_model_argument(p)
     p.add_argument("--out", required=True, metavar="FILE.py", help="the module to write")
     p.add_argument("--demo-duration", type=float, default=5.0, help="seconds simulated by `python FILE.py`")
     add_controller_arguments(p)
+    add_closed_loop_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..products.codegen import write_controller_module
 
-    model, cost, settings, scenario = control_setup(args)
-    start = dict(scenario.start) if scenario is not None else None
-    path = write_controller_module(model, cost, settings, args.out, demo_duration=args.demo_duration, start=start)
-    print(f"wrote {path} (N = {settings.horizon}, dt = {settings.dt} s, {settings.solver}); run it with: python {path}")
+    d = make_design(args, certify=False)
+    path = write_controller_module(d.controller, args.out, demo_duration=args.demo_duration, start=dict(d.start))
+    s = d.settings.controller
+    print(f"wrote {path} (N = {s.horizon}, dt = {s.dt} s, {s.solver}); run it with: python {path}")
+    for note in d.notes:
+        print(f"note: {note}")
     return 0

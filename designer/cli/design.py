@@ -1,10 +1,22 @@
-"""``designer design MODEL --out DIR``: the main job, from a model to controller and proof."""
+"""``designer design MODEL --out DIR``: the main job, from a model to controller and proof.
+
+Exit code 0 when the closed loop parked, 3 when it ran but did not park (the report says
+which states stayed out and what to try), 130 when interrupted (what ran is saved).
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
-from .simulate import add_controller_arguments
+from ._common import (
+    add_analysis_arguments,
+    add_closed_loop_arguments,
+    add_controller_arguments,
+    add_model_argument,
+    make_design,
+)
+from .simulate import exit_code
 
 
 def add_parser(sub) -> None:
@@ -13,48 +25,24 @@ def add_parser(sub) -> None:
         help="the whole design: report, certificate, generated controller, closed-loop run and plots, proof sketch",
         description="Design the MPC for MODEL (a library name, see `designer models`, or a TOML file): the "
         "analysis report and JSON, the certified residual bound (4), the generated controller module, a "
-        "closed-loop run with its plots, and the LaTeX proof sketch (compiled where pdflatex is installed).",
+        "closed-loop run with its plots, and the LaTeX proof sketch (compiled where pdflatex is installed). "
+        "Exit code 3 when the closed loop did not park.",
     )
-    p.add_argument("model", metavar="MODEL", help="library name or path to a .toml model file")
+    add_model_argument(p)
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the products")
-    p.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the paper's run, or 20)")
-    p.add_argument("--start", default=None, help="start state, e.g. 'x=-1.5,y=0.75' (default: the paper's pose)")
-    p.add_argument("--setpoint", default=None, help="override the setpoint, e.g. 'phi=pi/6'")
     p.add_argument("--no-simulation", action="store_true", help="skip the closed-loop run")
     p.add_argument("--no-pdf", action="store_true", help="write the proof sketch as LaTeX only")
-    p.add_argument("--rho", default=None, help="radius of the certificate's box (default: chosen)")
-    p.add_argument("--eta", default=None, help="exponent eta of (4) (default: the residual's)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_analysis_arguments(p)
     add_controller_arguments(p)
+    add_closed_loop_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from dataclasses import replace
+    from .._design import write_design
+    from ..products.report import format_closed_loop
 
-    from ..design import design, write_design
-    from ..model._loading import load_model
-    from ..model._parsing import parse_number
-    from ..progress import STAGES, stage_progress
-    from .analyze import parse_assignments
-    from .simulate import controller_changes
-
-    model = load_model(args.model)
-    over = parse_assignments(args.setpoint, "--setpoint")
-    if over:
-        model = model.with_setpoint({k: parse_number(v, where=f"--setpoint {k}") for k, v in over.items()})
-    start = None
-    if args.start:
-        start = {k: float(parse_number(v, where=f"--start {k}")) for k, v in parse_assignments(args.start, "--start").items()}
-    if model.kind == "drift":
-        from ..drift import DRIFT_STAGES as stages
-    else:
-        stages = STAGES
-    with stage_progress(disable=args.no_progress, stages=(*stages, "certificate")) as step:
-        d = design(model, start=start, duration=args.duration, rho=args.rho, eta=args.eta, progress=step)
-    changes = controller_changes(args)
-    if changes:
-        d = replace(d, settings=replace(d.settings, **changes))
+    d = make_design(args, certify=True)
     print(d.report())
     print()
     files = write_design(
@@ -64,11 +52,15 @@ def run(args: argparse.Namespace) -> int:
         pdf=False if args.no_pdf else None,
         progress=not args.no_progress,
     )
-    if files.summary is not None:
-        t = files.summary.get("first_accuracy_time")
-        print("closed loop: " + ("accuracy reached at t = %.2f s" % t if t is not None else "accuracy not reached"))
+    if files.result is not None:
+        print(format_closed_loop(files.result))
+        print()
     for role, path in files.files.items():
         print(f"wrote {role:12s} {path}")
     for note in files.notes:
         print(f"note: {note}")
-    return 0
+    if files.result is None:
+        return 0
+    if files.result.interrupted:
+        print(f"designer: interrupted; the partial run is saved in {args.out}", file=sys.stderr)
+    return exit_code(files.result)

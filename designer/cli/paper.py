@@ -8,7 +8,8 @@ import sys
 
 
 def add_parser(sub) -> None:
-    from ..control.controller import SOLVERS
+    from ..control.settings import SOLVERS
+    from ..paper import SCENARIOS
 
     p = sub.add_parser(
         "paper",
@@ -17,7 +18,7 @@ def add_parser(sub) -> None:
         "sub-degree accuracy beside the paper's, the relative difference, the final value, the wall time, "
         "the per-step solve time (median, max) and the failed steps; write Figure 1 (value over time).",
     )
-    p.add_argument("--vehicle", choices=("diffdrive", "car", "boat", "all"), default="all")
+    p.add_argument("--vehicle", choices=(*SCENARIOS, "all"), default="all")
     p.add_argument("--json", action="store_true", help="print the numbers as JSON")
     p.add_argument("--out", default="paper-results", metavar="DIR", help="folder for figure1.png and the runs")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds (default per scenario)")
@@ -30,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..products.plots import plot_values, save_figure
-    from ..paper.scenarios import SCENARIOS, format_row, run_scenario
+    from ..paper import SCENARIOS, format_row, run_scenario
 
     names = list(SCENARIOS) if args.vehicle == "all" else [args.vehicle]
     out_dir = Path(args.out)
@@ -54,4 +55,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         runs = ", ".join(f"{r['vehicle']}.npz" for r in rows)
         print(f"wrote {figure} and the runs ({runs}) to {out_dir}")
-    return 0 if all(r["within_tolerance"] and r["value_falls"] and not r["interrupted"] for r in rows) else 1
+    if any(r["interrupted"] for r in rows):
+        return 130
+    # 3: ran, but a time is off the paper's or the value rose somewhere
+    return 0 if all(r["within_tolerance"] and r["value_falls"] for r in rows) else 3

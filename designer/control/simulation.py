@@ -3,10 +3,15 @@
 At each sampling instant the controller solves (6) for the measured state and its
 first input is held for one interval; the plant (the controller's own model) is
 integrated accurately over that interval (CVODES at tight tolerances, or fine
-RK4), with the state recorded on a fine grid inside the interval.  The first time
-the parking pose is reached to a given accuracy (by default ``|x| < 1 mm``,
-``|y| < 1 mm``, ``|theta| < 1 deg`` relative to the setpoint) is read off that
-fine grid, as the paper's Section 5 reports it.
+RK4), with the state recorded on a fine grid inside the interval.  Two times are read
+off that fine grid:
+
+* the paper's figure (Section 5): the *first* time the pose is reached to a given
+  accuracy (by default 1 mm on the declared position and 1 degree on the heading);
+* the *settling time*: from when on every state of the controlled system stays within
+  its tolerance of the setpoint until the end (by default 1 mm for lengths and
+  velocities, 1 degree for angles: :func:`default_tolerances`).  A run that never settles
+  did not park.
 
 The result is a frozen :class:`SimulationResult` of NumPy arrays with
 ``save``/``load`` (``.npz`` plus JSON metadata, and a CSV of the samples) and
@@ -25,16 +30,48 @@ from typing import Callable, Mapping, Sequence
 import casadi as ca
 import numpy as np
 
+from ._transcription import rk4
 from .controller import MPCController
 from ..errors import SettingsError
 
-__all__ = ["SimulationResult", "simulate", "DEFAULT_ACCURACY", "NUMBERED_ACCURACY", "first_accuracy_time"]
+__all__ = [
+    "LENGTH_TOLERANCE",
+    "VALUE_RISE_TOLERANCE",
+    "ANGLE_TOLERANCE",
+    "SimulationResult",
+    "default_accuracy",
+    "default_tolerances",
+    "first_accuracy_time",
+    "settling_time",
+    "simulate",
+    "value_increase",
+]
 
-#: The paper's parking accuracy: 1 mm in x and y, 1 degree in theta.
-DEFAULT_ACCURACY: tuple[tuple[str, float], ...] = (("x", 1e-3), ("y", 1e-3), ("theta", math.pi / 180))
+#: Default tolerance of a length (and of a velocity of the extension), metres: 1 mm.
+LENGTH_TOLERANCE = 1e-3
+#: Default tolerance of an angle, radians: 1 degree.
+ANGLE_TOLERANCE = math.pi / 180
 
-#: The same accuracy for models in numbered states (position x1, x2, heading x3, as the boat (16)).
-NUMBERED_ACCURACY: tuple[tuple[str, float], ...] = (("x1", 1e-3), ("x2", 1e-3), ("x3", math.pi / 180))
+#: Largest rise of the value function between two steps, relative to V(0), still read as
+#: falling: a rise below that is round-off at the level the value has fallen to.
+VALUE_RISE_TOLERANCE = 1e-9
+
+
+def default_tolerances(model) -> tuple[tuple[str, float], ...]:
+    """Every state of ``model`` with its default tolerance: 1 degree for an angle
+    (:attr:`Model.angle_states`), 1 mm (or 1 mm/s) otherwise."""
+    angles = set(model.angle_states)
+    return tuple((s.name, ANGLE_TOLERANCE if s in angles else LENGTH_TOLERANCE) for s in model.states)
+
+
+def default_accuracy(model) -> tuple[tuple[str, float], ...]:
+    """The paper's parking accuracy (Section 5): 1 mm on the declared position, 1 degree on
+    the heading; for a model without a declared pose, every state as in
+    :func:`default_tolerances`."""
+    if model.pose is None or not model.pose.names:
+        return default_tolerances(model)
+    heading = model.pose.heading
+    return tuple((nm, ANGLE_TOLERANCE if nm == heading else LENGTH_TOLERANCE) for nm in model.pose.names)
 
 
 @dataclass(frozen=True)
@@ -54,8 +91,13 @@ class SimulationResult:
     status: solver return status per step.
     fine_t, fine_x: the plant's trajectory on the fine grid inside the intervals.
     first_accuracy_time: first time on the fine grid with every watched state within
-        its tolerance of the setpoint (``None`` if never reached).
+        its tolerance of the setpoint (``None`` if never reached): the paper's figure.
     accuracy: the watched states and their tolerances.
+    settling_time: from this time on the fine grid every state stays within its tolerance
+        (``tolerances``) until the end of the run; ``None``: the run did not settle.
+    tolerances: every state with its tolerance for :attr:`settling_time`.
+    pose: position and heading names (``(x, y, heading)``, entries ``None`` where the model
+        declares none), for the path plot.
     state_names, input_names: variable names.
     setpoint: numeric setpoint.
     wall_time: wall time of the whole run (s).
@@ -81,6 +123,33 @@ class SimulationResult:
     wall_time: float
     interrupted: bool = False
     metadata: Mapping[str, object] = field(default_factory=dict)
+    settling_time: float | None = None
+    tolerances: tuple[tuple[str, float], ...] = ()
+    pose: tuple[str | None, str | None, str | None] = (None, None, None)
+
+    @property
+    def settled(self) -> bool:
+        """Whether every state stayed within its tolerance from :attr:`settling_time` on."""
+        return self.settling_time is not None
+
+    def out_of_tolerance(self) -> dict[str, tuple[float, float]]:
+        """The states outside their tolerance at the end: ``{name: (|deviation|, tolerance)}``."""
+        if not self.x.size:
+            return {}
+        names = list(self.state_names)
+        dev = np.abs(self.x[-1] - self.setpoint)
+        return {nm: (float(dev[names.index(nm)]), tol) for nm, tol in self.tolerances if dev[names.index(nm)] >= tol}
+
+    def value_increase(self) -> tuple[float | None, int | None]:
+        """The largest one-step rise of the value relative to ``V(0)``, and its step
+        (:func:`value_increase` of :attr:`V`)."""
+        return value_increase(self.V)
+
+    @property
+    def value_falls(self) -> bool:
+        """No rise of the value above :data:`VALUE_RISE_TOLERANCE` ``V(0)`` anywhere in the run."""
+        rise, _ = self.value_increase()
+        return rise is None or rise <= VALUE_RISE_TOLERANCE
 
     # -- summaries ------------------------------------------------------------
     @property
@@ -95,6 +164,11 @@ class SimulationResult:
             "steps": int(self.u.shape[0]),
             "duration": float(self.t[-1] - self.t[0]) if self.t.size else 0.0,
             "first_accuracy_time": self.first_accuracy_time,
+            "settled": self.settled,
+            "settling_time": self.settling_time,
+            "out_of_tolerance": {k: {"deviation": d, "tolerance": tol} for k, (d, tol) in self.out_of_tolerance().items()},
+            "value_increase_max": self.value_increase()[0],
+            "value_falls": self.value_falls,
             "final_value": float(self.V[-1]) if self.V.size else None,
             "final_state": dict(zip(self.state_names, map(float, self.x[-1]))) if self.x.size else {},
             "wall_time": self.wall_time,
@@ -110,8 +184,9 @@ class SimulationResult:
         s = self.summary()
         t = s["first_accuracy_time"]
         acc = "not reached" if t is None else f"{t:.3f} s"
+        settle = "did not settle" if s["settling_time"] is None else f"settled at {s['settling_time']:.3f} s"
         return (
-            f"closed loop: {s['steps']} steps over {s['duration']:.2f} s, accuracy {acc}, final value "
+            f"closed loop: {s['steps']} steps over {s['duration']:.2f} s, {settle}, first accuracy {acc}, final value "
             f"{s['final_value']:.3e}, wall {s['wall_time']:.1f} s, solve median {s['solve_time_median'] * 1e3:.1f} ms "
             f"max {s['solve_time_max'] * 1e3:.1f} ms, failed steps {s['failed_steps']}"
             + (" (interrupted)" if s["interrupted"] else "")
@@ -131,6 +206,9 @@ class SimulationResult:
             "status": list(self.status),
             "first_accuracy_time": self.first_accuracy_time,
             "accuracy": [list(a) for a in self.accuracy],
+            "settling_time": self.settling_time,
+            "tolerances": [list(a) for a in self.tolerances],
+            "pose": list(self.pose),
             "state_names": list(self.state_names),
             "input_names": list(self.input_names),
             "wall_time": self.wall_time,
@@ -178,6 +256,9 @@ class SimulationResult:
             wall_time=float(meta["wall_time"]),
             interrupted=bool(meta["interrupted"]),
             metadata=meta["metadata"],
+            settling_time=meta.get("settling_time"),
+            tolerances=tuple((str(a), float(b)) for a, b in meta.get("tolerances", ())),
+            pose=tuple(meta.get("pose", (None, None, None))),
         )
 
     # -- plots ------------------------------------------------------------------------
@@ -200,6 +281,32 @@ class SimulationResult:
         return plot_path(self, **kwargs)
 
 
+def value_increase(V: np.ndarray) -> tuple[float | None, int | None]:
+    """The largest one-step rise of the value function, relative to ``V(0)``.
+
+    Figure 1 of the paper shows the optimal value of (6) falling along the closed loop
+    until it reaches the order of the solver's accuracy.
+
+    Returns
+    -------
+    rise, k
+        ``max_k (V[k+1] - V[k]) / V[0]`` (negative when the value falls at every step) and
+        the step ``k`` where it occurs; ``(None, None)`` for fewer than two values.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> value_increase(np.array([4.0, 2.0, 2.5, 1.0]))
+    (0.125, 1)
+    """
+    V = np.asarray(V, dtype=float)
+    if V.size < 2:
+        return None, None
+    rise = np.diff(V) / V[0]
+    k = int(np.argmax(rise))
+    return float(rise[k]), k
+
+
 def first_accuracy_time(
     t: np.ndarray, x: np.ndarray, indices: Sequence[int], tolerances: Sequence[float], setpoint: np.ndarray
 ) -> float | None:
@@ -210,6 +317,27 @@ def first_accuracy_time(
     ok = np.all(dev < np.asarray(tolerances), axis=1)
     hit = np.flatnonzero(ok)
     return float(t[hit[0]]) if hit.size else None
+
+
+def settling_time(
+    t: np.ndarray, x: np.ndarray, indices: Sequence[int], tolerances: Sequence[float], setpoint: np.ndarray
+) -> float | None:
+    """The first ``t[i]`` from which on ``|x[j] - setpoint[j]| < tol_j`` for every watched
+    ``j`` until the end; ``None`` when the last sample is outside.
+
+    >>> import numpy as np
+    >>> t = np.arange(5.0)
+    >>> x = np.array([[1.0], [0.0], [0.5], [0.01], [0.0]])
+    >>> settling_time(t, x, [0], [0.1], np.zeros(1))
+    3.0
+    """
+    if not len(indices) or not len(t):
+        return None
+    dev = np.abs(x[:, indices] - setpoint[list(indices)])
+    bad = np.flatnonzero(~np.all(dev < np.asarray(tolerances), axis=1))
+    if not bad.size:
+        return float(t[0])
+    return None if bad[-1] == len(t) - 1 else float(t[bad[-1] + 1])
 
 
 def _plant(controller: MPCController, plant: str, substeps: int) -> ca.Function:
@@ -228,15 +356,9 @@ def _plant(controller: MPCController, plant: str, substeps: int) -> ca.Function:
         return ca.Function("P", [xs, us], [I(x0=xs, p=us)["xf"]])
     if plant == "rk4":
         f = ca.Function("f", [x, u], [ode])
-        h = dt / substeps / 10
         cols, xk = [], x
         for _ in range(substeps):
-            for _ in range(10):
-                k1 = f(xk, u)
-                k2 = f(xk + h / 2 * k1, u)
-                k3 = f(xk + h / 2 * k2, u)
-                k4 = f(xk + h * k3, u)
-                xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            xk, _ = rk4(f, xk, u, dt / substeps / 10, 10)
             cols.append(xk)
         return ca.Function("P", [x, u], [ca.horzcat(*cols)])
     raise SettingsError(f"unknown plant integrator {plant!r}; use 'cvodes' or 'rk4'.")
@@ -248,22 +370,29 @@ def _start_vector(controller: MPCController, x0: object) -> np.ndarray:
         unknown = sorted(set(x0) - set(names))
         if unknown:
             raise SettingsError(f"the start names {unknown}, which are not states; the states are {names}.")
-        return np.array([float(x0.get(nm, 0.0)) for nm in names])
+        # one meaning of a start everywhere: absolute values, unlisted states at the setpoint
+        return np.array([float(x0[nm]) if nm in x0 else float(p) for nm, p in zip(names, controller.setpoint)])
     return np.asarray(x0, dtype=float).ravel()
 
 
-def _accuracy(controller: MPCController, accuracy: object) -> tuple[tuple[str, float], ...]:
-    names = [s.name for s in controller.model.states]
-    if accuracy is None:
-        default = DEFAULT_ACCURACY if "x" in names or "x1" not in names else NUMBERED_ACCURACY
-        return tuple((nm, tol) for nm, tol in default if nm in names)
-    items = tuple((str(k), float(v)) for k, v in (accuracy.items() if isinstance(accuracy, Mapping) else accuracy))
+def _watched(names: Sequence[str], given: object, default, what: str) -> tuple[tuple[str, float], ...]:
+    """``given`` (``{state: tolerance}`` or pairs) checked against the states, over ``default``."""
+    if given is None:
+        return tuple(default)
+    items = tuple((str(k), float(v)) for k, v in (given.items() if isinstance(given, Mapping) else given))
     for nm, tol in items:
         if nm not in names:
-            raise SettingsError(f"accuracy watches {nm!r}, which is not a state; the states are {names}.")
-        if not tol > 0:
-            raise SettingsError(f"the accuracy tolerance of {nm!r} must be positive, got {tol}.")
+            raise SettingsError(f"{what} watches {nm!r}, which is not a state; the states are {list(names)}.")
+        if not (tol > 0 and math.isfinite(tol)):
+            raise SettingsError(f"the {what} tolerance of {nm!r} must be a positive number, got {tol}.")
     return items
+
+
+def _tolerances(model, given: object) -> tuple[tuple[str, float], ...]:
+    """Every state's tolerance: the defaults by kind, with ``given`` replacing some."""
+    names = [s.name for s in model.states]
+    changes = dict(_watched(names, given, (), "settling"))
+    return tuple((nm, changes.get(nm, tol)) for nm, tol in default_tolerances(model))
 
 
 def simulate(
@@ -274,6 +403,7 @@ def simulate(
     plant: str = "cvodes",
     substeps: int = 100,
     accuracy: Mapping[str, float] | Sequence[tuple[str, float]] | None = None,
+    tolerances: Mapping[str, float] | Sequence[tuple[str, float]] | None = None,
     stop_at_accuracy: bool = False,
     progress: bool = True,
     metadata: Mapping[str, object] | None = None,
@@ -286,7 +416,8 @@ def simulate(
     controller:
         The MPC controller (its model is also the plant).
     x0:
-        Start state, as a vector or as ``{state name: value}`` (others 0).
+        Start state, as a vector or as ``{state name: value}`` (absolute values; states
+        not named start at the setpoint).
     duration:
         Simulated time; ``round(duration / dt)`` steps.
     plant:
@@ -296,8 +427,11 @@ def simulate(
         Points of the fine grid per interval (100 gives a resolution of ``dt / 100``).
     accuracy:
         ``{state name: tolerance}`` watched for :attr:`SimulationResult.first_accuracy_time`;
-        default the paper's 1 mm in ``x``, ``y`` and 1 degree in ``theta`` (those present), or
-        in ``x1``, ``x2``, ``x3`` for a model in numbered states without ``x``.
+        default :func:`default_accuracy` (the paper's 1 mm on the declared position, 1 degree
+        on the heading).
+    tolerances:
+        ``{state name: tolerance}`` replacing the defaults of :func:`default_tolerances` for
+        :attr:`SimulationResult.settling_time` (every state is watched).
     stop_at_accuracy:
         Stop as soon as the accuracy is reached.
     progress:
@@ -318,8 +452,9 @@ def simulate(
     if int(substeps) != substeps or substeps < 1:
         raise SettingsError(f"substeps must be a positive integer, got {substeps!r}.")
     x = controller.check_state(_start_vector(controller, x0))
-    acc = _accuracy(controller, accuracy)
     names = [s.name for s in controller.model.states]
+    acc = _watched(names, accuracy, default_accuracy(controller.model), "the accuracy")
+    tol_all = _tolerances(controller.model, tolerances)
     watch = [names.index(nm) for nm, _ in acc]
     tols = [tol for _, tol in acc]
     sp_ = controller.setpoint
@@ -378,6 +513,10 @@ def simulate(
     }
     meta.update(metadata or {})
     nf = done * substeps + 1
+    settle = settling_time(
+        fine_t[:nf], fine_x[:nf], [names.index(nm) for nm, _ in tol_all], [tol for _, tol in tol_all], sp_
+    )
+    pose = controller.model.pose
     return SimulationResult(
         t=t[: done + 1],
         x=X[: done + 1],
@@ -397,6 +536,9 @@ def simulate(
         wall_time=wall,
         interrupted=interrupted,
         metadata=meta,
+        settling_time=None if interrupted else settle,
+        tolerances=tol_all,
+        pose=(*(pose.position if pose and pose.position else (None, None)), pose.heading if pose else None),
     )
 
 

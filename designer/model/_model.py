@@ -20,7 +20,7 @@ import sympy as sp
 
 from ..errors import DomainError, ModelError
 
-__all__ = ["Actuation", "Model"]
+__all__ = ["Actuation", "Model", "Pose"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,27 @@ class Actuation:
 
     D: tuple[sp.Expr, ...]
     inputs: tuple[sp.Symbol, ...]
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Which states are the vehicle's planar position and heading (a model file's ``[pose]``).
+
+    Declared, never guessed from names: the start pose of a closed loop, the paper's
+    sub-millimetre, sub-degree accuracy and the path plot read it.
+
+    Attributes
+    ----------
+    position: names of the two position states ``(x, y)``, or ``None``.
+    heading: name of the heading angle, or ``None``.
+    """
+
+    position: tuple[str, str] | None = None
+    heading: str | None = None
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return (*(self.position or ()), *((self.heading,) if self.heading else ()))
 
 
 @dataclass(frozen=True)
@@ -60,6 +81,10 @@ class Model:
     description: free text.
     source: where the model came from (a path or ``library:<name>``).
     state_bounds: ``(state, interval)`` pairs for controllers (e.g. the car's ``abs(phi) <= pi/3``).
+    pose: which states are position and heading (:class:`Pose`), or ``None``.
+    settings: design settings the model file states, ``((section, ((key, value), ...)), ...)``
+        for the sections ``cost``, ``controller``, ``closed_loop`` (read by
+        :func:`designer.settings.design_settings`; not part of the model's identity).
     """
 
     name: str
@@ -73,25 +98,33 @@ class Model:
     description: str = ""
     source: str = ""
     state_bounds: tuple[tuple[sp.Symbol, sp.Interval], ...] = field(default=())
+    pose: Pose | None = None
+    settings: tuple = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         n, m = len(self.states), len(self.inputs)
         if n == 0:
-            raise ModelError(f"model {self.name!r}: no states declared; list them in 'states'.")
+            raise ModelError(f"model {self.name!r}: no states declared; list them in 'states'.", field="states")
         if m == 0:
-            raise ModelError(f"model {self.name!r}: no inputs declared; list them in 'inputs'.")
-        names = [s.name for s in self.states] + [s.name for s in self.inputs]
-        names += [p.name for p, _ in self.parameters]
-        if self.actuation is not None:
-            names += [u.name for u in self.actuation.inputs]
-        seen: set[str] = set()
-        for nm in names:
-            if nm in seen:
-                raise ModelError(
-                    f"model {self.name!r}: the name {nm!r} is declared twice "
-                    "(states, inputs, parameters and actuation inputs must all differ)."
-                )
-            seen.add(nm)
+            raise ModelError(f"model {self.name!r}: no inputs declared; list them in 'inputs'.", field="inputs")
+        groups = {
+            "states": self.states,
+            "inputs": self.inputs,
+            "parameters": [p for p, _ in self.parameters],
+            "actuation_inputs": self.actuation.inputs if self.actuation is not None else (),
+        }
+        seen: dict[str, str] = {}
+        for group, symbols in groups.items():
+            for nm in (s.name for s in symbols):
+                if nm in seen:
+                    # marked where the name was declared first: states before inputs, as the form always showed it
+                    raise ModelError(
+                        f"model {self.name!r}: the name {nm!r} is declared twice "
+                        "(states, inputs, parameters and actuation inputs must all differ).",
+                        field=seen[nm],
+                        entry=nm,
+                    )
+                seen[nm] = group
         if (self.G is None) == (self.f is None):
             raise ModelError(
                 f"model {self.name!r}: give exactly one of [kinematics] G (driftless) "
@@ -102,7 +135,8 @@ class Model:
             if G.shape != (n, m):
                 raise ModelError(
                     f"model {self.name!r}: G must have one row per state and one column per "
-                    f"input, i.e. shape {n} x {m}; got {G.shape[0]} x {G.shape[1]}."
+                    f"input, i.e. shape {n} x {m}; got {G.shape[0]} x {G.shape[1]}.",
+                    field="G",
                 )
             object.__setattr__(self, "G", G)
             allowed = set(self.states) | {p for p, _ in self.parameters}
@@ -113,7 +147,8 @@ class Model:
                 f = f.T
             if f.shape != (n, 1):
                 raise ModelError(
-                    f"model {self.name!r}: f must have one entry per state ({n}); got {f.shape[0] * f.shape[1]}."
+                    f"model {self.name!r}: f must have one entry per state ({n}); got {f.shape[0] * f.shape[1]}.",
+                    field="f",
                 )
             object.__setattr__(self, "f", f)
             allowed = set(self.states) | set(self.inputs) | {p for p, _ in self.parameters}
@@ -121,40 +156,52 @@ class Model:
             if self.actuation is not None:
                 raise ModelError(
                     f"model {self.name!r}: [actuation] extends driftless kinematics only; "
-                    "a model with drift already contains its actuator dynamics."
+                    "a model with drift already contains its actuator dynamics.",
+                    field="actuation",
                 )
         for p, value in self.parameters:
             if not (sp.sympify(value).is_number and sp.sympify(value).is_finite):
                 raise ModelError(
-                    f"model {self.name!r}: parameter {p.name!r} must have a finite numeric value, got {value!r}."
+                    f"model {self.name!r}: parameter {p.name!r} must have a finite numeric value, got {value!r}.",
+                    field="parameters",
+                    entry=p.name,
                 )
         if self.setpoint is None:
             object.__setattr__(self, "setpoint", tuple(sp.Integer(0) for _ in self.states))
         if len(self.setpoint) != n:
             raise ModelError(
-                f"model {self.name!r}: the setpoint has {len(self.setpoint)} entries for {n} states."
+                f"model {self.name!r}: the setpoint has {len(self.setpoint)} entries for {n} states.", field="setpoint"
             )
         for s, value in zip(self.states, self.setpoint):
             if not (sp.sympify(value).is_number and sp.sympify(value).is_finite):
-                raise ModelError(f"model {self.name!r}: setpoint of {s.name!r} must be a finite number, got {value!r}.")
+                raise ModelError(
+                    f"model {self.name!r}: setpoint of {s.name!r} must be a finite number, got {value!r}.",
+                    field="setpoint",
+                    entry=s.name,
+                )
         if self.actuation is not None:
             if len(self.actuation.D) != m or len(self.actuation.inputs) != m:
                 raise ModelError(
                     f"model {self.name!r}: [actuation] needs one entry of D and one input per "
-                    f"kinematic input ({m}); got {len(self.actuation.D)} and {len(self.actuation.inputs)}."
+                    f"kinematic input ({m}); got {len(self.actuation.D)} and {len(self.actuation.inputs)}.",
+                    field="actuation_D" if len(self.actuation.D) != m else "actuation_inputs",
                 )
             params = {p for p, _ in self.parameters}
-            for d in self.actuation.D:
+            for k, d in enumerate(self.actuation.D, start=1):
                 extra = sp.sympify(d).free_symbols - params
                 if extra:
                     raise ModelError(
                         f"model {self.name!r}: actuation entry {d} uses {sorted(map(str, extra))}; "
-                        "D must be constant (numbers and parameters only)."
+                        "D must be constant (numbers and parameters only).",
+                        field="actuation_D",
+                        entry=f"entry {k}",
                     )
                 val = sp.sympify(d).subs(self.parameter_values)
                 if not (val.is_number and val.is_finite and val != 0):
                     raise ModelError(
-                        f"model {self.name!r}: actuation entry {d} evaluates to {val}; it must be a nonzero constant."
+                        f"model {self.name!r}: actuation entry {d} evaluates to {val}; it must be a nonzero constant.",
+                        field="actuation_D",
+                        entry=f"entry {k}",
                     )
         self._check_domain()
 
@@ -162,9 +209,12 @@ class Model:
     def _check_symbols(self, M: sp.MatrixBase, allowed: set, what: str) -> None:
         extra = M.free_symbols - allowed
         if extra:
+            first = next((i, j) for (i, j), e in sorted(M.todok().items()) if e.free_symbols & extra)
             raise ModelError(
                 f"model {self.name!r}: {what} uses undeclared names {sorted(map(str, extra))}; "
-                "declare them as states, inputs or parameters."
+                "declare them as states, inputs or parameters.",
+                field=what,
+                entry=_position(what, *first),
             )
 
     def _check_domain(self) -> None:
@@ -175,9 +225,11 @@ class Model:
         for (i, j), e in sorted(expr.todok().items()):
             value = sp.sympify(e).subs(at)
             if value.has(sp.zoo, sp.oo, -sp.oo, sp.nan) or not value.is_finite:
+                # the entry is fine elsewhere: it is the setpoint that has to move
                 raise DomainError(
                     f"model {self.name!r}: entry ({i + 1}, {j + 1}) = {e} is not defined at the setpoint "
-                    f"{self.setpoint_dict_str()}; choose a setpoint inside the model's domain."
+                    f"{self.setpoint_dict_str()}; choose a setpoint inside the model's domain.",
+                    field="setpoint",
                 )
 
     # -- views ----------------------------------------------------------------
@@ -205,7 +257,7 @@ class Model:
     def vector_fields(self) -> tuple[sp.ImmutableMatrix, ...]:
         """The columns ``X_1, ..., X_m`` of ``G`` (driftless models only)."""
         if self.G is None:
-            raise ModelError(f"model {self.name!r} has drift; it has no driftless vector fields.")
+            raise ModelError(f"model {self.name!r} has drift; it has no driftless vector fields.", field="G")
         return tuple(sp.ImmutableMatrix(self.G[:, j]) for j in range(self.m))
 
     def dynamics(self) -> sp.ImmutableMatrix:
@@ -214,12 +266,41 @@ class Model:
             return sp.ImmutableMatrix(self.G * sp.Matrix(self.inputs))
         return self.f
 
+    @property
+    def angle_states(self) -> tuple[sp.Symbol, ...]:
+        """The states that are angles: the declared heading and every state that appears
+        inside a trigonometric function of the model (a heading, a steering or a trailer
+        angle); the others are read as lengths (or, in an extension, velocities)."""
+        expr = self.G if self.G is not None else self.f
+        inside: set[sp.Symbol] = set()
+        for trig in sp.ImmutableMatrix(expr).atoms(sp.sin, sp.cos, sp.tan, sp.cot, sp.sec, sp.csc):
+            inside |= trig.free_symbols
+        heading = self.pose.heading if self.pose else None
+        return tuple(s for s in self.states if s in inside or s.name == heading)
+
+    def with_unit_actuation(self) -> "Model":
+        """A copy with the actuator dynamics ``vdot = u`` (unit gains): what the second-order
+        extension (5) is built from when the model states no ``[actuation]``."""
+        from dataclasses import replace
+
+        if self.G is None:
+            raise ModelError(f"model {self.name!r} has drift; actuator dynamics extend driftless kinematics only.")
+        taken = {s.name for s in self.states} | {u.name for u in self.inputs} | {p.name for p, _ in self.parameters}
+        names, k = [], 1
+        while len(names) < self.m:
+            if f"u{k}" not in taken:
+                names.append(f"u{k}")
+            k += 1
+        return replace(self, actuation=Actuation(D=tuple(sp.Integer(1) for _ in self.inputs), inputs=tuple(sp.Symbol(n) for n in names)))
+
     def second_order(self) -> "Model":
         """The second-order extension (5): ``x = [q; v]``, ``xdot = [G(q) v; D u]``."""
         if self.actuation is None:
             raise ModelError(
                 f"model {self.name!r} has no [actuation] section; add one "
-                '(e.g. D = ["1/m", "1/J"], inputs = ["u1", "u2"]) for the second-order extension (5).'
+                '(e.g. D = ["1", "1"], inputs = ["u1", "u2"]) for the second-order extension (5), '
+                "or use Model.with_unit_actuation().",
+                field="actuation",
             )
         D = self.actuation.D
         u = self.actuation.inputs
@@ -235,6 +316,8 @@ class Model:
             description=self.description,
             source=self.source,
             state_bounds=bounds,
+            pose=self.pose,
+            settings=self.settings,
         )
 
     def header(self) -> dict:
@@ -262,7 +345,14 @@ class Model:
             new = list(self.setpoint)
             for k, v in setpoint.items():
                 if k not in names:
-                    raise ModelError(f"setpoint names unknown state {k!r}; states are {list(names)}.")
+                    raise ModelError(
+                        f"setpoint names unknown state {k!r}; states are {list(names)}.", field="setpoint", entry=k
+                    )
                 new[names[k]] = sp.sympify(v)
             setpoint = tuple(new)
         return replace(self, setpoint=tuple(sp.sympify(v) for v in setpoint))
+
+
+def _position(what: str, i: int, j: int) -> str:
+    """An entry of ``G`` (``"row 2, column 1"``) or of the vector ``f`` (``"entry 2"``), from 0-based indices."""
+    return f"entry {i + 1}" if what == "f" else f"row {i + 1}, column {j + 1}"

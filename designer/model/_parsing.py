@@ -193,7 +193,9 @@ def exact_number(value: int | float) -> sp.Rational:
     return sp.Rational(repr(value))
 
 
-def parse_expression(text: str, names: Mapping[str, sp.Symbol], *, where: str) -> sp.Expr:
+def parse_expression(
+    text: str, names: Mapping[str, sp.Symbol], *, where: str, field: str | None = None, entry: str | None = None
+) -> sp.Expr:
     """Parse one expression string into an exact SymPy expression.
 
     Parameters
@@ -204,6 +206,9 @@ def parse_expression(text: str, names: Mapping[str, sp.Symbol], *, where: str) -
         The declared names and their symbols; any other name is refused.
     where:
         Where the text comes from (e.g. ``"G[3][1]"``), quoted in error messages.
+    field, entry:
+        The same place for programs (e.g. ``"G"`` and ``"row 3, column 1"``), stored on the
+        :class:`ParseError` as its ``field`` and ``entry``.
 
     Returns
     -------
@@ -223,10 +228,10 @@ def parse_expression(text: str, names: Mapping[str, sp.Symbol], *, where: str) -
     >>> parse_expression("0.5*x**2", {"x": x}, where="f[1]")
     x**2/2
     """
-    return _Translator(text, names, where, numeric_only=False).run()
+    return _Translator(text, names, where, numeric_only=False, field=field, entry=entry).run()
 
 
-def parse_number(value: object, *, where: str) -> sp.Expr:
+def parse_number(value: object, *, where: str, field: str | None = None, entry: str | None = None) -> sp.Expr:
     """Parse a numeric constant: a number or a numeric expression such as ``"pi/6"``.
 
     Parameters
@@ -236,6 +241,9 @@ def parse_number(value: object, *, where: str) -> sp.Expr:
         :data:`FUNCTIONS` but no names.
     where:
         What the value is (e.g. ``"parameter 'l'"``), quoted in error messages.
+    field, entry:
+        The same for programs (e.g. ``"parameters"`` and ``"l"``), stored on the
+        :class:`ParseError`.
 
     Returns
     -------
@@ -254,19 +262,25 @@ def parse_number(value: object, *, where: str) -> sp.Expr:
     sqrt(2)/2
     """
     if isinstance(value, str):
-        number = _Translator(value, {}, where, numeric_only=True).run()
+        number = _Translator(value, {}, where, numeric_only=True, field=field, entry=entry).run()
     elif isinstance(value, (int, float)) and not isinstance(value, bool):
-        number = _exact_or_fail(value, where)
+        number = _exact_or_fail(value, where, field, entry)
     else:
         raise ParseError(
-            f"{where}: non-numeric value {value!r}; give a number or a numeric expression such as \"pi/6\"."
+            f"{where}: non-numeric value {value!r}; give a number or a numeric expression such as \"pi/6\".",
+            field=field,
+            entry=entry,
         )
     if not (number.is_real and number.is_finite):
-        raise ParseError(f"{where}: {value!r} is not a finite real number (it evaluates to {number}).")
+        raise ParseError(
+            f"{where}: {value!r} is not a finite real number (it evaluates to {number}).", field=field, entry=entry
+        )
     return number
 
 
-def parse_value(value: object, names: Mapping[str, sp.Symbol], *, where: str) -> sp.Expr:
+def parse_value(
+    value: object, names: Mapping[str, sp.Symbol], *, where: str, field: str | None = None, entry: str | None = None
+) -> sp.Expr:
     """Parse one matrix or vector entry, which may be a number or an expression string.
 
     Parameters
@@ -277,6 +291,8 @@ def parse_value(value: object, names: Mapping[str, sp.Symbol], *, where: str) ->
         The declared names and their symbols.
     where:
         Where the value comes from, quoted in error messages.
+    field, entry:
+        As for :func:`parse_expression`.
 
     Returns
     -------
@@ -289,17 +305,17 @@ def parse_value(value: object, names: Mapping[str, sp.Symbol], *, where: str) ->
         :func:`parse_expression`.
     """
     if isinstance(value, str):
-        return parse_expression(value, names, where=where)
+        return parse_expression(value, names, where=where, field=field, entry=entry)
     if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return _exact_or_fail(value, where)
-    raise ParseError(f"{where}: expected a number or an expression string, got {value!r}.")
+        return _exact_or_fail(value, where, field, entry)
+    raise ParseError(f"{where}: expected a number or an expression string, got {value!r}.", field=field, entry=entry)
 
 
-def _exact_or_fail(value: int | float, where: str) -> sp.Rational:
+def _exact_or_fail(value: int | float, where: str, field: str | None, entry: str | None) -> sp.Rational:
     try:
         return exact_number(value)
     except ParseError as exc:
-        raise ParseError(f"{where}: {exc}") from None
+        raise ParseError(f"{where}: {exc}", field=field, entry=entry) from None
 
 
 def _short(text: str, limit: int = 80) -> str:
@@ -320,11 +336,22 @@ def _depth(tree: ast.AST) -> int:
 class _Translator:
     """Translate one parsed expression into SymPy, refusing whatever is not whitelisted."""
 
-    def __init__(self, text: object, names: Mapping[str, sp.Symbol], where: str, *, numeric_only: bool) -> None:
+    def __init__(
+        self,
+        text: object,
+        names: Mapping[str, sp.Symbol],
+        where: str,
+        *,
+        numeric_only: bool,
+        field: str | None = None,
+        entry: str | None = None,
+    ) -> None:
         self.text = text
         self.names = names
         self.where = where
         self.numeric_only = numeric_only
+        self.field = field
+        self.entry = entry
         self.handlers: dict[type, Callable[[ast.AST], sp.Expr]] = {
             ast.Constant: self._constant,
             ast.Name: self._name,
@@ -359,11 +386,11 @@ class _Translator:
         """A :class:`ParseError` saying where, what, in which piece of text, and how to fix it."""
         prefix = f"{self.where}: " if self.where else ""
         if not isinstance(self.text, str):
-            return ParseError(f"{prefix}{problem}{hint}.")
+            return ParseError(f"{prefix}{problem}{hint}.", field=self.field, entry=self.entry)
         segment = ast.get_source_segment(self.text.strip(), node) if node is not None else None
         if segment is not None and segment != self.text.strip():
             problem = f"{problem} ({_short(segment)})"
-        return ParseError(f"{prefix}{problem} in {_short(self.text)}{hint}.")
+        return ParseError(f"{prefix}{problem} in {_short(self.text)}{hint}.", field=self.field, entry=self.entry)
 
     def _visit(self, node: ast.AST) -> sp.Expr:
         handler = self.handlers.get(type(node))

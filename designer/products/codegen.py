@@ -2,11 +2,10 @@
 
 :func:`write_controller_module` renders ``templates/controller.py.j2``: the
 generated file defines ``class Controller`` with ``step(x) -> u`` and
-``last_value``, built from the same CasADi functions as
-:class:`designer.control.controller.MPCController` (serialised, so the dynamics and the
-cost are translated once, by :mod:`designer.control._casadi`) and the same solver
-options; ``python FILE.py`` simulates a short closed loop from the paper's start
-pose and prints the final state.
+``last_value``, built from the CasADi functions of the design's
+:class:`designer.control.controller.MPCController` (serialised: the controller is built
+once per design) and the same solver options; ``python FILE.py`` simulates a short
+closed loop from the design's start and prints the final state.
 """
 
 from __future__ import annotations
@@ -19,9 +18,8 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from ..control.controller import ControllerSettings, build_controller
+from ..control.controller import MPCController
 from ..errors import SettingsError
-from ..model._model import Model
 from ._templating import load_template
 
 __all__ = ["write_controller_module", "render_controller_module"]
@@ -53,9 +51,7 @@ def _pylit(value: object) -> str:
 
 
 def render_controller_module(
-    model: Model,
-    cost_expr: object,
-    settings: ControllerSettings | None = None,
+    controller: MPCController,
     *,
     demo_duration: float = 5.0,
     start: Mapping[str, float] | None = None,
@@ -64,15 +60,16 @@ def render_controller_module(
     import jinja2
 
     from .. import __version__
-    from ..paper.scenarios import default_start
 
-    start = dict(start) if start is not None else default_start(model)
+    ctrl = controller
+    model = ctrl.model
     names = [v.name for v in model.states]
+    start = dict(start) if start is not None else {}
     unknown = sorted(set(start) - set(names))
     if unknown:
         raise SettingsError(f"the start names {unknown}, which are not states; the states are {names}.")
-
-    ctrl = build_controller(model, cost_expr, settings)
+    # one meaning of a start: unlisted states at the setpoint
+    start = {nm: float(start.get(nm, p)) for nm, p in zip(names, ctrl.setpoint)}
     s = ctrl.settings
     # The module needs no compiler: a design with jit=True is written with the SX NLP instead.
     expand = s.expanded or s.jit
@@ -85,7 +82,7 @@ def render_controller_module(
         name=model.name,
         version=__version__,
         casadi_version=ca.__version__,
-        state_names=[v.name for v in model.states],
+        state_names=names,
         input_names=[v.name for v in model.inputs],
         dynamics=[f"{v.name} = {sp.sstr(e)}" for v, e in zip(model.states, model.f)],
         cost=sp.sstr(ctrl.cost),
@@ -106,32 +103,32 @@ def render_controller_module(
         f_serialized=ctrl.f.serialize(),
         F_serialized=ctrl.F.serialize(),
         demo_duration=float(demo_duration),
-        start={k: float(v) for k, v in start.items()},
+        start=start,
     )
 
 
 def write_controller_module(
-    model: Model,
-    cost_expr: object,
-    settings: ControllerSettings | None = None,
+    controller: MPCController,
     path: str | Path = "controller.py",
     *,
     demo_duration: float = 5.0,
     start: Mapping[str, float] | None = None,
 ) -> Path:
-    """Write a standalone Python module with the MPC controller for ``model``.
+    """Write a standalone Python module with the MPC controller ``controller``.
 
     Parameters
     ----------
-    model, cost_expr, settings:
-        As for :func:`designer.control.controller.build_controller` (validated the same way).
+    controller:
+        The :class:`~designer.control.controller.MPCController` of a design
+        (:attr:`designer.Design.controller`): the module holds its dynamics, cost,
+        bounds and solver options.
     path:
         The ``.py`` file to write (folders are created).
     demo_duration:
         Seconds simulated by ``python FILE.py`` (overridable with ``--duration``).
     start:
-        Start state of that demonstration, ``{state name: value}`` (others 0); default
-        the paper's ``x = -1.5, y = 0.75`` (``x1``, ``x2`` for numbered states).
+        Start state of that demonstration, ``{state name: value}`` in absolute values;
+        states not named start at the setpoint.
 
     Returns
     -------
@@ -141,6 +138,6 @@ def write_controller_module(
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = render_controller_module(model, cost_expr, settings, demo_duration=demo_duration, start=start)
+    text = render_controller_module(controller, demo_duration=demo_duration, start=start)
     path.write_text(text, encoding="utf-8")
     return path

@@ -60,19 +60,23 @@ def plot_values(results: Mapping[str, "SimulationResult"], *, floor: float = 1e-
     return fig
 
 
-def _pose_indices(res: "SimulationResult") -> tuple[int, int, int | None]:
+def _pose_indices(res) -> tuple[int, int, int | None] | None:
+    """Indices of the declared position and heading (:attr:`SimulationResult.pose`), or ``None``."""
     names = list(res.state_names)
-    candidates = [("x", "y", "theta"), ("x1", "x2", "x3"), ("q1", "q2", "q3")]
-    for a, b, c in candidates:
-        if a in names and b in names:
-            return names.index(a), names.index(b), names.index(c) if c in names else None
-    return 0, 1, 2 if len(names) > 2 else None
+    x, y, heading = res.pose
+    if x is None or y is None:
+        return None
+    return names.index(x), names.index(y), names.index(heading) if heading else None
 
 
 def plot_path(res: "SimulationResult", *, poses: int = 12, length: float | None = None) -> "Figure":
     """The path in the plane; the pose (position and heading) is drawn ``poses`` times."""
     plt = _pyplot()
-    ix, iy, ith = _pose_indices(res)
+    pose = _pose_indices(res)
+    if pose is None:
+        # no declared position: the first two states, so that a plot is still there to look at
+        pose = (0, 1, None) if len(res.state_names) > 1 else (0, 0, None)
+    ix, iy, ith = pose
     x, y = res.fine_x[:, ix], res.fine_x[:, iy]
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
     ax.plot(x, y, lw=1.2, label="path")

@@ -31,10 +31,11 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any, Iterable, Mapping, Sequence
 
+import numpy as np
 import sympy as sp
 
 from ..certificate import ResidualCertificate, analysis_certificate, format_constant, format_lower
-from ..errors import DesignerError
+from ..errors import LatexError, LatexNotFound
 from ._templating import load_template
 
 __all__ = ["INSTALL_HINT", "LatexError", "LatexNotFound", "ProofFiles", "proof_sketch", "write_proof", "TEX_PACKAGES"]
@@ -54,23 +55,6 @@ PDFLATEX_TIMEOUT = 180
 
 LINE_WIDTH = 60
 """About how many visible characters of a formula go on one displayed line."""
-
-
-class LatexNotFound(DesignerError, FileNotFoundError):
-    """``pdflatex`` is not installed; the ``.tex`` was written nevertheless.
-
-    Attributes
-    ----------
-    tex: the LaTeX source that was written (``None`` if raised before writing).
-    """
-
-    def __init__(self, message: str, tex: Path | None = None):
-        super().__init__(message)
-        self.tex = tex
-
-
-class LatexError(DesignerError, RuntimeError):
-    """``pdflatex`` failed on the generated document."""
 
 
 @dataclass(frozen=True)
@@ -445,7 +429,9 @@ def _cost_context(cost) -> dict:
     }
 
 
-def _settings_context(settings) -> list[tuple[str, str]] | None:
+def _settings_context(settings, controller=None) -> list[tuple[str, str]] | None:
+    if controller is not None:
+        settings = controller.settings
     if settings is None:
         return None
     if isinstance(settings, Mapping):
@@ -471,7 +457,15 @@ def _settings_context(settings) -> list[tuple[str, str]] | None:
 
     if hasattr(settings, "input_bounds"):
         rows.append(("input bounds $\\mathcal U$", bounds(settings.input_bounds)))
-    if hasattr(settings, "state_bounds"):
+    if controller is not None:
+        # what the controller enforces: the model's own bounds merged with the settings'
+        enforced = [
+            (s.name, (lo, hi))
+            for s, lo, hi in zip(controller.model.states, controller.x_lb, controller.x_ub)
+            if np.isfinite(lo) or np.isfinite(hi)
+        ]
+        rows.append(("state bounds", bounds(enforced)))
+    elif hasattr(settings, "state_bounds"):
         rows.append(("state bounds", bounds(settings.state_bounds)))
     for attr, label in (("integrator", "integrator"), ("steps", "integrator steps per interval"), ("solver", "NLP solver")):
         if hasattr(settings, attr):
@@ -538,7 +532,29 @@ def _drift_context(analysis) -> dict:
     }
 
 
-def _context(analysis, certificate: ResidualCertificate, controller_settings) -> dict:
+def _closed_loop_context(result) -> dict | None:
+    """What the closed loop run with these settings showed (the proof sketch tells it as it was)."""
+    if result is None:
+        return None
+    s = result.summary()
+    out = {k: tex_escape(f"{v:g}") for k, v in (("duration", s["duration"]),) if v is not None}
+    out.update(
+        settled=bool(s["settled"]),
+        settling_time=None if s["settling_time"] is None else f"{s['settling_time']:.2f}",
+        first_time=None if s["first_accuracy_time"] is None else f"{s['first_accuracy_time']:.2f}",
+        value_falls=bool(s["value_falls"]),
+        failed=int(s["failed_steps"]),
+        steps=int(s["steps"]),
+        interrupted=bool(s["interrupted"]),
+        outside=[
+            (_tex(sp.Symbol(name)), f"{d['deviation']:.3g}", f"{d['tolerance']:.3g}")
+            for name, d in s["out_of_tolerance"].items()
+        ],
+    )
+    return out
+
+
+def _context(analysis, certificate: ResidualCertificate, controller_settings, controller=None, result=None) -> dict:
     model = analysis.model
     drift = model.kind == "drift"
     hp = analysis.homogeneity
@@ -546,7 +562,8 @@ def _context(analysis, certificate: ResidualCertificate, controller_settings) ->
         "drift": drift,
         "model": _model_context(model),
         "residual": _residual_context(analysis.residual, certificate),
-        "settings": _settings_context(controller_settings),
+        "settings": _settings_context(controller_settings, controller),
+        "closed_loop": _closed_loop_context(result),
         "version": _version(),
     }
     ctx["h_rows"] = [
@@ -624,7 +641,14 @@ def _environment():
     return env
 
 
-def proof_sketch(analysis, certificate: ResidualCertificate | None = None, controller_settings=None) -> str:
+def proof_sketch(
+    analysis,
+    certificate: ResidualCertificate | None = None,
+    controller_settings=None,
+    *,
+    controller=None,
+    result=None,
+) -> str:
     """The LaTeX source of the proof sketch for one analysis.
 
     Parameters
@@ -638,6 +662,13 @@ def proof_sketch(analysis, certificate: ResidualCertificate | None = None, contr
     controller_settings:
         Optional :class:`designer.control.controller.ControllerSettings` (or a mapping with the
         same field names) to list the MPC settings.
+    controller:
+        Optional :class:`designer.control.controller.MPCController`: its settings and the state
+        bounds it enforces (the model's merged with the settings') are listed instead.
+    result:
+        Optional closed loop (:class:`designer.control.simulation.SimulationResult`) run with
+        these settings: whether it parked is stated, and a run that did not park is not
+        called stabilizing.
 
     Returns
     -------
@@ -647,7 +678,7 @@ def proof_sketch(analysis, certificate: ResidualCertificate | None = None, contr
     """
     if certificate is None:
         certificate = analysis_certificate(analysis)
-    ctx = _context(analysis, certificate, controller_settings)
+    ctx = _context(analysis, certificate, controller_settings, controller, result)
     template = _environment().from_string(load_template(TEMPLATE))
     return template.render(**ctx).lstrip()  # the template's leading comment lines leave blank lines
 
@@ -687,6 +718,8 @@ def write_proof(
     *,
     certificate: ResidualCertificate | None = None,
     controller_settings=None,
+    controller=None,
+    result=None,
     stem: str | None = None,
 ) -> ProofFiles:
     """Write the proof sketch to ``out_dir/<stem>.tex`` and, with ``pdf=True``, compile it.
@@ -696,7 +729,7 @@ def write_proof(
     analysis: the analysis (driftless or with drift).
     out_dir: directory to write into (created if missing).
     pdf: run ``pdflatex -interaction=nonstopmode -halt-on-error`` twice (for references).
-    certificate, controller_settings: as for :func:`proof_sketch`.
+    certificate, controller_settings, controller, result: as for :func:`proof_sketch`.
     stem: file name without extension; default ``proof-<model>``.
 
     Raises
@@ -710,7 +743,9 @@ def write_proof(
     out.mkdir(parents=True, exist_ok=True)
     stem = stem or f"proof-{_slug(analysis.model)}"
     tex_path = out / f"{stem}.tex"
-    tex_path.write_text(proof_sketch(analysis, certificate, controller_settings), encoding="utf-8")
+    tex_path.write_text(
+        proof_sketch(analysis, certificate, controller_settings, controller=controller, result=result), encoding="utf-8"
+    )
     if not pdf:
         return ProofFiles(tex=tex_path)
     exe = shutil.which("pdflatex")

@@ -6,7 +6,7 @@ driftless and drift analyses share one printer.
 
 from __future__ import annotations
 
-__all__ = ["format_report"]
+__all__ = ["format_closed_loop", "format_design_report", "format_report"]
 
 
 def _vec(xs) -> str:
@@ -74,3 +74,94 @@ def format_report(doc: dict) -> str:
         if ext["stage_cost"]["in_states"] != ext["stage_cost"]["expression"]:
             add(f"    = {ext['stage_cost']['in_states']}   (in the model's states)")
     return "\n".join(out)
+
+
+#: The settings shown in a design report, in this order (the others are in analysis.json).
+_REPORTED = (
+    "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "integrator",
+    "tolerance", "objective_scale", "jit", "start", "duration", "state_tolerances",
+)
+
+
+def format_design_report(d) -> str:
+    """The report of a :class:`~designer.Design`: the analysis, the certified constants
+    of (4), the controller's settings with where each came from, and the design's notes."""
+    from ..certificate import format_constant
+
+    lines = [format_report(d.analysis.to_dict(d.certificate))]
+    c = d.certificate
+    if c is not None:
+        lines.append("\nResidual bound (4): |R_i| <= M alpha^(r_i + tau + eta) on |z|, |v| <= rho")
+        lines.append(f"  rho = {c.rho}, eta = {c.eta}, M = {format_constant(c.M)}")
+    s = d.settings
+    values = {
+        **{k: getattr(s.controller, k) for k in ("dt", "horizon", "solver", "integrator", "tolerance", "objective_scale", "jit")},
+        "input_bounds": _bounds(s.controller.input_bounds),
+        "state_bounds": _bounds(s.controller.state_bounds),
+        "cost_weights": s.analysis.cost_weights,
+        "sizes": s.analysis.sizes,
+        "start": ", ".join(f"{k} = {v:g}" for k, v in d.start),
+        "duration": f"{s.closed_loop.duration:g} s",
+        "state_tolerances": ", ".join(f"{k} = {v:g}" for k, v in s.closed_loop.state_tolerances) or None,
+    }
+    model_bounds = [
+        (sym.name, (float(d.control_model.numeric(i.start)), float(d.control_model.numeric(i.end))))
+        for sym, i in d.control_model.state_bounds
+    ]
+    if model_bounds:  # what the controller enforces: the model's bounds, the settings' winning
+        merged = dict(model_bounds) | dict(s.controller.state_bounds)
+        values["state_bounds"] = _bounds(sorted(merged.items()))
+    lines.append(f"\nController (6) for {d.control_model.name}")
+    reasons: list[tuple[str, str]] = []
+    for name in _REPORTED:
+        value = values[name]
+        o = s.origin(name)
+        if name == "state_bounds" and o.origin == "default" and model_bounds:
+            o = type(o)(name, "model file", "[bounds]")
+        if value is None or (value == "" and o.origin == "default"):
+            continue
+        if isinstance(value, tuple):
+            value = "(" + ", ".join(str(v) for v in value) + ")"
+        tag = o.origin
+        if o.why and o.origin not in ("default",):
+            if (o.origin, o.why) not in reasons:
+                reasons.append((o.origin, o.why))
+            tag += f" {reasons.index((o.origin, o.why)) + 1}"
+        lines.append(f"  {name:<17} {value!s:<40} [{tag}]")
+    for k, (origin, why) in enumerate(reasons, 1):
+        lines.append(f"  [{origin} {k}] {why}")
+    for note in d.notes:
+        lines.append(f"\nNote: {note}")
+    return "\n".join(lines)
+
+
+def _bounds(pairs) -> str:
+    return ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in pairs) or "none"
+
+
+def format_closed_loop(result) -> str:
+    """What the closed loop showed, in plain words: parked or not, and what to try."""
+    s = result.summary()
+    lines = ["Closed loop"]
+    t = s["first_accuracy_time"]
+    if s["settled"]:
+        lines.append(f"  parked: every state inside its tolerance from t = {s['settling_time']:.2f} s to the end "
+                     f"({s['duration']:g} s)")
+    else:
+        lines.append(f"  DID NOT PARK within {s['duration']:g} s" + (" (interrupted)" if s["interrupted"] else ""))
+        for name, dev in s["out_of_tolerance"].items():
+            lines.append(f"    {name}: |deviation| = {dev['deviation']:.3g} at the end (tolerance {dev['tolerance']:.3g})")
+    lines.append("  first sub-mm, sub-degree pose (the paper's figure): "
+                 + ("not reached" if t is None else f"t = {t:.2f} s"))
+    rise = s["value_increase_max"]
+    if rise is None:
+        lines.append("  value function: fewer than two steps")
+    elif s["value_falls"]:
+        lines.append("  value function fell at every step")
+    else:
+        lines.append(f"  value function ROSE: by up to {rise:.2e} V(0) in one step")
+    lines.append(f"  failed solves: {s['failed_steps']} of {s['steps']}; solve time median "
+                 f"{1e3 * (s['solve_time_median'] or 0):.1f} ms, max {1e3 * (s['solve_time_max'] or 0):.1f} ms")
+    if not s["settled"] and not s["interrupted"]:
+        lines.append("  try: a longer horizon (--horizon N) or a longer run (--duration SECONDS)")
+    return "\n".join(lines)

@@ -1,0 +1,372 @@
+"""The one design path: model and settings in, analysis, certificate and controller out.
+
+``design(model, settings)`` runs the pipeline (theory note, Sections 2-9 and 11) and
+returns an immutable :class:`Design`.  Every entry point calls it: each command of the
+CLI, the widget, the notebooks and the paper's runs (:mod:`designer.paper`), so the same
+model with the same :class:`~designer.settings.DesignSettings` gives the same analysis,
+cost and controller everywhere.  The controller is built once per design and shared by
+the generated module, the closed loop and the proof sketch.  :func:`write_design` puts a
+design's products into a folder.
+
+>>> from designer import load_model
+>>> from designer._design import design
+>>> d = design(load_model("diffdrive"), {"certify": False})
+>>> d.analysis.extension.stage_cost.exponent_map["x"], d.settings.controller.horizon
+(4, 60)
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Mapping
+
+import sympy as sp
+
+from .analysis import analyze
+from .errors import DomainError, SettingsError
+from .model import Model
+from .settings import DesignSettings, design_settings
+
+if TYPE_CHECKING:  # heavy imports (casadi, flint) only where used
+    from .certificate import ResidualCertificate
+    from .control.controller import MPCController
+    from .control.simulation import SimulationResult
+
+__all__ = ["Design", "DesignFiles", "PARKING_OFFSET", "default_start", "design", "write_design"]
+
+PARKING_OFFSET = (-1.5, 0.75)
+"""Default start of a closed loop, relative to the setpoint, on the declared position
+``(x, y)``: the parking manoeuvre of the paper's Section 5."""
+
+FIRST_STATE_OFFSET = 0.5
+"""Default start displacement of the first state for a model that declares no position."""
+
+
+def default_start(model: Model) -> tuple[tuple[str, float], ...]:
+    """The default start of the closed loop, absolute, ``((name, value), ...)``.
+
+    The paper's parking offsets :data:`PARKING_OFFSET` from the setpoint on the position
+    the model declares (``[pose]``); for a model without one, the first state displaced
+    by :data:`FIRST_STATE_OFFSET`.  States not listed start at the setpoint.
+
+    >>> from designer.model import load_model
+    >>> default_start(load_model("unicycle"))
+    (('x', -1.5), ('y', 0.75))
+    """
+    setpoint = {s.name: float(v) for s, v in zip(model.states, model.setpoint)}
+    if model.pose is not None and model.pose.position is not None:
+        return tuple((name, setpoint[name] + off) for name, off in zip(model.pose.position, PARKING_OFFSET))
+    first = model.states[0].name
+    return ((first, setpoint[first] + FIRST_STATE_OFFSET),)
+
+
+@dataclass(frozen=True)
+class Design:
+    """A finished design: what :func:`design` computed, and how to use it.
+
+    Attributes
+    ----------
+    model: the model as entered.
+    settings: the :class:`~designer.settings.DesignSettings` used, with their origins.
+    analysis: :class:`~designer.analysis.Analysis` (driftless) or
+        :class:`~designer.drift.DriftAnalysis` (drift, Section 4).
+    certificate: certified constants of the residual bound (4), or ``None`` when the
+        settings ask for none.
+    start: start state of the closed loop, absolute, ``((name, value), ...)``; the
+        controlled system's other states start at the setpoint.
+    notes: what the design decided on the user's behalf (e.g. unit actuator gains).
+    """
+
+    model: Model
+    settings: DesignSettings
+    analysis: Any
+    certificate: "ResidualCertificate | None"
+    start: tuple[tuple[str, float], ...]
+    notes: tuple[str, ...] = ()
+
+    # -- what the controller is built from ------------------------------------------
+    @property
+    def control_model(self) -> Model:
+        """The system the MPC controls: the extension (5), or the drift model itself."""
+        return self.analysis.control_model
+
+    @property
+    def cost(self) -> sp.Expr:
+        """The stage cost (7) in the control model's own states and inputs."""
+        return self.analysis.control_cost.in_states
+
+    @property
+    def duration(self) -> float:
+        return self.settings.closed_loop.duration
+
+    @cached_property
+    def controller(self) -> "MPCController":
+        """The MPC (6), built once per design (the generated module, the closed loop and
+        the proof sketch all use this one)."""
+        from .control.controller import build_controller
+
+        return build_controller(self.control_model, self.cost, self.settings.controller)
+
+    def simulate(
+        self,
+        start: Mapping[str, float] | None = None,
+        duration: float | None = None,
+        *,
+        progress: bool = True,
+        **options: object,
+    ) -> "SimulationResult":
+        """Closed loop of the controller from ``start`` (default :attr:`start`) for ``duration``
+        seconds (default the settings').
+
+        ``options`` go to :func:`designer.control.simulation.simulate` (``plant``,
+        ``substeps``, ``stop_at_accuracy``, ``on_step`` ...).  The controller's warm start
+        is reset first, so that two runs of one design are the same run.
+        """
+        from .control.simulation import simulate
+
+        if duration is not None and not duration > 0:
+            raise SettingsError(f"the duration must be positive, got {duration}.")
+        if start is not None:
+            start = dict(_start_pairs(self.control_model, start))
+        options.setdefault("tolerances", self.settings.closed_loop.state_tolerances or None)
+        controller = self.controller
+        controller.reset()
+        return simulate(
+            controller,
+            dict(self.start if start is None else start),
+            self.duration if duration is None else duration,
+            progress=progress,
+            **options,
+        )
+
+    def controller_source(self, *, demo_duration: float = 5.0) -> str:
+        """The standalone controller module (needs only casadi and numpy)."""
+        from .products.codegen import render_controller_module
+
+        return render_controller_module(self.controller, demo_duration=demo_duration, start=dict(self.start))
+
+    def proof_tex(self, result: "SimulationResult | None" = None) -> str:
+        """The LaTeX proof sketch of Proposition 3.1 and Theorem 3.5 for this design
+        (with the closed loop ``result`` where one was run)."""
+        from .products.proof import proof_sketch
+
+        if self.certificate is None:
+            raise SettingsError(
+                "the proof sketch states the certified constants of (4), and this design has none; "
+                "design with certify = true (drop --no-certificate)."
+            )
+        return proof_sketch(self.analysis, self.certificate, self.controller)
+
+    def to_dict(self) -> dict:
+        """The analysis JSON (docs/json-schema.md) with the certificate, the settings and their origins."""
+        doc = self.analysis.to_dict(self.certificate)
+        doc["settings"] = self.settings.to_dict()
+        doc["closed_loop"] = {"start": dict(self.start), "duration": self.duration}
+        doc["notes"] = list(self.notes)
+        return doc
+
+    def report(self) -> str:
+        """The text report: the analysis, the certificate, the settings and where they came from."""
+        from .products.report import format_design_report
+
+        return format_design_report(self)
+
+
+def _start_pairs(model: Model, start: Mapping[str, float] | tuple) -> tuple[tuple[str, float], ...]:
+    """A start checked against the controlled system: known names, finite, inside the bounds."""
+    import math
+
+    items = start.items() if isinstance(start, Mapping) else start
+    names = [s.name for s in model.states]
+    out = []
+    for name, value in items:
+        if name not in names:
+            raise SettingsError(f"start: {name!r} is not a state; the states are {', '.join(names)}.", field="start")
+        value = float(value)
+        if not math.isfinite(value):
+            raise SettingsError(f"start: {name} = {value} is not a finite number.", field="start", entry=name)
+        out.append((name, value))
+    bounds = {s.name: i for s, i in model.state_bounds}
+    params = model.parameter_values
+    for name, value in out:
+        if name in bounds:
+            lo, hi = (float(sp.sympify(b).subs(params)) for b in (bounds[name].start, bounds[name].end))
+            if not lo <= value <= hi:
+                raise DomainError(
+                    f"start: {name} = {value:g} lies outside the bounds [{lo:g}, {hi:g}] of the model; "
+                    "start inside them.",
+                    field="start",
+                    entry=name,
+                )
+    return tuple(out)
+
+
+def design(
+    model: Model,
+    settings: DesignSettings | Mapping[str, Any] | None = None,
+    *,
+    progress: Callable[[str], None] | None = None,
+) -> Design:
+    """Run the design procedure for ``model`` (theory note Sections 2-9, paper Sections 3-4).
+
+    Parameters
+    ----------
+    model:
+        A driftless kinematic model (3), or a model with drift (Section 4).  A driftless
+        model without ``[actuation]`` is controlled through the second-order extension (5)
+        with unit gains ``vdot = u`` (said in :attr:`Design.notes`).
+    settings:
+        A :class:`~designer.settings.DesignSettings` (from
+        :func:`~designer.settings.design_settings`), or a mapping of changes to the model's
+        own settings (``{"horizon": 40, "start": {"x": -1}}``), or ``None`` for those as they
+        are (the defaults, then what the model file states).
+    progress:
+        Optional ``progress(stage_name)`` callback, called before each stage (the
+        certificate included).
+    """
+    if not isinstance(model, Model):
+        raise SettingsError(f"design() needs a designer Model (see designer.load_model), got {type(model).__name__}.")
+    if not isinstance(settings, DesignSettings):
+        settings = design_settings(model, settings)
+    notes: list[str] = []
+    analysed = model
+    if model.kind == "driftless" and model.actuation is None:
+        analysed = model.with_unit_actuation()
+        inputs = ", ".join(u.name for u in analysed.actuation.inputs)
+        notes.append(
+            f"no [actuation] in the model: the controller is built for the second-order extension (5) with unit "
+            f"gains, d/dt ({', '.join(v.name for v in model.inputs)}) = ({inputs}); state the actuator dynamics in "
+            "an [actuation] section (D, inputs) where they are known."
+        )
+    analysis = analyze(analysed, settings.analysis, progress=progress)
+    certificate = None
+    if settings.certificate.certify:
+        from .certificate import analysis_certificate
+
+        if progress:
+            progress("certificate")
+        certificate = analysis_certificate(analysis, **settings.certificate.options())
+    control = analysis.control_model
+    start = settings.closed_loop.start
+    start = _start_pairs(control, default_start(control) if start is None else start)
+    _check_controller_bounds(control, settings)
+    return Design(model=model, settings=settings, analysis=analysis, certificate=certificate, start=start, notes=tuple(notes))
+
+
+def _check_controller_bounds(control: Model, settings: DesignSettings) -> None:
+    """Bounds that name no variable of the controlled system are a mistake of the user's."""
+    c = settings.controller
+    for what, names, bounds in (
+        ("input_bounds", [u.name for u in control.inputs], c.input_bounds),
+        ("state_bounds", [s.name for s in control.states], c.state_bounds),
+    ):
+        unknown = sorted(set(dict(bounds)) - set(names))
+        if unknown:
+            raise SettingsError(
+                f"{what}: {', '.join(unknown)} is not {'an input' if what == 'input_bounds' else 'a state'} of the "
+                f"controlled system; those are {', '.join(names)}.",
+                field=what,
+                entry=unknown[0],
+            )
+
+
+@dataclass(frozen=True)
+class DesignFiles:
+    """What :func:`write_design` wrote.
+
+    Attributes
+    ----------
+    folder: the output folder.
+    files: ``{role: path}``; roles ``report``, ``analysis``, ``controller``, ``result``,
+        ``csv``, ``value_plot``, ``path_plot``, ``states_plot``, ``tex``, ``pdf``
+        (those produced).
+    notes: what was skipped and why (no LaTeX, ...).
+    result: the closed loop, or ``None`` when none was run.
+    """
+
+    folder: Path
+    files: Mapping[str, Path]
+    notes: tuple[str, ...] = ()
+    result: "SimulationResult | None" = None
+
+    @property
+    def summary(self) -> Mapping[str, object] | None:
+        """The closed-loop summary (:meth:`SimulationResult.summary`) or ``None``."""
+        return None if self.result is None else self.result.summary()
+
+
+def write_design(
+    d: Design,
+    out_dir: str | Path,
+    *,
+    simulate: bool = True,
+    pdf: bool | None = None,
+    progress: bool = True,
+) -> DesignFiles:
+    """Write a design's products to ``out_dir``.
+
+    ``report.txt`` and ``analysis.json`` (the analysis with certificate and settings), the
+    generated ``controller.py``, the closed-loop run (``result.npz``/``.csv``,
+    ``value.png``, ``path.png``, ``states.png``) and the proof sketch
+    ``proof-<model>.tex`` with its PDF.
+
+    Parameters
+    ----------
+    simulate: run the closed loop (the settings' duration from ``d.start``).
+    pdf: compile the proof sketch; ``None`` (default) compiles where ``pdflatex`` is
+        installed and otherwise notes how to install it.
+    progress: tqdm bar for the closed loop.
+    """
+    from .products.codegen import write_controller_module
+    from .products.plots import save_figure
+    from .products.proof import INSTALL_HINT, write_proof
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Path] = {}
+    notes: list[str] = list(d.notes)
+    result = None
+
+    files["controller"] = write_controller_module(d.controller, out / "controller.py", start=dict(d.start))
+    if simulate:
+        result = d.simulate(progress=progress)
+        files["result"] = result.save(out / "result.npz")
+        csv = out / "result.csv"
+        if csv.exists():
+            files["csv"] = csv
+        files["value_plot"] = save_figure(result.plot_value(), out / "value.png")
+        files["path_plot"] = save_figure(result.plot_path(), out / "path.png")
+        files["states_plot"] = save_figure(result.plot(), out / "states.png")
+
+    report = d.report()
+    if result is not None:
+        from .products.report import format_closed_loop
+
+        report += "\n\n" + format_closed_loop(result)
+    files["report"] = out / "report.txt"
+    files["report"].write_text(report + "\n", encoding="utf-8")
+    doc = d.to_dict()
+    if result is not None:
+        doc["closed_loop"]["result"] = result.summary()
+    files["analysis"] = out / "analysis.json"
+    files["analysis"].write_text(json.dumps(doc, indent=2, default=str) + "\n", encoding="utf-8")
+
+    if d.certificate is None:
+        notes.append("no certificate was asked for, so no proof sketch was written.")
+    else:
+        if pdf is None:
+            pdf = shutil.which("pdflatex") is not None
+            if not pdf:
+                notes.append(
+                    "pdflatex not found: the proof sketch is written as LaTeX only; for the PDF install TeX Live, "
+                    f"e.g. `{INSTALL_HINT}`, and run `designer proof MODEL --pdf`."
+                )
+        proof = write_proof(d.analysis, out, pdf=pdf, certificate=d.certificate, controller=d.controller, result=result)
+        files["tex"] = proof.tex
+        if proof.pdf is not None:
+            files["pdf"] = proof.pdf
+    return DesignFiles(folder=out, files=files, notes=tuple(notes), result=result)

@@ -1,0 +1,297 @@
+"""Ball-arithmetic evaluator over the whitelisted functions of the model parser.
+
+A SymPy expression is compiled once (:class:`_Program`) and run on python-flint's ``arb``
+balls or on ``arb_series`` (Taylor arithmetic in ``a`` with interval coefficients) through
+:class:`_Ops`.  Every rounding is outward, so what comes out encloses every value; a ball
+that reaches a singularity (a pole of ``tan``, a division by a ball containing zero, ...)
+comes out non-finite, which the callers treat as "unbounded".  flint is imported on first
+use (:func:`_flint`).
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+from typing import Any, Sequence
+
+import sympy as sp
+
+from ..errors import SettingsError
+
+
+def _flint():
+    try:
+        import flint
+    except ImportError as exc:  # pragma: no cover - a declared dependency
+        raise SettingsError(
+            "certified residual constants need python-flint; install it with `pip install python-flint`."
+        ) from exc
+    return flint
+
+
+_UNARY = ("sin", "cos", "tan", "exp", "log", "atan", "sinh", "cosh", "tanh")
+
+
+class _Program:
+    """A SymPy expression compiled to straight-line code over arb or arb_series values.
+
+    Only the whitelist of the model parser is accepted: ``+ * **`` (integer and
+    rational exponents), rationals, ``pi``, ``E``, ``sin cos tan exp log sqrt atan atan2
+    sinh cosh tanh Abs``.  ``tan`` over a ball that reaches a pole, a division by a
+    ball containing zero, ``log`` or ``sqrt`` of a ball reaching zero come out as
+    non-finite balls, which the callers treat as "unbounded".
+    """
+
+    def __init__(self, expr: sp.Expr, variables: Sequence[sp.Symbol]):
+        self.expr = expr
+        self.variables = tuple(variables)
+        self.code: list[tuple[str, Any, tuple[int, ...]]] = []
+        index: dict[sp.Basic, int] = {}
+        slots = {v: i for i, v in enumerate(self.variables)}
+
+        def visit(e: sp.Basic) -> int:
+            if e in index:
+                return index[e]
+            if e in slots:
+                instr = ("var", slots[e], ())
+            elif e.is_Rational:
+                instr = ("const", sp.Rational(e), ())
+            elif e is sp.pi:
+                instr = ("pi", None, ())
+            elif e is sp.E:
+                instr = ("e", None, ())
+            elif e.is_Float:
+                instr = ("const", sp.Rational(str(e)), ())
+            elif e.is_Symbol:
+                raise SettingsError(
+                    f"the residual contains the symbol {e} without a numeric value; pass "
+                    "parameter_values=analysis.model.parameter_values."
+                )
+            elif e.is_Add:
+                instr = ("add", None, tuple(visit(a) for a in e.args))
+            elif e.is_Mul:
+                instr = ("mul", None, tuple(visit(a) for a in e.args))
+            elif e.is_Pow:
+                base, ex = e.args
+                if ex.is_Integer:
+                    instr = ("powi", int(ex), (visit(base),))
+                elif ex == sp.S.Half:
+                    instr = ("sqrt", None, (visit(base),))
+                elif ex == -sp.S.Half:
+                    instr = ("rsqrt", None, (visit(base),))
+                elif base is sp.E:
+                    instr = ("exp", None, (visit(ex),))
+                else:
+                    instr = ("powg", None, (visit(base), visit(ex)))
+            elif isinstance(e, sp.exp):
+                instr = ("exp", None, (visit(e.args[0]),))
+            elif isinstance(e, sp.Abs):
+                instr = ("abs", None, (visit(e.args[0]),))
+            elif isinstance(e, sp.atan2):
+                instr = ("atan2", None, (visit(e.args[0]), visit(e.args[1])))
+            elif isinstance(e, sp.Function) and type(e).__name__ in _UNARY and len(e.args) == 1:
+                instr = (type(e).__name__, None, (visit(e.args[0]),))
+            else:
+                raise SettingsError(
+                    f"cannot certify the residual: {e} uses {type(e).__name__}, outside the functions the "
+                    "certificate evaluates (sin cos tan exp log sqrt atan atan2 sinh cosh tanh Abs, powers)."
+                )
+            self.code.append(instr)
+            index[e] = len(self.code) - 1
+            return index[e]
+
+        self.result = visit(sp.sympify(expr))
+
+    def run(self, values: Sequence[Any], ops: "_Ops") -> Any:
+        regs: list[Any] = []
+        for op, data, args in self.code:
+            if op == "var":
+                regs.append(values[data])
+            elif op == "const":
+                regs.append(ops.const(data))
+            elif op == "pi":
+                regs.append(ops.pi())
+            elif op == "e":
+                regs.append(ops.e())
+            elif op == "add":
+                acc = regs[args[0]]
+                for a in args[1:]:
+                    acc = acc + regs[a]
+                regs.append(acc)
+            elif op == "mul":
+                acc = regs[args[0]]
+                for a in args[1:]:
+                    acc = acc * regs[a]
+                regs.append(acc)
+            elif op == "powi":
+                regs.append(ops.powi(regs[args[0]], data))
+            elif op == "powg":
+                regs.append(ops.exp(ops.log(regs[args[0]]) * regs[args[1]]))
+            elif op == "atan2":
+                regs.append(ops.atan2(regs[args[0]], regs[args[1]]))
+            else:
+                regs.append(getattr(ops, op)(regs[args[0]]))
+        return regs[self.result]
+
+
+class _Ops:
+    """Functions on arb balls (``series=False``) or arb_series (``series=True``)."""
+
+    def __init__(self, series: bool):
+        self.flint = _flint()
+        self.series = series
+        self._const: dict[sp.Rational, Any] = {}
+
+    # constants are plain arbs; arb_series arithmetic accepts them
+    def const(self, q: sp.Rational):
+        c = self._const.get(q)
+        if c is None:
+            c = self.flint.arb(self.flint.fmpq(int(q.p), int(q.q)))
+            self._const[q] = c
+        return c
+
+    def pi(self):
+        return self.flint.arb.pi()
+
+    def e(self):
+        return self.flint.arb.const_e()
+
+    def _value(self, x):
+        """The range of the value (constant term for series)."""
+        if self.series and isinstance(x, self.flint.arb_series):
+            return x.coeffs()[0] if x.length() else self.flint.arb(0)
+        return x
+
+    def _nan_like(self, x):
+        nan = self.flint.arb.nan()
+        if self.series and isinstance(x, self.flint.arb_series):
+            return self.flint.arb_series([nan] * max(x.length(), 1), prec=x.prec)
+        return nan
+
+    def powi(self, x, n: int):
+        arb = self.flint.arb
+        if n == 0:
+            return self.const(sp.Integer(1)) + 0 * x
+        if n < 0:
+            v = self._value(x)
+            if not isinstance(v, arb) or v.contains(0):
+                return self._nan_like(x)
+            inv = (1 / x) if not self.series or not isinstance(x, self.flint.arb_series) else x.inv()
+            return self.powi(inv, -n)
+        if not (self.series and isinstance(x, self.flint.arb_series)) and n % 2 == 0 and x.contains(0):
+            # the exact range of an even power of a ball around zero
+            return arb(0).union(x.abs_upper() ** n)
+        result = None
+        base = x
+        while n:
+            if n & 1:
+                result = base if result is None else result * base
+            n >>= 1
+            if n:
+                base = base * base
+        return result
+
+    def _positive(self, x) -> bool:
+        v = self._value(x)
+        return bool(v > 0)
+
+    def sqrt(self, x):
+        return x.sqrt() if self._positive(x) else self._nan_like(x)
+
+    def rsqrt(self, x):
+        return x.rsqrt() if self._positive(x) else self._nan_like(x)
+
+    def log(self, x):
+        return x.log() if self._positive(x) else self._nan_like(x)
+
+    def exp(self, x):
+        return x.exp()
+
+    def sin(self, x):
+        return x.sin()
+
+    def cos(self, x):
+        return x.cos()
+
+    def tan(self, x):
+        v = self._value(x)
+        # a ball reaching a pole of tan gives nan; so does the series
+        return x.tan() if v.cos().abs_lower() > 0 else self._nan_like(x)
+
+    def atan(self, x):
+        return x.atan()
+
+    def sinh(self, x):
+        if not self.series:
+            return x.sinh()
+        ex = x.exp()
+        return (ex - ex.inv()) / 2
+
+    def cosh(self, x):
+        if not self.series:
+            return x.cosh()
+        ex = x.exp()
+        return (ex + ex.inv()) / 2
+
+    def tanh(self, x):
+        if not self.series:
+            return x.tanh()
+        e2 = (2 * x).exp()
+        return 1 - 2 * (e2 + 1).inv()
+
+    def abs(self, x):
+        v = self._value(x)
+        if v > 0:
+            return x
+        if v < 0:
+            return -x
+        if not self.series:
+            return x.abs_upper().union(x.abs_lower()) if not x.contains(0) else self.flint.arb(0).union(x.abs_upper())
+        return self._nan_like(x)
+
+    def atan2(self, y, x):
+        vx, vy = self._value(x), self._value(y)
+        if not self.series:
+            if vx > 0 or vy > 0 or vy < 0:
+                return y.atan2(x)
+            return self.flint.arb.nan()
+        pi = self.pi()
+        if vx > 0:
+            return (y * x.inv()).atan()
+        if vy > 0:
+            return pi / 2 - (x * y.inv()).atan()
+        if vy < 0:
+            return -pi / 2 - (x * y.inv()).atan()
+        return self._nan_like(x)
+
+
+def _ball(lo: Fraction, hi: Fraction):
+    """The arb enclosing ``[lo, hi]``."""
+    flint = _flint()
+    a = flint.arb(flint.fmpq(lo.numerator, lo.denominator))
+    if lo == hi:
+        return a
+    return a.union(flint.arb(flint.fmpq(hi.numerator, hi.denominator)))
+
+
+def _point(x: Fraction):
+    flint = _flint()
+    return flint.arb(flint.fmpq(x.numerator, x.denominator))
+
+
+def _finite(x) -> bool:
+    return bool(x.is_finite())
+
+
+def _up(x) -> float:
+    """A float >= every point of the arb ``|x|`` (``inf`` for a non-finite ball)."""
+    if not _finite(x):
+        return math.inf
+    return math.nextafter(float(x.abs_upper().upper()), math.inf)
+
+
+def _low(x) -> float:
+    """A float <= every point of ``|x|`` (0 for a non-finite ball)."""
+    if not _finite(x):
+        return 0.0
+    return max(0.0, math.nextafter(float(x.abs_lower().lower()), -math.inf))

@@ -1,0 +1,141 @@
+"""What the commands share: the model argument, the settings options, and the one way a
+command turns them into a :class:`~designer.Design`.
+
+Every command that needs an analysis or a controller calls :func:`make_design`, so that
+``designer analyze``, ``simulate``, ``controller``, ``design`` and ``proof`` give the same
+model the same settings, cost and controller.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from ..errors import SettingsError
+
+__all__ = [
+    "add_analysis_arguments",
+    "add_closed_loop_arguments",
+    "add_controller_arguments",
+    "add_model_argument",
+    "changes_from_args",
+    "load_model_from_args",
+    "make_design",
+    "parse_assignments",
+]
+
+
+def add_model_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", metavar="MODEL", help="library name (see `designer models`) or path to a .toml model file")
+    p.add_argument("--setpoint", default=None, help="override the setpoint, e.g. 'phi=pi/6,theta=0'")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def add_analysis_arguments(p: argparse.ArgumentParser) -> None:
+    """The symbolic choices (Remark 3.2, (7)) and the certificate of (4)."""
+    g = p.add_argument_group("analysis (defaults: the paper's; a model file may state them in [cost])")
+    g.add_argument("--tau", default=None, help="degree of homogeneity (Remark 3.2), default 0")
+    g.add_argument("--d", default=None, help="degree d of the stage cost (default 2 lcm(r, s))")
+    g.add_argument("--d-rule", choices=("lcm", "prod"), default=None, help="rule for d when not given")
+    g.add_argument("--rho", default=None, help="radius of the certificate's box |z|, |v| <= rho (default: chosen)")
+    g.add_argument("--eta", default=None, help="exponent eta of (4) (default: the residual's, the largest possible)")
+
+
+def add_controller_arguments(p: argparse.ArgumentParser) -> None:
+    """How (6) is discretised and solved."""
+    from ..control.settings import INTEGRATORS, SOLVERS, WARM_STARTS
+
+    g = p.add_argument_group("controller (defaults: the model file's [controller], else ControllerSettings)")
+    g.add_argument("--dt", default=None, help="sampling time in s")
+    g.add_argument("--horizon", type=int, default=None, help="number of intervals N")
+    g.add_argument("--bounds", default=None, help="input bounds, e.g. 'u1=0.2,u2=pi/5' (|u| <= b) or 'u1=-1:2'")
+    g.add_argument("--state-bounds", default=None, help="state bounds, e.g. 'phi=pi/3'")
+    g.add_argument("--solver", choices=SOLVERS, default=None, help="NLP solver (default ipopt)")
+    g.add_argument("--integrator", choices=INTEGRATORS, default=None, help="integrator over one interval (default rk4)")
+    g.add_argument("--warm-start", choices=WARM_STARTS, default=None, help="initial guess after the first solve")
+    g.add_argument("--tolerance", default=None, help="solver tolerance (default 1e-13)")
+    g.add_argument("--jit", action="store_true", default=None,
+                   help="compile the interval map and its derivatives to C (needs a C compiler)")
+
+
+def add_closed_loop_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("closed loop (defaults: the model file's [closed_loop])")
+    g.add_argument("--start", default=None,
+                   help="start state, absolute, e.g. 'x=-1.5,y=0.75'; unlisted states start at the setpoint")
+    g.add_argument("--duration", default=None, help="simulated seconds (default 20)")
+    g.add_argument("--state-tolerances", default=None,
+                   help="tolerances for 'parked', e.g. 'x=0.01,phi=0.05' (default 1 mm for lengths, 1 degree for angles)")
+
+
+def parse_assignments(text: str | None, what: str) -> dict[str, str]:
+    """``"a=1,b=pi/6"`` -> ``{"a": "1", "b": "pi/6"}`` (a name given twice is an error)."""
+    if not text:
+        return {}
+    out: dict[str, str] = {}
+    for part in text.split(","):
+        if "=" not in part:
+            raise SettingsError(f"{what}: expected NAME=VALUE pairs separated by commas, got {part!r}.")
+        k, v = (s.strip() for s in part.split("=", 1))
+        if k in out:
+            raise SettingsError(f"{what}: {k!r} is given twice.")
+        out[k] = v
+    return out
+
+
+def _bounds(text: str | None, what: str) -> dict[str, object]:
+    out: dict[str, object] = {}
+    for name, value in parse_assignments(text, what).items():
+        out[name] = tuple(value.split(":", 1)) if ":" in value else value
+    return out
+
+
+def changes_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The settings given on the command line, by their names in :data:`designer.settings.SETTING_GROUPS`."""
+    from ..model import parse_number
+
+    changes: dict[str, Any] = {}
+    for name in ("tau", "d", "d_rule", "rho", "eta", "subdivisions", "dt", "horizon", "solver", "integrator",
+                 "warm_start", "tolerance", "jit", "duration"):
+        value = getattr(args, name, None)
+        if value is not None:
+            changes[name] = value
+    if getattr(args, "bounds", None) is not None:
+        changes["input_bounds"] = _bounds(args.bounds, "--bounds")
+    if getattr(args, "state_bounds", None) is not None:
+        changes["state_bounds"] = _bounds(args.state_bounds, "--state-bounds")
+    for name, option in (("start", "--start"), ("state_tolerances", "--state-tolerances")):
+        text = getattr(args, name, None)
+        if text:
+            changes[name] = {k: parse_number(v, where=f"{option} {k}") for k, v in parse_assignments(text, option).items()}
+    return changes
+
+
+def load_model_from_args(args: argparse.Namespace):
+    from ..model import load_model, parse_number
+
+    model = load_model(args.model)
+    over = parse_assignments(getattr(args, "setpoint", None), "--setpoint")
+    if over:
+        model = model.with_setpoint({k: parse_number(v, where=f"--setpoint {k}") for k, v in over.items()})
+    return model
+
+
+def make_design(args: argparse.Namespace, *, certify: bool, quiet: bool = False, **extra: Any):
+    """Model and settings from the command line -> :func:`designer.design`, with a progress bar."""
+    from .._design import design
+    from ..progress import STAGES, stage_progress
+    from ..settings import design_settings
+
+    model = load_model_from_args(args)
+    changes = changes_from_args(args)
+    changes.update(extra)
+    changes.setdefault("certify", certify)
+    settings = design_settings(model, changes, origin="command line")
+    if model.kind == "drift":
+        from ..drift import DRIFT_STAGES as stages
+    else:
+        stages = STAGES
+    if settings.certificate.certify:
+        stages = (*stages, "certificate")
+    with stage_progress(disable=quiet or args.no_progress, stages=stages) as step:
+        return design(model, settings, progress=step)

@@ -1,0 +1,212 @@
+"""How the optimal control problem (6) is discretised and solved: :class:`ControllerSettings`.
+
+Pure data (no CasADi), so that a model file, the command line and the widget can state
+and validate settings before anything is built.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping
+
+import sympy as sp
+
+from ..errors import SettingsError
+
+__all__ = ["ControllerSettings", "COST_RULES", "INTEGRATORS", "SOLVERS", "WARM_STARTS"]
+
+INTEGRATORS = ("rk4", "cvodes", "collocation")
+SOLVERS = ("ipopt", "fatrop", "sqpmethod")
+WARM_STARTS = ("none", "primal", "primal-dual")
+COST_RULES = ("integrated", "sampled", "sampled-end")
+
+
+def _number(value: object, what: str) -> float:
+    try:
+        out = float(sp.sympify(value))
+    except (TypeError, ValueError, sp.SympifyError) as exc:
+        raise SettingsError(f"{what} must be a number (e.g. 0.2 or 'pi/5'), got {value!r}.") from exc
+    if math.isnan(out):
+        raise SettingsError(f"{what} is NaN.")
+    return out
+
+
+def _bounds_pairs(bounds: object, what: str) -> tuple[tuple[str, tuple[float, float]], ...]:
+    """Normalise ``{name: (lo, hi)}`` or ``{name: b}`` (meaning ``|.| <= b``) to sorted pairs."""
+    if bounds is None:
+        return ()
+    items = bounds.items() if isinstance(bounds, Mapping) else bounds
+    out = []
+    for name, value in items:
+        name = getattr(name, "name", name)
+        if not isinstance(name, str):
+            raise SettingsError(f"{what}: keys must be variable names, got {name!r}.")
+        if isinstance(value, (tuple, list)):
+            if len(value) != 2:
+                raise SettingsError(f"{what} of {name!r} must be (lower, upper), got {value!r}.")
+            lo, hi = (_number(v, f"{what} of {name!r}") for v in value)
+        else:
+            b = _number(value, f"{what} of {name!r}")
+            if b <= 0:
+                raise SettingsError(f"{what} of {name!r}: a single number means |{name}| <= b and must be positive, got {b}.")
+            lo, hi = -b, b
+        if not lo < hi:
+            raise SettingsError(f"{what} of {name!r}: the lower bound {lo} must be below the upper bound {hi}.")
+        out.append((name, (lo, hi)))
+    return tuple(sorted(out))
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """How the optimal control problem (6) is discretised and solved.
+
+    Validated on construction; every field has a default except the ones that
+    describe the problem itself.
+    """
+
+    dt: float = 0.1
+    """Sampling time (length of one zero-order-hold interval), seconds, > 0."""
+
+    horizon: int = 20
+    """Number of intervals ``N`` of the prediction horizon ``T = N dt``, >= 1."""
+
+    input_bounds: Mapping[str, object] | tuple = ()
+    """Box bounds on the inputs: ``{name: (lo, hi)}`` or ``{name: b}`` for ``|u| <= b``;
+    inputs not named are unbounded.  Stored as sorted ``(name, (lo, hi))`` pairs."""
+
+    state_bounds: Mapping[str, object] | tuple = ()
+    """Bounds on states (e.g. the car's ``|phi| <= pi/3``), same format; merged with the
+    model's own ``state_bounds`` (these settings win)."""
+
+    integrator: str = "rk4"
+    """Integration of dynamics and cost over one interval: ``"rk4"`` (fixed-step,
+    ``steps`` sub-steps, fully symbolic), ``"cvodes"`` (adaptive BDF) or
+    ``"collocation"`` (Legendre, ``steps`` finite elements)."""
+
+    steps: int = 4
+    """Sub-steps per interval for ``rk4`` / finite elements for ``collocation``."""
+
+    cost_rule: str = "integrated"
+    """How the integral of (6) over one interval is discretised: ``"integrated"`` (the
+    stage cost is a quadrature state of the integrator, exact up to its accuracy),
+    ``"sampled"`` (rectangle rule, ``dt * l(x_k, u_k)`` at the interval's start) or
+    ``"sampled-end"`` (``dt * l(x_{k+1}, u_k)``, the state at the interval's end)."""
+
+    solver: str = "ipopt"
+    """NLP solver: ``"ipopt"`` (interior point, default), ``"fatrop"`` (structure-exploiting
+    interior point) or ``"sqpmethod"`` (CasADi SQP with exact Hessian)."""
+
+    tolerance: float = 1e-13
+    """Convergence tolerance.  For Ipopt it is applied to ``tol``, ``dual_inf_tol``,
+    ``constr_viol_tol`` and ``compl_inf_tol`` alike (theory note, Section 11)."""
+
+    max_iterations: int = 3000
+    """Iteration limit per solve."""
+
+    mu_strategy: str = "monotone"
+    """Barrier update of Ipopt: ``"monotone"`` or ``"adaptive"`` (fatrop is always monotone)."""
+
+    objective_scale: float | str = 1.0
+    """Factor multiplying the objective inside the NLP (values are reported unscaled), or
+    ``"value"``: divide by the cost of each solve's initial guess, so that the solver sees
+    an objective of order one however far the value has fallen (the car's scaled cost
+    spans 30 orders of magnitude along a run)."""
+
+    expand: bool | None = None
+    """Expand the NLP to SX (exact Hessians, fast evaluation).  ``None``: yes for ``rk4``,
+    no otherwise (CVODES and collocation cannot be expanded)."""
+
+    warm_start: str = "primal-dual"
+    """Initial guess of each solve after the first: ``"none"`` (cold, from the measured
+    state), ``"primal"`` (previous solution shifted by one interval) or ``"primal-dual"``
+    (also the shifted multipliers, which Ipopt uses; fatrop takes the primal part only)."""
+
+    warm_mu_init: float | None = None
+    """Initial barrier parameter of the warm-started solves (Ipopt with ``"primal-dual"``
+    warm start, and fatrop); ``None`` keeps the solver's default (0.1 for Ipopt)."""
+
+    jit: bool = False
+    """Compile the interval map ``F`` of one sampling interval and its derivatives to C with
+    CasADi's JIT (needs a C compiler; ``rk4`` only).  The NLP is then an MX graph calling the
+    compiled ``F`` once per interval (``expand`` is off): the code compiled is that of one
+    interval, so it builds in seconds whatever ``N``, while the exact Hessian is evaluated
+    as machine code instead of by CasADi's SX virtual machine."""
+
+    solver_options: Mapping[str, object] | tuple = ()
+    """Extra options passed verbatim to the solver (e.g. ``{"print_level": 5}``)."""
+
+    def __post_init__(self) -> None:
+        dt = _number(self.dt, "dt")
+        if not (dt > 0 and math.isfinite(dt)):
+            raise SettingsError(f"dt must be a positive sampling time in seconds, got {self.dt!r}.")
+        object.__setattr__(self, "dt", dt)
+        if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 1:
+            raise SettingsError(f"the horizon N must be a positive integer number of intervals, got {self.horizon!r}.")
+        object.__setattr__(self, "horizon", int(self.horizon))
+        object.__setattr__(self, "input_bounds", _bounds_pairs(self.input_bounds, "input bound"))
+        object.__setattr__(self, "state_bounds", _bounds_pairs(self.state_bounds, "state bound"))
+        if self.integrator not in INTEGRATORS:
+            raise SettingsError(f"unknown integrator {self.integrator!r}; choose one of {', '.join(INTEGRATORS)}.")
+        if int(self.steps) != self.steps or self.steps < 1:
+            raise SettingsError(f"steps must be a positive integer, got {self.steps!r}.")
+        object.__setattr__(self, "steps", int(self.steps))
+        if self.cost_rule not in COST_RULES:
+            raise SettingsError(f"unknown cost_rule {self.cost_rule!r}; choose one of {', '.join(COST_RULES)}.")
+        if self.solver not in SOLVERS:
+            raise SettingsError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}.")
+        if not (self.tolerance > 0):
+            raise SettingsError(f"the tolerance must be positive, got {self.tolerance!r}.")
+        if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
+            raise SettingsError(f"max_iterations must be a positive integer, got {self.max_iterations!r}.")
+        if self.mu_strategy not in ("monotone", "adaptive"):
+            raise SettingsError(f"mu_strategy must be 'monotone' or 'adaptive', got {self.mu_strategy!r}.")
+        if self.objective_scale != "value":
+            scale = _number(self.objective_scale, "objective_scale")
+            if not (scale > 0 and math.isfinite(scale)):
+                raise SettingsError(f"objective_scale must be a positive number or 'value', got {self.objective_scale!r}.")
+            object.__setattr__(self, "objective_scale", scale)
+        if self.warm_mu_init is not None and not self.warm_mu_init > 0:
+            raise SettingsError(f"warm_mu_init must be positive, got {self.warm_mu_init!r}.")
+        if self.warm_start not in WARM_STARTS:
+            raise SettingsError(f"warm_start must be one of {', '.join(WARM_STARTS)}, got {self.warm_start!r}.")
+        if self.jit and self.integrator != "rk4":
+            raise SettingsError(
+                f"jit=True compiles the RK4 interval map; {self.integrator!r} calls a numerical integrator. "
+                "Use integrator='rk4' or jit=False."
+            )
+        if self.jit and self.expand:
+            raise SettingsError(
+                "jit=True keeps the NLP as MX calls of the compiled interval map; expand=True would inline "
+                "them again. Leave expand unset (or False) with jit=True."
+            )
+        if self.expand and self.integrator != "rk4":
+            raise SettingsError(
+                f"expand=True needs a symbolic integrator; {self.integrator!r} calls a numerical one. "
+                "Use integrator='rk4' or expand=False."
+            )
+        opts = self.solver_options
+        opts = tuple(sorted((opts.items() if isinstance(opts, Mapping) else opts), key=lambda kv: kv[0]))
+        object.__setattr__(self, "solver_options", opts)
+
+    @property
+    def expanded(self) -> bool:
+        """Whether the NLP is built in SX (``expand`` resolved: ``None`` means yes for ``rk4``
+        without ``jit``)."""
+        if self.expand is None:
+            return self.integrator == "rk4" and not self.jit
+        return bool(self.expand)
+
+    @property
+    def input_bounds_dict(self) -> dict[str, tuple[float, float]]:
+        return dict(self.input_bounds)
+
+    @property
+    def state_bounds_dict(self) -> dict[str, tuple[float, float]]:
+        return dict(self.state_bounds)
+
+    def replace(self, **changes: object) -> "ControllerSettings":
+        """A copy with some fields changed (validated again)."""
+        from dataclasses import replace
+
+        return replace(self, **changes)

@@ -1,0 +1,323 @@
+"""One settings object for the whole design, and where each of its values came from.
+
+:class:`DesignSettings` gathers what a design needs besides the model: the symbolic
+choices (:class:`~designer.symbolic.settings.AnalysisSettings`: ``tau``, ``d``, the cost
+weights ``c_i`` of (7)), the discretisation and solver of (6)
+(:class:`~designer.control.settings.ControllerSettings`), the closed-loop run
+(:class:`ClosedLoopSettings`) and the certificate of (4) (:class:`CertificateSettings`).
+
+:func:`design_settings` builds it in layers, each recorded in :attr:`DesignSettings.origins`:
+
+1. the defaults (origin ``default``);
+2. what the model file states in its ``[cost]``, ``[controller]`` and ``[closed_loop]``
+   sections (origin ``model file``, or the section's own ``origin``, e.g. ``paper`` for the
+   library's copies of the paper's vehicles);
+3. the caller's changes (origin ``command line``, ``form`` or ``argument``).
+
+Every key has one meaning and one name (``docs/choosing-settings.md``):
+
+>>> from designer.model import load_model
+>>> s = design_settings(load_model("car"), {"duration": 10}, origin="command line")
+>>> s.controller.horizon, s.origin("horizon").origin, s.origin("duration").origin
+(400, 'paper', 'command line')
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any, Mapping
+
+from .control.settings import ControllerSettings
+from .errors import SettingsError
+from .model import Model, parse_number
+from .symbolic.settings import AnalysisSettings
+
+__all__ = [
+    "CertificateSettings",
+    "ClosedLoopSettings",
+    "DesignSettings",
+    "Origin",
+    "SETTING_GROUPS",
+    "design_settings",
+]
+
+DEFAULT_DURATION = 20.0
+"""Simulated seconds of a closed loop that neither the model file nor the caller sets."""
+
+
+@dataclass(frozen=True)
+class ClosedLoopSettings:
+    """The closed-loop run of a design.
+
+    Attributes
+    ----------
+    start: start state as ``((name, value), ...)`` in absolute values of the controlled
+        system's states; states not listed start at the setpoint.  ``None``: the default
+        start (:func:`designer.default_start`).
+    duration: simulated seconds.
+    state_tolerances: ``((name, tolerance), ...)`` replacing the default tolerance of a
+        state when the run is judged parked (1 mm for lengths, 1 degree for angles).
+    """
+
+    start: tuple[tuple[str, float], ...] | None = None
+    duration: float = DEFAULT_DURATION
+    state_tolerances: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.start is not None:
+            object.__setattr__(self, "start", _pairs(self.start, "start", positive=False))
+        duration = _float(self.duration, "duration")
+        if not (duration > 0 and math.isfinite(duration)):
+            raise SettingsError(f"the duration must be a positive number of seconds, got {self.duration!r}.")
+        object.__setattr__(self, "duration", duration)
+        object.__setattr__(self, "state_tolerances", _pairs(self.state_tolerances, "state tolerance", positive=True))
+
+
+@dataclass(frozen=True)
+class CertificateSettings:
+    """The certified constants of the residual bound (4).
+
+    Attributes
+    ----------
+    certify: compute them (the proof sketch needs them).
+    rho: radius of the box ``|z|, |v| <= rho``; ``None`` lets the certificate choose.
+    eta: exponent of (4); ``None`` takes the residual's, the largest possible.
+    subdivisions: box pieces per residual component; ``None`` for the certificate's default.
+    """
+
+    certify: bool = True
+    rho: object = None
+    eta: object = None
+    subdivisions: int | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.certify, bool):
+            raise SettingsError(f"certify must be true or false, got {self.certify!r}.")
+        if self.subdivisions is not None and (
+            isinstance(self.subdivisions, bool) or not isinstance(self.subdivisions, int) or self.subdivisions < 1
+        ):
+            raise SettingsError(f"subdivisions must be a positive integer, got {self.subdivisions!r}.")
+
+    def options(self) -> dict:
+        """Keyword arguments of :func:`designer.certificate.analysis_certificate`."""
+        out = {"rho": self.rho, "eta": self.eta}
+        if self.subdivisions is not None:
+            out["subdivisions"] = self.subdivisions
+        return out
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Where one setting's value came from.
+
+    Attributes
+    ----------
+    name: the setting (a field of one of the groups in :data:`SETTING_GROUPS`).
+    origin: ``default``, ``model file``, ``paper``, ``proposed``, ``command line``, ``form``
+        or ``argument``.
+    why: one line: the file and section, the reason of a proposal, ...
+    """
+
+    name: str
+    origin: str
+    why: str = ""
+
+
+#: Every setting by group; a name belongs to exactly one group.
+SETTING_GROUPS: Mapping[str, tuple[str, ...]] = {
+    "analysis": tuple(f.name for f in fields(AnalysisSettings)),
+    "controller": tuple(f.name for f in fields(ControllerSettings)),
+    "closed_loop": tuple(f.name for f in fields(ClosedLoopSettings)),
+    "certificate": tuple(f.name for f in fields(CertificateSettings)),
+}
+_GROUP_OF = {name: group for group, names in SETTING_GROUPS.items() for name in names}
+
+#: The model file's settings sections and the groups whose keys each may state.
+_FILE_SECTIONS: Mapping[str, tuple[str, ...]] = {
+    "cost": ("analysis",),
+    "controller": ("controller",),
+    "closed_loop": ("closed_loop", "certificate"),
+}
+#: Keys of a settings section that describe the section itself.
+_SECTION_META = ("origin", "why")
+
+
+@dataclass(frozen=True)
+class DesignSettings:
+    """Everything a design needs besides the model, with the origin of every value.
+
+    Build it with :func:`design_settings`; change it with :meth:`with_changes` (which
+    validates again and records the new origin).
+    """
+
+    analysis: AnalysisSettings = field(default_factory=AnalysisSettings)
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+    closed_loop: ClosedLoopSettings = field(default_factory=ClosedLoopSettings)
+    certificate: CertificateSettings = field(default_factory=CertificateSettings)
+    origins: tuple[Origin, ...] = ()
+
+    def origin(self, name: str) -> Origin:
+        """Where setting ``name`` came from (``default`` when nobody stated it)."""
+        _group(name)
+        for o in reversed(self.origins):
+            if o.name == name:
+                return o
+        return Origin(name, "default", "")
+
+    def with_changes(self, changes: Mapping[str, Any], *, origin: str = "argument", why: str = "") -> "DesignSettings":
+        """A copy with ``{setting: value}`` changed, validated, and recorded as ``origin``."""
+        groups: dict[str, dict[str, Any]] = {}
+        for name, value in changes.items():
+            groups.setdefault(_group(name), {})[name] = _coerce(name, value)
+        out = self
+        for group, values in groups.items():
+            try:
+                out = replace(out, **{group: replace(getattr(out, group), **values)})
+            except TypeError as exc:  # a value of the wrong kind, e.g. a list for dt
+                raise SettingsError(f"invalid settings {sorted(values)}: {exc}.") from None
+        new = tuple(Origin(name, origin, why) for name in changes)
+        return replace(out, origins=tuple(o for o in out.origins if o.name not in changes) + new)
+
+    def stated(self) -> dict[str, Origin]:
+        """The settings that someone stated (not left at their default), by name."""
+        return {o.name: o for o in self.origins}
+
+    def to_dict(self) -> dict:
+        """JSON-able: the four groups and the origins (``analysis.json``, ``settings``)."""
+        import json
+
+        def plain(obj) -> dict:
+            return json.loads(json.dumps(asdict(obj), default=str))
+
+        return {
+            "analysis": plain(self.analysis),
+            "controller": plain(self.controller),
+            "closed_loop": plain(self.closed_loop),
+            "certificate": plain(self.certificate),
+            "origins": {o.name: {"origin": o.origin, "why": o.why} for o in self.origins},
+        }
+
+
+def design_settings(
+    model: Model,
+    changes: Mapping[str, Any] | None = None,
+    *,
+    origin: str = "argument",
+    why: str = "",
+) -> DesignSettings:
+    """The settings of a design of ``model``: defaults, then the model file's, then ``changes``.
+
+    Parameters
+    ----------
+    model: the model; its ``settings`` (the file's ``[cost]``, ``[controller]`` and
+        ``[closed_loop]`` sections) are applied over the defaults.
+    changes: ``{setting: value}`` applied last, e.g. ``{"horizon": 40, "start": {"x": -1}}``;
+        the names are the fields of the groups in :data:`SETTING_GROUPS`.
+    origin, why: recorded for each of ``changes`` (``command line``, ``form``, ...).
+
+    Raises
+    ------
+    SettingsError
+        For an unknown setting (with the closest name), a value of the wrong kind, or a
+        setting in the wrong section of the model file.
+    """
+    settings = DesignSettings()
+    label = model.source or model.name
+    for section, pairs in model.settings:
+        table = dict(pairs)
+        file_origin = str(table.get("origin", "model file"))
+        file_why = str(table.get("why", "")) or f"[{section}] of {label}"
+        values = {k: v for k, v in table.items() if k not in _SECTION_META}
+        for name in values:
+            group = _group(name, where=f"[{section}] of {label}")
+            if group not in _FILE_SECTIONS[section]:
+                home = next(s for s, g in _FILE_SECTIONS.items() if group in g)
+                raise SettingsError(f"{label}: {name!r} belongs in [{home}], not in [{section}].")
+        try:
+            settings = settings.with_changes(values, origin=file_origin, why=file_why)
+        except SettingsError as exc:
+            raise SettingsError(f"{label}, [{section}]: {exc}") from None
+    if changes:
+        settings = settings.with_changes(changes, origin=origin, why=why)
+    return settings
+
+
+# -- helpers --------------------------------------------------------------------------------
+def _group(name: str, where: str = "") -> str:
+    if name in _GROUP_OF:
+        return _GROUP_OF[name]
+    from .model._parsing import did_you_mean
+
+    place = f" in {where}" if where else ""
+    raise SettingsError(
+        f"unknown setting {name!r}{place}{did_you_mean(name, _GROUP_OF)}; the settings are "
+        + "; ".join(f"{g}: {', '.join(n)}" for g, n in SETTING_GROUPS.items())
+        + "."
+    )
+
+
+def _float(value: object, what: str) -> float:
+    if isinstance(value, bool):
+        raise SettingsError(f"{what} must be a number, got {value!r}.")
+    if isinstance(value, (int, float)):
+        return float(value)
+    if not isinstance(value, str):  # a SymPy number, from the parser or the library
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise SettingsError(f"{what} must be a number, got {value!r}.") from None
+    return float(parse_number(value, where=what))
+
+
+def _pairs(value: object, what: str, *, positive: bool) -> tuple[tuple[str, float], ...]:
+    """``{name: number}`` or pairs -> sorted-by-appearance ``((name, float), ...)``, no name twice."""
+    items = value.items() if isinstance(value, Mapping) else value
+    try:
+        items = [(k, v) for k, v in items]
+    except (TypeError, ValueError):
+        raise SettingsError(f"{what}: expected {{name: value}} pairs, got {value!r}.") from None
+    out, seen = [], set()
+    for name, v in items:
+        name = getattr(name, "name", name)
+        if not isinstance(name, str):
+            raise SettingsError(f"{what}: names must be strings, got {name!r}.")
+        if name in seen:
+            raise SettingsError(f"{what}: {name!r} is given twice.")
+        seen.add(name)
+        x = _float(v, f"{what} {name}")
+        if not math.isfinite(x):
+            raise SettingsError(f"{what} {name}: must be finite, got {x}.")
+        if positive and not x > 0:
+            raise SettingsError(f"{what} {name}: must be positive, got {x}.")
+        out.append((name, x))
+    return tuple(out)
+
+
+# Values that reach a validator which would read strings as SymPy: parsed here through the
+# whitelist parser instead, so that a model file's strings are never handed to sympify.
+_NUMERIC = {"dt", "tolerance", "objective_scale", "warm_mu_init"}
+
+
+def _coerce(name: str, value: Any) -> Any:
+    if name in _NUMERIC and isinstance(value, str) and value != "value":
+        return float(parse_number(value, where=name))
+    if name in ("input_bounds", "state_bounds") and isinstance(value, Mapping):
+        return {k: _bound(v, f"{name} {k}") for k, v in value.items()}
+    if name in ("cost_weights", "sizes", "kinematic_cost_weights", "kinematic_sizes") and value is not None:
+        if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+            raise SettingsError(f"{name} must be a list of positive numbers, one per cost variable, got {value!r}.")
+        return tuple(parse_number(v, where=name) if isinstance(v, str) else v for v in value)
+    if name in ("tau", "d", "rho", "eta") and isinstance(value, str):
+        return parse_number(value, where=name)
+    if name == "solver_options" and isinstance(value, Mapping):
+        return dict(value)
+    return value
+
+
+def _bound(value: Any, what: str) -> Any:
+    if isinstance(value, str):
+        return parse_number(value, where=what)
+    if isinstance(value, (list, tuple)):
+        return tuple(parse_number(v, where=what) if isinstance(v, str) else v for v in value)
+    return value
