@@ -6,6 +6,9 @@ symbolic-pipeline issue: the car with 3 trailers at a regular point under 10 s, 
 3-trailer system with every trailer perpendicular to the one before (Laumond's singular
 pose) under 60 s on a 2-core machine.
 
+The certificate of (4) is timed separately (its own column): targets 10 s for the car,
+20 s for the car with one trailer (these were timing assertions of the unit tests once).
+
 Options: ``--repeat K`` (best of K runs, default 1), ``--only NAME`` (substring filter).
 """
 
@@ -33,6 +36,10 @@ def unicycle_with_trailers(n: int) -> object:
         G.append([f"{chain}*sin({th[i - 1]} - {th[i]})", "0"])
     setpoint = {th[i]: ("pi/2" if i % 2 else "0") for i in range(1, n + 1)}
     return model_from_strings(f"{n}-trailer, perpendicular", ["x", "y", *th], ["v", "w"], G=G, setpoint=setpoint)
+
+
+#: Targets of the certificate stage, seconds.
+CERTIFICATE_TARGETS = {"car": 10.0, "car-trailer-1": 20.0}
 
 
 def cases():
@@ -68,7 +75,7 @@ def main() -> int:
     ap.add_argument("--only", default=None)
     args = ap.parse_args()
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, sympy {sp.__version__}")
-    print(f"{'model':46s} {'time/s':>8s} {'target':>7s}  growth vector (degree)   slowest stage")
+    print(f"{'model':46s} {'time/s':>8s} {'target':>7s} {'cert/s':>7s}  growth vector (degree)   slowest stage")
     ok = True
     for name, model, target in cases():
         if args.only and args.only not in name:
@@ -80,11 +87,20 @@ def main() -> int:
                 best = (a, dt, stages)
         a, dt, stages = best
         slow = max(stages, key=lambda s: s[1])
+        cert_time = ""
+        if name in CERTIFICATE_TARGETS:
+            from designer.certificate import analysis_certificate
+
+            start = time.perf_counter()
+            analysis_certificate(a)
+            seconds = time.perf_counter() - start
+            ok &= seconds < CERTIFICATE_TARGETS[name]
+            cert_time = f"{seconds:.2f}" + ("" if seconds < CERTIFICATE_TARGETS[name] else "!")
         flag = "" if target is None else ("ok" if dt < target else "SLOW")
         ok &= flag != "SLOW"
         gv = f"{a.growth_vector} ({a.lie_algebra.degree_of_nonholonomy})"
         tgt = "" if target is None else f"<{target:.0f}"
-        print(f"{name:46s} {dt:8.2f} {tgt:>7s}  {gv:24s} {slow[0]} {slow[1]:.2f} s {flag}", flush=True)
+        print(f"{name:46s} {dt:8.2f} {tgt:>7s} {cert_time:>7s}  {gv:24s} {slow[0]} {slow[1]:.2f} s {flag}", flush=True)
     return 0 if ok else 1
 
 

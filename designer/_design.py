@@ -11,8 +11,8 @@ design's products into a folder.
 >>> from designer import load_model
 >>> from designer._design import design
 >>> d = design(load_model("diffdrive"), {"certify": False})
->>> d.analysis.extension.stage_cost.exponent_map["x"], d.settings.controller.horizon
-(4, 60)
+>>> d.analysis.extension.homogeneity.r, d.settings.controller.horizon
+((1, 2, 1, 1, 1), 60)
 """
 
 from __future__ import annotations

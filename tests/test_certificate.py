@@ -10,7 +10,6 @@ same sampler finds them once ``M`` is too small, so the check can fail.
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -35,13 +34,12 @@ N_POINTS = 10**5
 
 @pytest.fixture(scope="module")
 def certified():
-    """``{name: (analysis, certificate, seconds)}`` for the default certificates."""
+    """``{name: (analysis, certificate)}`` for the default certificates (their times are
+    measured in benchmarks/symbolic.py, not here)."""
     out = {}
     for name in MODELS:
         analysis = analyze(load_model(name))
-        start = time.perf_counter()
-        cert = analysis_certificate(analysis)
-        out[name] = (analysis, cert, time.perf_counter() - start)
+        out[name] = (analysis, analysis_certificate(analysis))
     return out
 
 
@@ -59,7 +57,7 @@ def scaled(cert, factor: float):
 # ---------------------------------------------------------------- soundness by sampling
 @pytest.mark.parametrize("name", MODELS)
 def test_no_sampled_point_violates_the_certificate(certified, name):
-    analysis, cert, _ = certified[name]
+    analysis, cert = certified[name]
     report = sample_violations(analysis.residual, cert, n_points=N_POINTS)
     assert report.n_points == N_POINTS and len(report.alphas) == len(DEFAULT_ALPHAS) >= 40
     assert min(report.alphas) <= 1e-3 and max(report.alphas) == 1.0
@@ -74,7 +72,7 @@ def test_no_sampled_point_violates_the_certificate(certified, name):
 
 @pytest.mark.parametrize("name", MODELS)
 def test_a_too_small_constant_is_caught_by_the_same_sampler(certified, name):
-    analysis, cert, _ = certified[name]
+    analysis, cert = certified[name]
     # 95 % of the attained value: every nonzero component is now too small somewhere
     small = replace(
         cert,
@@ -93,7 +91,7 @@ def test_a_too_small_constant_is_caught_by_the_same_sampler(certified, name):
 
 # ---------------------------------------------------------------- the paper's certificates
 def test_car_reproduces_or_beats_the_paper(certified):
-    analysis, cert, seconds = certified["car"]
+    analysis, cert = certified["car"]
     l = parameter(analysis, "l")
     # (11)-(13): eta = 2, rho = 1, M = max{1/2, 1/l}
     assert (cert.rho, cert.eta) == (1, 2)
@@ -104,18 +102,17 @@ def test_car_reproduces_or_beats_the_paper(certified):
     sup3 = (float(sp.tan(1)) - 1) / l
     assert sup3 <= cert.components[2] <= 1.02 * sup3
     assert cert.exponents == (3, 5, 4, None)
-    assert seconds < 10, f"the car's certificate took {seconds:.1f} s"
 
 
 def test_car_with_the_papers_rho_and_eta_given(certified):
-    analysis, default, _ = certified["car"]
+    analysis, default = certified["car"]
     cert = analysis_certificate(analysis, rho=1, eta=2)
     assert cert.M <= max(0.5, 1 / parameter(analysis, "l"))
     assert cert.components == default.components
 
 
 def test_boat_matches_the_paper(certified):
-    analysis, cert, _ = certified["boat"]
+    analysis, cert = certified["boat"]
     m = parameter(analysis, "m")
     assert (cert.rho, cert.eta) == (1, 2)
     # Section 4: M = 1/(2m) is exactly sup |R_4| / a^3 (approached as a -> 0), so a
@@ -126,7 +123,7 @@ def test_boat_matches_the_paper(certified):
 
 
 def test_diffdrive_constants_are_not_below_the_true_suprema(certified):
-    _, cert, _ = certified["diffdrive"]
+    _, cert = certified["diffdrive"]
     # |R_1| / a^3 = |v1| (1 - cos(a z3)) / a^2 -> 1/2 and |R_2| / a^3 -> 1/6 as a -> 0
     assert 0.5 <= cert.components[0] <= 0.52
     assert 1 / 6 <= cert.components[1] <= 0.18
@@ -134,16 +131,15 @@ def test_diffdrive_constants_are_not_below_the_true_suprema(certified):
 
 
 def test_trailer_certificate(certified):
-    analysis, cert, seconds = certified["car-trailer-1"]
+    analysis, cert = certified["car-trailer-1"]
     assert cert.eta == analysis.residual.eta == 1
     assert cert.rho == 1 and cert.admissible.bound == sp.pi / 2
     assert cert.M == max(m for m in cert.components if m is not None)
     assert all((m is None) == (o is None) for m, o in zip(cert.components, analysis.residual.orders))
-    assert seconds < 20
 
 
 def test_a_smaller_box_or_eta_keeps_the_certificate_valid(certified):
-    analysis, cert, _ = certified["car"]
+    analysis, cert = certified["car"]
     half = analysis_certificate(analysis, rho=sp.Rational(1, 2))
     assert half.rho == sp.Rational(1, 2)
     assert half.M < cert.M
@@ -154,7 +150,7 @@ def test_a_smaller_box_or_eta_keeps_the_certificate_valid(certified):
 
 
 def test_a_box_up_to_the_admissible_radius(certified):
-    analysis, cert, _ = certified["car"]
+    analysis, cert = certified["car"]
     wide = analysis_certificate(analysis, rho="3/2")
     # tan(a z4) near its pole at pi/2: the constant grows a lot, but stays finite and valid
     assert wide.M > 10 * cert.M
@@ -250,20 +246,20 @@ def test_the_default_rho_stays_inside_a_small_admissible_radius():
     ],
 )
 def test_bad_settings_are_refused(certified, options, match):
-    analysis, _, _ = certified["car"]
+    analysis, _ = certified["car"]
     with pytest.raises(SettingsError, match=match):
         analysis_certificate(analysis, **options)
 
 
 def test_missing_parameter_values_are_named(certified):
-    analysis, _, _ = certified["car"]
+    analysis, _ = certified["car"]
     with pytest.raises(SettingsError, match=r"the residual uses \['l'\] without numeric values"):
         residual_certificate(analysis.residual)
 
 
 # ---------------------------------------------------------------- the analysis JSON
 def test_certificate_to_dict(certified):
-    analysis, cert, _ = certified["car"]
+    analysis, cert = certified["car"]
     d = certificate_to_dict(cert)
     assert {"rho", "eta", "M", "method", "components"} <= set(d)
     assert d["components"] == list(cert.components) and d["exponents"] == [3, 5, 4, None]
@@ -272,9 +268,7 @@ def test_certificate_to_dict(certified):
 
 
 def test_analyze_json_has_the_certificate(capsys):
-    start = time.perf_counter()
     assert main(["analyze", "car", "--json"]) == 0
-    seconds = time.perf_counter() - start
     doc = json.loads(capsys.readouterr().out)
     cert = doc["residual"]["certificate"]
     assert {"rho", "eta", "M", "method", "components"} <= set(cert)
@@ -284,7 +278,6 @@ def test_analyze_json_has_the_certificate(capsys):
     assert len(cert["components"]) == len(doc["states"]) and cert["components"][3] is None
     assert cert["M"] == max(m for m in cert["components"] if m is not None)
     assert "interval" in cert["method"] or "ball arithmetic" in cert["method"]
-    assert seconds < 15, f"designer analyze car --json took {seconds:.1f} s"
 
 
 def test_analyze_json_of_a_drift_model_has_the_certificate(capsys):

@@ -16,6 +16,10 @@ nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("ipykernel")
 
+
+#: Kernels and notebooks: `-m "not notebook"` skips them in a fast inner loop.
+pytestmark = pytest.mark.notebook
+
 NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 NAMES = [
     "01_differential_drive.ipynb",

@@ -22,6 +22,9 @@ from designer.control.controller import ControllerSettings
 from designer import design
 from designer.products.proof import LINE_WIDTH, LatexError, LatexNotFound, _lines, _visible_length, proof_sketch, write_proof
 
+#: Every test here writes or compiles LaTeX: `-m "not latex"` skips them in a fast inner loop.
+pytestmark = pytest.mark.latex
+
 MODELS = ("diffdrive", "car", "boat", "car-trailer-1", "car-trailer-3")
 
 needs_latex = pytest.mark.skipif(

@@ -7,7 +7,13 @@ import json
 import sys
 
 from ..errors import SettingsError
-from ._common import add_analysis_arguments, add_model_argument, make_design
+from ._common import (
+    add_analysis_arguments,
+    add_closed_loop_arguments,
+    add_controller_arguments,
+    add_model_argument,
+    make_design,
+)
 
 
 def add_parser(sub) -> None:
@@ -23,6 +29,9 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--no-certificate", action="store_true", help="skip the certified constants rho, M, eta of the residual bound (4)"
     )
+    # the settings a design would use are part of the report: the same options as `design`
+    add_controller_arguments(p)
+    add_closed_loop_arguments(p)
     p.set_defaults(func=run)
 
 

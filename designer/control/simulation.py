@@ -506,6 +506,7 @@ def simulate(
     wall = time.perf_counter() - start
     meta = {
         "model": controller.model.name,
+        "cost": str(controller.cost),
         "settings": _settings_json(controller),
         "plant": plant,
         "substeps": int(substeps),
