@@ -14,7 +14,7 @@ import sys
 
 from ..errors import DesignerError
 
-COMMANDS = ("models", "analyze", "design", "simulate", "controller", "paper", "proof")
+COMMANDS = ("models", "analyze", "design", "simulate", "horizon", "controller", "paper", "proof")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -22,9 +22,11 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-    from ..control.simulation import SimulationResult
+# The runs plotted here ("SimulationResult" in the annotations) are read by their attributes
+# only: designer.control.simulation imports this module for the result's ``plot`` methods,
+# so this module does not import it back.
 
-__all__ = ["plot_values", "plot_path", "plot_result", "save_figure"]
+__all__ = ["plot_horizon_search", "plot_values", "plot_path", "plot_result", "save_figure"]
 
 
 def _pyplot():
@@ -116,6 +118,33 @@ def plot_result(res: "SimulationResult") -> "Figure":
     axes[2].set_xlabel("time t in s")
     for ax in axes:
         ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_horizon_search(search) -> "Figure":
+    """The smallest decrease ratio ``a`` per horizon time ``T`` of a horizon search: filled
+    markers where the design's closed loop parked, open ones where it did not; the shortest
+    stabilizing horizon is marked."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    T = [t.time for t in search.trials]
+    a = [np.nan if t.min_decrease is None else t.min_decrease for t in search.trials]
+    ax.plot(T, a, "-", color="0.6", lw=1)
+    for t, ai in zip(search.trials, a):
+        filled = bool(t.parked)
+        ax.plot([t.time], [ai], "o", ms=8, color="C2" if t.stabilizing else "C3",
+                markerfacecolor=("C2" if t.stabilizing else "C3") if filled else "none")
+    ax.axhline(0.0, color="k", lw=0.8)
+    if search.shortest is not None:
+        T0 = search.shortest * search.trials[0].dt
+        ax.axvline(T0, color="C2", ls="--", lw=1, label=f"shortest stabilizing T = {T0:g} s")
+        ax.legend(loc="best")
+    ax.set_xscale("log")
+    ax.set_xlabel("prediction horizon T = N dt in s")
+    ax.set_ylabel("smallest decrease ratio a")
+    ax.set_title(f"{search.model}: a = (V(x) - V(x+)) / l; filled: the closed loop parked")
+    ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     return fig
 

@@ -1,0 +1,120 @@
+"""``designer horizon MODEL``: search the shortest prediction horizon that is shown to work.
+
+For each horizon ``N`` tried (shortest first) the closed loops of the homogeneous
+approximation from its unit sphere, of the true system from a small sphere and from the
+design's start run (in parallel on Dask: a ``LocalCluster`` by default, ``--scheduler
+ADDRESS`` for an existing cluster, ``--serial`` for none), and the smallest decrease ratio
+``a = (V(x) - V(x+)) / l`` is read along them (:mod:`designer.control.horizon`).
+
+Exit code 0 when a stabilizing horizon was found, 3 when none up to the longest tried
+(every closed loop is kept in the JSON), 130 when interrupted (what ran is saved).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from ..errors import SettingsError
+from ._common import add_closed_loop_arguments, add_controller_arguments, add_model_argument, make_design
+
+DEFAULT_HORIZONS = "10,20,40,80,160"
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "horizon",
+        help="search the shortest stabilizing prediction horizon (decrease of the value along closed loops)",
+        description=__doc__.split("\n\n")[1],
+    )
+    add_model_argument(p)
+    p.add_argument("--horizons", default=DEFAULT_HORIZONS, help=f"numbers of intervals N to try, increasing (default {DEFAULT_HORIZONS})")
+    p.add_argument("--samples", type=int, default=4, help="sphere points per kind (approximation, true system); default 4")
+    p.add_argument("--radius", type=float, default=0.1, help="radius of the true system's homogeneous sphere (default 0.1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sphere points (default 0)")
+    p.add_argument("--all", action="store_true", help="try every horizon, not only up to the first stabilizing one")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="address of an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: a LocalCluster)")
+    g.add_argument("--serial", action="store_true", help="run the closed loops in this process, without Dask")
+    p.add_argument("--workers", type=int, default=2, help="worker processes of the LocalCluster (default 2)")
+    p.add_argument("--out", default=None, metavar="DIR", help="write horizon.json and horizon.png to DIR")
+    p.add_argument("--json", action="store_true", help="print the search as JSON")
+    add_controller_arguments(p)
+    add_closed_loop_arguments(p)
+    p.set_defaults(func=run)
+
+
+def parse_horizons(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise SettingsError(f"--horizons: expected whole numbers separated by commas, e.g. {DEFAULT_HORIZONS}; got {text!r}.") from None
+    if not values or any(v < 1 for v in values) or sorted(set(values)) != values:
+        raise SettingsError(f"--horizons: give positive numbers of intervals in increasing order, got {text!r}.")
+    return values
+
+
+def format_search(search) -> str:
+    lines = [f"horizon search for {search.model}:", f"  {'N':>5} {'T/s':>8} {'min a':>10}  parked  stabilizing"]
+    for t in search.trials:
+        a = "n/a" if t.min_decrease is None else f"{t.min_decrease:.3g}"
+        parked = {True: "yes", False: "no", None: "-"}[t.parked]
+        lines.append(f"  {t.horizon:5d} {t.time:8.3g} {a:>10}  {parked:6s}  {'yes' if t.stabilizing else 'no'}")
+    if search.shortest is not None:
+        lines.append(f"shortest stabilizing horizon: N = {search.shortest} (T = {search.shortest * search.trials[0].dt:g} s)")
+    elif not search.interrupted:
+        lines.append("no stabilizing horizon up to the longest tried: try longer ones (--horizons), a larger dt, "
+                     "or input bounds (--bounds)")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm.auto import tqdm
+
+    from ..control.horizon import horizon_search
+
+    horizons = parse_horizons(args.horizons)
+    if args.workers < 1:
+        raise SettingsError(f"--workers must be at least 1, got {args.workers}.")
+    d = make_design(args, certify=False, quiet=args.json)
+    if d.duration < d.settings.controller.dt:
+        raise SettingsError(f"the closed loop of {d.duration:g} s is shorter than one sampling interval "
+                            f"({d.settings.controller.dt:g} s); give a longer --duration.")
+    scheduler = None if args.serial else (args.scheduler or "local")
+    bar = tqdm(total=len(horizons) * (2 * args.samples + 1), desc="closed loops", unit="loop",
+               disable=args.no_progress or args.json, file=sys.stderr, leave=False)
+
+    def progress(done: int, total: int, label: str) -> None:
+        bar.update(1)
+        bar.set_postfix_str(label)
+
+    try:
+        search = horizon_search(d, horizons, samples=args.samples, radius=args.radius, seed=args.seed,
+                                scheduler=scheduler, workers=args.workers, stop_at_first=not args.all,
+                                progress=progress)
+    finally:
+        bar.close()
+    doc = search.to_dict()
+    if args.out:
+        from ..products.plots import save_figure
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "horizon.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        if search.trials:
+            save_figure(search.plot(), out / "horizon.png")
+    if args.json:
+        json.dump(doc, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(format_search(search))
+        if args.out:
+            print(f"wrote {args.out}/horizon.json" + (", horizon.png" if search.trials else ""))
+    if search.interrupted:
+        print("designer: interrupted; the horizons tried so far are kept" + (f" in {args.out}" if args.out else ""),
+              file=sys.stderr)
+        return 130
+    return 0 if search.shortest is not None else 3

@@ -1,0 +1,93 @@
+"""The horizon search: decrease ratios, sphere points, serial and Dask runs, exit codes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from designer import design, load_model
+from designer.cli import main
+from designer.control.horizon import decrease_ratios, horizon_search, sphere_points
+from designer.control.simulation import settling_time
+from designer.errors import SettingsError
+
+
+@pytest.fixture(scope="module")
+def unicycle():
+    return design(load_model("unicycle"), {"certify": False, "duration": 2.0})
+
+
+def test_sphere_points_lie_on_the_homogeneous_sphere_and_are_repeatable():
+    r, d = [1, 2, 1, 1, 1], 4
+    p = sphere_points(r, d, 5, radius=0.1, seed=3)
+    level = (np.abs(p) ** (d / np.array(r))).sum(axis=1)
+    assert np.allclose(level, 0.1**d)
+    np.testing.assert_array_equal(p, sphere_points(r, d, 5, radius=0.1, seed=3))
+    # a dilation moves a point of the unit sphere onto the sphere of radius alpha
+    q = sphere_points(r, d, 5, seed=3)
+    assert np.allclose(p, (0.1 ** np.array(r, float)) * q)
+
+
+def test_decrease_ratio_of_a_value_that_falls_by_the_stage_cost():
+    V = np.array([10.0, 6.0, 4.0, 3.0])
+    l = np.array([4.0, 2.0, 1.0, 0.5])
+    assert decrease_ratios(V, l).tolist() == [1.0, 1.0, 1.0]
+    V_rise = np.array([10.0, 11.0, 4.0])
+    assert decrease_ratios(V_rise, np.array([1.0, 1.0, 1.0]))[0] == -1.0
+    # values at the solver's accuracy are not read
+    assert decrease_ratios(np.array([1.0, 1e-12, 0.0]), np.array([1.0, 1.0, 1.0])).size == 1
+
+
+def test_settling_on_a_synthetic_run():
+    t = np.linspace(0, 10, 101)
+    x = np.exp(-t)[:, None] * np.array([1.0, -2.0])
+    x[30, 0] = 0.5  # an excursion after the first crossing: settling is after it
+    ts = settling_time(t, x, [0, 1], [1e-2, 1e-2], np.zeros(2))
+    first = t[np.flatnonzero(np.all(np.abs(x) < 1e-2, axis=1))[0]]
+    assert ts == pytest.approx(t[np.flatnonzero(np.any(np.abs(x) >= 1e-2, axis=1))[-1] + 1])
+    assert ts >= first
+    assert settling_time(t, x, [0], [1e-9], np.zeros(2)) is None  # never inside: did not settle
+
+
+def test_serial_and_dask_searches_give_the_same_numbers(unicycle):
+    serial = horizon_search(unicycle, [10], samples=1)
+    parallel = horizon_search(unicycle, [10], samples=1, scheduler="local", workers=2)
+    assert serial.to_dict() == parallel.to_dict()
+    trial = serial.trials[0]
+    assert [lp.kind for lp in trial.loops] == ["approximation", "sphere", "start"]
+    assert trial.min_decrease > 0  # the value falls by a fraction of the stage cost
+
+
+def test_a_short_horizon_is_not_shown_to_work(tmp_path, capsys):
+    code = main(["horizon", "unicycle", "--horizons", "5", "--samples", "1", "--duration", "1", "--serial",
+                 "--out", str(tmp_path), "--no-progress"])
+    assert code == 3
+    out = capsys.readouterr().out
+    assert "no stabilizing horizon" in out
+    doc = json.loads((tmp_path / "horizon.json").read_text())
+    assert doc["shortest"] is None and doc["trials"][0]["horizon"] == 5
+    assert len(doc["trials"][0]["loops"]) == 3  # every closed loop is kept
+    assert (tmp_path / "horizon.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["--horizons", "20,10"], "increasing order"),
+        (["--horizons", "ten"], "whole numbers"),
+        (["--duration", "0.01"], "shorter than one sampling interval"),
+        (["--samples", "0"], "samples must be a positive integer"),
+        (["--state-tolerances", "x=0"], "must be positive"),
+    ],
+)
+def test_impossible_requests_exit_2(capsys, argv, match):
+    assert main(["horizon", "unicycle", "--serial", "--no-progress", *argv]) == 2
+    err = capsys.readouterr().err
+    assert match in err and "Traceback" not in err
+
+
+def test_bad_horizons_in_the_library_call(unicycle):
+    with pytest.raises(SettingsError, match="increasing order"):
+        horizon_search(unicycle, [0])
