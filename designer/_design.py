@@ -79,6 +79,8 @@ class Design:
     start: start state of the closed loop, absolute, ``((name, value), ...)``; the
         controlled system's other states start at the setpoint.
     notes: what the design decided on the user's behalf (e.g. unit actuator gains).
+    horizon_evidence: the :class:`~designer.control.horizon.HorizonSearch` that chose or
+        checked the horizon, or ``None``.
     """
 
     model: Model
@@ -87,6 +89,7 @@ class Design:
     certificate: "ResidualCertificate | None"
     start: tuple[tuple[str, float], ...]
     notes: tuple[str, ...] = ()
+    horizon_evidence: Any = None
 
     # -- what the controller is built from ------------------------------------------
     @property
@@ -159,7 +162,9 @@ class Design:
                 "the proof sketch states the certified constants of (4), and this design has none; "
                 "design with certify = true (drop --no-certificate)."
             )
-        return proof_sketch(self.analysis, self.certificate, self.controller)
+        return proof_sketch(
+            self.analysis, self.certificate, controller=self.controller, result=result, horizon=self.horizon_evidence
+        )
 
     def to_dict(self) -> dict:
         """The analysis JSON (docs/json-schema.md) with the certificate, the settings and their origins."""
@@ -167,6 +172,8 @@ class Design:
         doc["settings"] = self.settings.to_dict()
         doc["closed_loop"] = {"start": dict(self.start), "duration": self.duration}
         doc["notes"] = list(self.notes)
+        if self.horizon_evidence is not None:
+            doc["horizon_search"] = self.horizon_evidence.to_dict()
         return doc
 
     def report(self) -> str:
@@ -352,6 +359,8 @@ def write_design(
     doc = d.to_dict()
     if result is not None:
         doc["closed_loop"]["result"] = result.summary()
+    if d.horizon_evidence is not None and d.horizon_evidence.trials:
+        files["horizon_plot"] = save_figure(d.horizon_evidence.plot(), out / "horizon.png")
     files["analysis"] = out / "analysis.json"
     files["analysis"].write_text(json.dumps(doc, indent=2, default=str) + "\n", encoding="utf-8")
 
@@ -365,7 +374,10 @@ def write_design(
                     "pdflatex not found: the proof sketch is written as LaTeX only; for the PDF install TeX Live, "
                     f"e.g. `{INSTALL_HINT}`, and run `designer proof MODEL --pdf`."
                 )
-        proof = write_proof(d.analysis, out, pdf=pdf, certificate=d.certificate, controller=d.controller, result=result)
+        proof = write_proof(
+            d.analysis, out, pdf=pdf, certificate=d.certificate, controller=d.controller, result=result,
+            horizon=d.horizon_evidence,
+        )
         files["tex"] = proof.tex
         if proof.pdf is not None:
             files["pdf"] = proof.pdf

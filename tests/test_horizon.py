@@ -91,3 +91,19 @@ def test_impossible_requests_exit_2(capsys, argv, match):
 def test_bad_horizons_in_the_library_call(unicycle):
     with pytest.raises(SettingsError, match="increasing order"):
         horizon_search(unicycle, [0])
+
+
+def test_design_with_a_searched_horizon_states_the_evidence(tmp_path, capsys):
+    code = main(["design", "unicycle", "--find-horizon", "--horizons", "5,10", "--samples", "1", "--duration", "0.5",
+                 "--serial", "--no-pdf", "--no-progress", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 3  # half a second does not park it, whatever the horizon
+    doc = json.loads((tmp_path / "analysis.json").read_text())
+    search = doc["horizon_search"]
+    assert [t["horizon"] for t in search["trials"]][0] == 5
+    tex = (tmp_path / "proof-unicycle.tex").read_text()
+    assert "Evidence for the prediction horizon" in tex and "did not park" in tex
+    if search["shortest"] is not None:  # the design uses it, and says where it came from
+        assert doc["settings"]["controller"]["horizon"] == search["shortest"]
+        assert doc["settings"]["origins"]["horizon"]["origin"] == "proposed"
+    assert "horizon search for unicycle" in out

@@ -16,6 +16,7 @@ from ._common import (
     add_model_argument,
     make_design,
 )
+from .horizon import add_search_arguments, format_search, search_horizon
 from .simulate import exit_code
 
 
@@ -32,10 +33,31 @@ def add_parser(sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the products")
     p.add_argument("--no-simulation", action="store_true", help="skip the closed-loop run")
     p.add_argument("--no-pdf", action="store_true", help="write the proof sketch as LaTeX only")
+    p.add_argument("--find-horizon", action="store_true",
+                   help="search the shortest stabilizing horizon first (see `designer horizon`) and design with it")
     add_analysis_arguments(p)
     add_controller_arguments(p)
     add_closed_loop_arguments(p)
+    add_search_arguments(p)
     p.set_defaults(func=run)
+
+
+def with_searched_horizon(args: argparse.Namespace, d):
+    """The design with the shortest stabilizing horizon of a search, and the search as its evidence."""
+    from dataclasses import replace
+
+    search = search_horizon(args, d)
+    print(format_search(search))
+    print()
+    if search.interrupted:
+        raise KeyboardInterrupt
+    if search.shortest is None:
+        return replace(d, horizon_evidence=search)
+    trial = next(t for t in search.trials if t.horizon == search.shortest)
+    why = (f"the shortest horizon of the search with a > 0 at every step of {len(trial.loops)} closed loops "
+           f"(smallest a = {trial.min_decrease:.3g})")
+    settings = d.settings.with_changes({"horizon": search.shortest}, origin="proposed", why=why)
+    return replace(d, settings=settings, horizon_evidence=search)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
     from ..products.report import format_closed_loop
 
     d = make_design(args, certify=True)
+    if args.find_horizon:
+        d = with_searched_horizon(args, d)
     print(d.report())
     print()
     files = write_design(

@@ -30,21 +30,56 @@ def add_parser(sub) -> None:
         description=__doc__.split("\n\n")[1],
     )
     add_model_argument(p)
-    p.add_argument("--horizons", default=DEFAULT_HORIZONS, help=f"numbers of intervals N to try, increasing (default {DEFAULT_HORIZONS})")
-    p.add_argument("--samples", type=int, default=4, help="sphere points per kind (approximation, true system); default 4")
-    p.add_argument("--radius", type=float, default=0.1, help="radius of the true system's homogeneous sphere (default 0.1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sphere points (default 0)")
-    p.add_argument("--all", action="store_true", help="try every horizon, not only up to the first stabilizing one")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="address of an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: a LocalCluster)")
-    g.add_argument("--serial", action="store_true", help="run the closed loops in this process, without Dask")
-    p.add_argument("--workers", type=int, default=2, help="worker processes of the LocalCluster (default 2)")
+    add_search_arguments(p)
     p.add_argument("--out", default=None, metavar="DIR", help="write horizon.json and horizon.png to DIR")
     p.add_argument("--json", action="store_true", help="print the search as JSON")
     add_controller_arguments(p)
     add_closed_loop_arguments(p)
     p.set_defaults(func=run)
+
+
+def add_search_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of a horizon search (``designer horizon``, ``designer design --find-horizon``)."""
+    g = p.add_argument_group("horizon search")
+    g.add_argument("--horizons", default=DEFAULT_HORIZONS,
+                   help=f"numbers of intervals N to try, increasing (default {DEFAULT_HORIZONS})")
+    g.add_argument("--samples", type=int, default=4, help="sphere points per kind (approximation, true system); default 4")
+    g.add_argument("--radius", type=float, default=0.1, help="radius of the true system's homogeneous sphere (default 0.1)")
+    g.add_argument("--seed", type=int, default=0, help="seed of the sphere points (default 0)")
+    g.add_argument("--all", action="store_true", help="try every horizon, not only up to the first stabilizing one")
+    x = g.add_mutually_exclusive_group()
+    x.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="address of an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: a LocalCluster)")
+    x.add_argument("--serial", action="store_true", help="run the closed loops in this process, without Dask")
+    g.add_argument("--workers", type=int, default=2, help="worker processes of the LocalCluster (default 2)")
+
+
+def search_horizon(args: argparse.Namespace, d, *, quiet: bool = False):
+    """Run the search the options describe for design ``d``, with a progress bar."""
+    from tqdm.auto import tqdm
+
+    from ..control.horizon import horizon_search
+
+    horizons = parse_horizons(args.horizons)
+    if args.workers < 1:
+        raise SettingsError(f"--workers must be at least 1, got {args.workers}.")
+    if d.duration < d.settings.controller.dt:
+        raise SettingsError(f"the closed loop of {d.duration:g} s is shorter than one sampling interval "
+                            f"({d.settings.controller.dt:g} s); give a longer --duration.")
+    scheduler = None if args.serial else (args.scheduler or "local")
+    bar = tqdm(total=len(horizons) * (2 * args.samples + 1), desc="horizon search", unit="loop",
+               disable=quiet or args.no_progress, file=sys.stderr, leave=False)
+
+    def progress(done: int, total: int, label: str) -> None:
+        bar.update(1)
+        bar.set_postfix_str(label)
+
+    try:
+        return horizon_search(d, horizons, samples=args.samples, radius=args.radius, seed=args.seed,
+                              scheduler=scheduler, workers=args.workers, stop_at_first=not args.all,
+                              progress=progress)
+    finally:
+        bar.close()
 
 
 def parse_horizons(text: str) -> list[int]:
@@ -72,31 +107,8 @@ def format_search(search) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm.auto import tqdm
-
-    from ..control.horizon import horizon_search
-
-    horizons = parse_horizons(args.horizons)
-    if args.workers < 1:
-        raise SettingsError(f"--workers must be at least 1, got {args.workers}.")
     d = make_design(args, certify=False, quiet=args.json)
-    if d.duration < d.settings.controller.dt:
-        raise SettingsError(f"the closed loop of {d.duration:g} s is shorter than one sampling interval "
-                            f"({d.settings.controller.dt:g} s); give a longer --duration.")
-    scheduler = None if args.serial else (args.scheduler or "local")
-    bar = tqdm(total=len(horizons) * (2 * args.samples + 1), desc="closed loops", unit="loop",
-               disable=args.no_progress or args.json, file=sys.stderr, leave=False)
-
-    def progress(done: int, total: int, label: str) -> None:
-        bar.update(1)
-        bar.set_postfix_str(label)
-
-    try:
-        search = horizon_search(d, horizons, samples=args.samples, radius=args.radius, seed=args.seed,
-                                scheduler=scheduler, workers=args.workers, stop_at_first=not args.all,
-                                progress=progress)
-    finally:
-        bar.close()
+    search = search_horizon(args, d, quiet=args.json)
     doc = search.to_dict()
     if args.out:
         from ..products.plots import save_figure

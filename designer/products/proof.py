@@ -554,6 +554,24 @@ def _closed_loop_context(result) -> dict | None:
     return out
 
 
+def _horizon_context(search) -> dict | None:
+    """The horizon evidence: per horizon tried, the smallest decrease ratio and the samples."""
+    if search is None:
+        return None
+    rows = []
+    for t in search.trials:
+        a = "--" if t.min_decrease is None else f"${sp.latex(sp.Float(t.min_decrease, 3))}$"
+        parked = {True: "yes", False: "no", None: "--"}[t.parked]
+        rows.append((str(t.horizon), f"{t.time:g}", a, str(len(t.loops)), parked, "yes" if t.stabilizing else "no"))
+    shortest = search.shortest
+    return {
+        "rows": rows,
+        "shortest": None if shortest is None else str(shortest),
+        "shortest_time": None if shortest is None else f"{shortest * search.trials[0].dt:g}",
+        "interrupted": bool(search.interrupted),
+    }
+
+
 def _context(analysis, certificate: ResidualCertificate, controller_settings, controller=None, result=None) -> dict:
     model = analysis.model
     drift = model.kind == "drift"
@@ -648,6 +666,7 @@ def proof_sketch(
     *,
     controller=None,
     result=None,
+    horizon=None,
 ) -> str:
     """The LaTeX source of the proof sketch for one analysis.
 
@@ -669,6 +688,9 @@ def proof_sketch(
         Optional closed loop (:class:`designer.control.simulation.SimulationResult`) run with
         these settings: whether it parked is stated, and a run that did not park is not
         called stabilizing.
+    horizon:
+        Optional :class:`designer.control.horizon.HorizonSearch`: the smallest decrease ratio
+        per horizon tried and the number of samples, as the evidence for the horizon used.
 
     Returns
     -------
@@ -679,6 +701,7 @@ def proof_sketch(
     if certificate is None:
         certificate = analysis_certificate(analysis)
     ctx = _context(analysis, certificate, controller_settings, controller, result)
+    ctx["horizon"] = _horizon_context(horizon)
     template = _environment().from_string(load_template(TEMPLATE))
     return template.render(**ctx).lstrip()  # the template's leading comment lines leave blank lines
 
@@ -720,6 +743,7 @@ def write_proof(
     controller_settings=None,
     controller=None,
     result=None,
+    horizon=None,
     stem: str | None = None,
 ) -> ProofFiles:
     """Write the proof sketch to ``out_dir/<stem>.tex`` and, with ``pdf=True``, compile it.
@@ -729,7 +753,7 @@ def write_proof(
     analysis: the analysis (driftless or with drift).
     out_dir: directory to write into (created if missing).
     pdf: run ``pdflatex -interaction=nonstopmode -halt-on-error`` twice (for references).
-    certificate, controller_settings, controller, result: as for :func:`proof_sketch`.
+    certificate, controller_settings, controller, result, horizon: as for :func:`proof_sketch`.
     stem: file name without extension; default ``proof-<model>``.
 
     Raises
@@ -744,7 +768,8 @@ def write_proof(
     stem = stem or f"proof-{_slug(analysis.model)}"
     tex_path = out / f"{stem}.tex"
     tex_path.write_text(
-        proof_sketch(analysis, certificate, controller_settings, controller=controller, result=result), encoding="utf-8"
+        proof_sketch(analysis, certificate, controller_settings, controller=controller, result=result, horizon=horizon),
+        encoding="utf-8",
     )
     if not pdf:
         return ProofFiles(tex=tex_path)
