@@ -23,14 +23,12 @@ import argparse
 import platform
 import sys
 import time
-from dataclasses import replace
 
 import casadi as ca
 
-from designer.control.controller import build_controller
 from designer.errors import DesignerError
-from designer.paper.scenarios import SCENARIOS, control_problem
-from designer.control.simulation import simulate
+from designer import design, design_settings, load_model
+from designer.paper import SCENARIOS
 
 def options(base) -> dict[str, dict]:
     """One change at a time from the scenario's settings ``base``."""
@@ -50,12 +48,9 @@ def options(base) -> dict[str, dict]:
 
 
 def run(name: str, duration: float, **changes) -> dict:
-    scenario = SCENARIOS[name]
-    model, cost, _ = control_problem(scenario)
-    settings = replace(scenario.settings, **changes)
     t0 = time.perf_counter()
-    controller = build_controller(model, cost, settings)
-    res = simulate(controller, dict(scenario.start), duration, accuracy=dict(scenario.accuracy), progress=False)
+    d = design(load_model(SCENARIOS[name].name), {**changes, "duration": duration, "certify": False})
+    res = d.simulate(progress=False)
     s = res.summary()
     s["wall_total"] = time.perf_counter() - t0
     return s
@@ -88,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"casadi {ca.__version__}, python {platform.python_version()}, {platform.machine()}, {_cpu()}")
     names = list(SCENARIOS) if args.vehicle == "all" else [args.vehicle]
     for name in names:
-        base = SCENARIOS[name].settings
+        base = design_settings(load_model(SCENARIOS[name].name)).controller
         T = base.dt * base.horizon
         print(f"\n{name}: dt = {base.dt} s, N = {base.horizon} (T = {T:g} s), {args.duration:g} s closed loop")
         if args.only in ("dt", "both"):

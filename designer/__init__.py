@@ -20,7 +20,7 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
-from ._design import Design, design, write_design
+from ._design import Design, default_start, design, write_design
 from .analysis import Analysis, AnalysisSettings, analyze
 from .symbolic.approximation import HomogeneousApproximation, homogeneous_approximation
 from .errors import (
@@ -61,6 +61,7 @@ __all__ = [
     "DesignSettings",
     "design",
     "design_settings",
+    "default_start",
     "write_design",
     "Actuation",
     "Analysis",

@@ -230,7 +230,9 @@ def design(
         A :class:`~designer.settings.DesignSettings` (from
         :func:`~designer.settings.design_settings`), or a mapping of changes to the model's
         own settings (``{"horizon": 40, "start": {"x": -1}}``), or ``None`` for those as they
-        are (the defaults, then what the model file states).
+        are (the defaults, then what the model file states).  Settings nobody stated are
+        proposed from the analysis (:func:`designer.proposal.propose_settings`) unless
+        ``propose`` is false.
     progress:
         Optional ``progress(stage_name)`` callback, called before each stage (the
         certificate included).
@@ -250,6 +252,12 @@ def design(
             "an [actuation] section (D, inputs) where they are known."
         )
     analysis = analyze(analysed, settings.analysis, progress=progress)
+    if settings.proposal.propose:
+        from .analysis import with_cost_settings
+        from .proposal import propose_settings
+
+        settings = propose_settings(analysis, settings)
+        analysis = with_cost_settings(analysis, settings.analysis)
     certificate = None
     if settings.certificate.certify:
         from .certificate import analysis_certificate

@@ -24,7 +24,7 @@ from .symbolic.residual import Residual, residual
 from .symbolic.settings import AnalysisSettings
 from .symbolic.stage_cost import StageCost, json_number, stage_cost
 
-__all__ = ["AnalysisSettings", "Analysis", "analyze"]
+__all__ = ["AnalysisSettings", "Analysis", "analyze", "with_cost_settings"]
 
 
 @dataclass(frozen=True)
@@ -200,3 +200,34 @@ def analyze(model: Model, settings: AnalysisSettings | None = None, *, progress=
         stage_cost=cost,
         extension=ext,
     )
+
+
+def with_cost_settings(analysis, settings: AnalysisSettings):
+    """``analysis`` with its stage costs (7) rebuilt for other cost choices (``d``,
+    ``d_rule``, cost weights, sizes): the brackets, coordinates, approximation and
+    residual do not depend on them, so they are kept (a drift analysis, cheap, is rerun)."""
+    from dataclasses import replace
+
+    if settings == analysis.settings:
+        return analysis
+    keep = ("tau", "max_length")
+    if any(getattr(settings, k) != getattr(analysis.settings, k) for k in keep):
+        return analyze(analysis.model, settings)
+    if analysis.model.kind == "drift":
+        return analyze(analysis.model, settings)
+    pc, hp = analysis.coordinates, analysis.homogeneity
+    cost = stage_cost(
+        hp.r, hp.s, pc.symbols, analysis.model.inputs, d=settings.d, d_rule=settings.d_rule,
+        cost_weights=_tuple_or_none(settings.kinematic_cost_weights), sizes=_tuple_or_none(settings.kinematic_sizes),
+        substitution=pc.substitution,
+    )
+    ext = analysis.extension
+    if ext is not None:
+        ehp = ext.homogeneity
+        ecost = stage_cost(
+            ehp.r, ehp.s, ehp.states, ehp.inputs, d=settings.d, d_rule=settings.d_rule,
+            cost_weights=_tuple_or_none(settings.cost_weights), sizes=_tuple_or_none(settings.sizes),
+            substitution=pc.substitution,
+        )
+        ext = replace(ext, stage_cost=ecost)
+    return replace(analysis, settings=settings, stage_cost=cost, extension=ext)

@@ -4,7 +4,8 @@
 choices (:class:`~designer.symbolic.settings.AnalysisSettings`: ``tau``, ``d``, the cost
 weights ``c_i`` of (7)), the discretisation and solver of (6)
 (:class:`~designer.control.settings.ControllerSettings`), the closed-loop run
-(:class:`ClosedLoopSettings`) and the certificate of (4) (:class:`CertificateSettings`).
+(:class:`ClosedLoopSettings`), the certificate of (4) (:class:`CertificateSettings`) and
+whether the designer proposes what nobody stated (:class:`ProposalSettings`).
 
 :func:`design_settings` builds it in layers, each recorded in :attr:`DesignSettings.origins`:
 
@@ -38,6 +39,7 @@ __all__ = [
     "ClosedLoopSettings",
     "DesignSettings",
     "Origin",
+    "ProposalSettings",
     "SETTING_GROUPS",
     "design_settings",
 ]
@@ -108,6 +110,23 @@ class CertificateSettings:
 
 
 @dataclass(frozen=True)
+class ProposalSettings:
+    """Whether the designer proposes the settings nobody stated.
+
+    Attributes
+    ----------
+    propose: fill in every setting left at its default from the analysis
+        (:func:`designer.proposal.propose_settings`); ``False`` keeps the plain defaults.
+    """
+
+    propose: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.propose, bool):
+            raise SettingsError(f"propose must be true or false, got {self.propose!r}.")
+
+
+@dataclass(frozen=True)
 class Origin:
     """Where one setting's value came from.
 
@@ -130,6 +149,7 @@ SETTING_GROUPS: Mapping[str, tuple[str, ...]] = {
     "controller": tuple(f.name for f in fields(ControllerSettings)),
     "closed_loop": tuple(f.name for f in fields(ClosedLoopSettings)),
     "certificate": tuple(f.name for f in fields(CertificateSettings)),
+    "proposal": tuple(f.name for f in fields(ProposalSettings)),
 }
 _GROUP_OF = {name: group for group, names in SETTING_GROUPS.items() for name in names}
 
@@ -137,7 +157,7 @@ _GROUP_OF = {name: group for group, names in SETTING_GROUPS.items() for name in 
 _FILE_SECTIONS: Mapping[str, tuple[str, ...]] = {
     "cost": ("analysis",),
     "controller": ("controller",),
-    "closed_loop": ("closed_loop", "certificate"),
+    "closed_loop": ("closed_loop", "certificate", "proposal"),
 }
 #: Keys of a settings section that describe the section itself.
 _SECTION_META = ("origin", "why")
@@ -155,6 +175,7 @@ class DesignSettings:
     controller: ControllerSettings = field(default_factory=ControllerSettings)
     closed_loop: ClosedLoopSettings = field(default_factory=ClosedLoopSettings)
     certificate: CertificateSettings = field(default_factory=CertificateSettings)
+    proposal: ProposalSettings = field(default_factory=ProposalSettings)
     origins: tuple[Origin, ...] = ()
 
     def origin(self, name: str) -> Origin:
@@ -195,6 +216,7 @@ class DesignSettings:
             "controller": plain(self.controller),
             "closed_loop": plain(self.closed_loop),
             "certificate": plain(self.certificate),
+            "proposal": plain(self.proposal),
             "origins": {o.name: {"origin": o.origin, "why": o.why} for o in self.origins},
         }
 

@@ -77,12 +77,15 @@ FIELDS: Mapping[str, tuple[str, str, bool]] = {
     "bounds": ("State bounds", "phi = pi/3   or   phi = -1 : 2", False),
     "actuation_D": ("Actuation D", "1/m, 1/J   (vdot = diag(D) u; empty: kinematics only)", False),
     "actuation_inputs": ("Actuation inputs", "u1, u2", False),
-    "dt": ("Sampling time dt (s)", "0.1", False),
-    "horizon": ("Horizon N", "20", False),
-    "input_bounds": ("Input bounds", "u1 = 0.2, u2 = pi/5", False),
-    "start": ("Start state", "x = -1.5, y = 0.75", False),
-    "duration": ("Duration (s)", "20", False),
+    "dt": ("Sampling time dt (s)", "empty: proposed by the designer", False),
+    "horizon": ("Horizon N", "empty: proposed by the designer", False),
+    "input_bounds": ("Input bounds", "u1 = 0.2, u2 = pi/5   (empty: none)", False),
+    "start": ("Start state", "x = -1.5, y = 0.75   (absolute; empty: the default start)", False),
+    "duration": ("Duration (s)", "empty: proposed by the designer", False),
 }
+
+#: The form's fields that are settings of the design (the others describe the model).
+_SETTING_FIELDS = ("dt", "horizon", "input_bounds", "start", "duration")
 
 LIVE_FRAMES = 25
 """How often the live plot of a running simulation is redrawn (frames per run)."""
@@ -355,15 +358,20 @@ class ModelDesigner:
         act = model.actuation
         f["actuation_D"].value = _strings(act.D) if act else ""
         f["actuation_inputs"].value = ", ".join(u.name for u in act.inputs) if act else ""
+        # a setting nobody stated stays empty: the designer proposes it (shown after Analyze)
         s = settings.controller
-        f["dt"].value = f"{s.dt:g}"
-        f["horizon"].value = str(s.horizon)
-        f["input_bounds"].value = ", ".join(
+
+        def stated(name: str, text: str) -> str:
+            return text if settings.origin(name).origin != "default" else ""
+
+        f["dt"].value = stated("dt", f"{s.dt:g}")
+        f["horizon"].value = stated("horizon", str(s.horizon))
+        f["input_bounds"].value = stated("input_bounds", ", ".join(
             f"{k} = {hi:g}" if lo == -hi else f"{k} = {lo:g} : {hi:g}" for k, (lo, hi) in s.input_bounds
-        )
-        f["duration"].value = f"{settings.closed_loop.duration:g}"
+        ))
+        f["duration"].value = stated("duration", f"{settings.closed_loop.duration:g}")
         start = settings.closed_loop.start
-        f["start"].value = ", ".join(f"{k} = {v:g}" for k, v in (start if start is not None else default_start(model)))
+        f["start"].value = "" if start is None else ", ".join(f"{k} = {v:g}" for k, v in start)
 
     # -- reading the form ----------------------------------------------------------------------
     def read_model(self) -> Model:
@@ -414,23 +422,25 @@ class ModelDesigner:
 
     def read(self) -> _Entries:
         """The model and the settings of its design the form describes: the model's own
-        settings, with the form's entries where they differ (origin ``form``)."""
+        settings, with the form's non-empty entries where they differ (origin ``form``);
+        what stays empty the designer proposes."""
         from .settings import design_settings
 
         model = self.read_model()
         base = design_settings(model)
-        f = {key: widget.value for key, widget in self.fields.items()}
-        entries: dict[str, Any] = {
-            "dt": float(_number(f["dt"], "dt")) if f["dt"].strip() else base.controller.dt,
-            "horizon": _number(f["horizon"], "horizon", integer=True) if f["horizon"].strip() else base.controller.horizon,
-            "duration": float(_number(f["duration"], "duration")) if f["duration"].strip() else base.closed_loop.duration,
-        }
-        entries["input_bounds"] = _bounds(f["input_bounds"], "input_bounds")
-        start = {}
-        for name, value in _assignments(f["start"], "start").items():
-            start[name] = float(_number(value, "start", positive=False))
-        if start:
-            entries["start"] = start
+        f = {key: widget.value.strip() for key, widget in self.fields.items() if key in _SETTING_FIELDS}
+        entries: dict[str, Any] = {}
+        if f["dt"]:
+            entries["dt"] = float(_number(f["dt"], "dt"))
+        if f["horizon"]:
+            entries["horizon"] = _number(f["horizon"], "horizon", integer=True)
+        if f["duration"]:
+            entries["duration"] = float(_number(f["duration"], "duration"))
+        if f["input_bounds"]:
+            entries["input_bounds"] = _bounds(f["input_bounds"], "input_bounds")
+        if f["start"]:
+            entries["start"] = {k: float(_number(v, "start", positive=False))
+                                for k, v in _assignments(f["start"], "start").items()}
         current = {
             "dt": base.controller.dt,
             "horizon": base.controller.horizon,
@@ -440,14 +450,16 @@ class ModelDesigner:
         }
         changes = {}
         for key, value in entries.items():
-            if key == "input_bounds":
-                try:
-                    same = dict(base.with_changes({key: value}).controller.input_bounds) == current[key]
-                except DesignerError as exc:
-                    raise FieldError(key, str(exc)) from None
-            else:
-                same = value == current[key]
-            if not same:
+            try:
+                if key == "input_bounds":
+                    value_now = dict(base.with_changes({key: value}).controller.input_bounds)
+                elif key == "start":
+                    value_now = dict(value)
+                else:
+                    value_now = value
+            except DesignerError as exc:
+                raise FieldError(key, str(exc)) from None
+            if value_now != current[key] or base.origin(key).origin == "default":
                 changes[key] = value
         try:
             settings = base.with_changes(changes, origin="form")
@@ -669,7 +681,9 @@ def analysis_lines(d) -> list[str]:
     for note in d.notes:
         lines.append(f"<i>{html.escape(note)}</i>")
     s = d.settings.controller
-    lines.append(f"controller (6): $\\Delta t = {s.dt:g}$ s, $N = {s.horizon}$, solver {s.solver}")
+    origin = {name: d.settings.origin(name).origin for name in ("dt", "horizon", "duration")}
+    lines.append(f"controller (6): $\\Delta t = {s.dt:g}$ s ({origin['dt']}), $N = {s.horizon}$ ({origin['horizon']}), "
+                 f"solver {s.solver}; closed loop of {d.duration:g} s ({origin['duration']})")
     return lines
 
 

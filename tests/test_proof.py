@@ -20,7 +20,8 @@ from designer.certificate import analysis_certificate, format_constant
 from designer.cli import main
 from designer.control.controller import ControllerSettings
 from designer import design
-from designer.products.proof import LINE_WIDTH, LatexError, LatexNotFound, _lines, _visible_length, proof_sketch, write_proof
+from designer.products._latex import LINE_WIDTH, _lines, _visible_length
+from designer.products.proof import LatexError, LatexNotFound, proof_sketch, write_proof
 
 #: Every test here writes or compiles LaTeX: `-m "not latex"` skips them in a fast inner loop.
 pytestmark = pytest.mark.latex

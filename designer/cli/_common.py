@@ -54,8 +54,8 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--integrator", choices=INTEGRATORS, default=None, help="integrator over one interval (default rk4)")
     g.add_argument("--warm-start", choices=WARM_STARTS, default=None, help="initial guess after the first solve")
     g.add_argument("--tolerance", default=None, help="solver tolerance (default 1e-13)")
-    g.add_argument("--jit", action="store_true", default=None,
-                   help="compile the interval map and its derivatives to C (needs a C compiler)")
+    g.add_argument("--jit", action=argparse.BooleanOptionalAction, default=None,
+                   help="compile the interval map and its derivatives to C (needs a C compiler); --no-jit to turn off")
 
 
 def add_closed_loop_arguments(p: argparse.ArgumentParser) -> None:
@@ -129,8 +129,10 @@ def make_design(args: argparse.Namespace, *, certify: bool, quiet: bool = False,
     model = load_model_from_args(args)
     changes = changes_from_args(args)
     changes.update(extra)
-    changes.setdefault("certify", certify)
     settings = design_settings(model, changes, origin="command line")
+    if "certify" not in changes and settings.certificate.certify != certify:
+        # what the command itself needs: `analyze` and `design` certify (4), `simulate` does not
+        settings = settings.with_changes({"certify": certify}, origin="command", why=f"designer {args.command}")
     if model.kind == "drift":
         from ..drift import DRIFT_STAGES as stages
     else:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import add_closed_loop_arguments, add_controller_arguments, add_model_argument, make_design
+from ._common import add_controller_arguments, add_model_argument, make_design
 
 
 def add_parser(sub) -> None:
@@ -18,7 +18,8 @@ def add_parser(sub) -> None:
     p.add_argument("--out", required=True, metavar="FILE.py", help="the module to write")
     p.add_argument("--demo-duration", type=float, default=5.0, help="seconds simulated by `python FILE.py`")
     add_controller_arguments(p)
-    add_closed_loop_arguments(p)
+    p.add_argument("--start", default=None,
+                   help="start of the demonstration run, absolute, e.g. 'x=-1.5,y=0.75'; unlisted states at the setpoint")
     p.set_defaults(func=run)
 
 

@@ -59,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
         json.dump(res.summary(), sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
+        for note in d.notes:
+            print(f"note: {note}")
         print(res)
         print(format_closed_loop(res))
         print("final state: " + ", ".join(f"{k} = {v:.3e}" for k, v in res.summary()["final_state"].items()))

@@ -57,18 +57,18 @@ def _pose(pose: Pose | Mapping[str, Any] | None, states: tuple[sp.Symbol, ...]) 
     if pose is None or isinstance(pose, Pose):
         return pose
     if not isinstance(pose, Mapping):
-        raise ModelError(f"[pose] must be a table such as position = [\"x\", \"y\"], heading = \"theta\"; got {pose!r}.")
+        raise ModelError(f"[pose] must be a table such as position = [\"x\", \"y\"], heading = \"theta\"; got {pose!r}.", field="pose")
     names = [s.name for s in states]
     position = pose.get("position")
     heading = pose.get("heading")
     if position is not None:
         if not (isinstance(position, (list, tuple)) and len(position) == 2 and all(isinstance(p, str) for p in position)):
-            raise ModelError(f"[pose] position must name two states, e.g. [\"x\", \"y\"]; got {position!r}.")
+            raise ModelError(f"[pose] position must name two states, e.g. [\"x\", \"y\"]; got {position!r}.", field="pose")
     if heading is not None and not isinstance(heading, str):
-        raise ModelError(f"[pose] heading must name one state, e.g. \"theta\"; got {heading!r}.")
+        raise ModelError(f"[pose] heading must name one state, e.g. \"theta\"; got {heading!r}.", field="pose")
     for name in [*(position or ()), *([heading] if heading else [])]:
         if name not in names:
-            raise ModelError(f"[pose] names {name!r}, which is not a state; the states are {', '.join(names)}.")
+            raise ModelError(f"[pose] names {name!r}, which is not a state; the states are {', '.join(names)}.", field="pose")
     return Pose(position=tuple(position) if position else None, heading=heading)
 
 

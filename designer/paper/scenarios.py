@@ -161,7 +161,7 @@ def format_row(out: Mapping[str, object]) -> str:
     t = out["first_accuracy_time"]
     rel = out["relative_difference"]
     t_txt = "not reached" if t is None else f"{t:8.2f} s"
-    rel_txt = "" if rel is None else f"{100 * rel:+6.2f} %"
+    rel_txt = "no time" if rel is None else f"{100 * rel:+6.2f} %"
     ok = "ok" if out["within_tolerance"] else "OFF"
     rise = out.get("value_increase_max")
     rise_txt = "n/a" if rise is None else f"{rise:+.1e} V(0)"
