@@ -136,14 +136,23 @@ def plot_horizon_search(search) -> "Figure":
         ax.plot([t.time], [ai], "o", ms=8, color="C2" if t.stabilizing else "C3",
                 markerfacecolor=("C2" if t.stabilizing else "C3") if filled else "none")
     ax.axhline(0.0, color="k", lw=0.8)
+    from matplotlib.lines import Line2D
+
+    handles = [
+        Line2D([], [], marker="o", ls="", color="C2", label="stabilizing: a > 0 everywhere, the start parked"),
+        Line2D([], [], marker="o", ls="", color="C3", label="not shown: a <= 0, a failed solve, or no parking"),
+        Line2D([], [], marker="o", ls="", color="0.4", markerfacecolor="none", label="open: the start did not park"),
+    ]
     if search.shortest is not None:
         T0 = search.shortest * search.trials[0].dt
-        ax.axvline(T0, color="C2", ls="--", lw=1, label=f"shortest stabilizing T = {T0:g} s")
-        ax.legend(loc="best")
+        handles.append(ax.axvline(T0, color="C2", ls="--", lw=1, label=f"shortest stabilizing T = {T0:g} s"))
+    ax.legend(handles=handles, loc="best", fontsize="small")
     ax.set_xscale("log")
+    ax.set_xticks(T, [f"{x:g}" for x in T])
+    ax.minorticks_off()
     ax.set_xlabel("prediction horizon T = N dt in s")
     ax.set_ylabel("smallest decrease ratio a")
-    ax.set_title(f"{search.model}: a = (V(x) - V(x+)) / l; filled: the closed loop parked")
+    ax.set_title(f"{search.model}: decrease ratio a = (V(x) - V(x+)) / l")
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     return fig
