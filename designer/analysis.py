@@ -12,10 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Sequence
 
-import sympy as sp
 
 from .symbolic.approximation import HomogeneousApproximation, homogeneous_approximation
-from .errors import SettingsError
+from .errors import MissingActuation
 from .symbolic.homogeneity import HomogeneityParameters, homogeneity_parameters, second_order_extension
 from .symbolic.lie_algebra import LieAlgebra, lie_algebra
 from .model._model import Model
@@ -56,10 +55,7 @@ class Analysis:
     def control_model(self) -> Model:
         """The system the MPC controls: the second-order extension (5)."""
         if self.extension is None:
-            raise SettingsError(
-                f"model {self.model.name!r} has no [actuation] section, and the controller is built for the "
-                'second-order extension (5); add e.g. [actuation] D = ["1/m", "1/J"], inputs = ["u1", "u2"].'
-            )
+            raise MissingActuation(self.model.name, self.model.m, "the controller (of the extension (5))")
         return self.extension.model
 
     @property

@@ -117,3 +117,21 @@ class SettingsError(DesignerError, ValueError):
 
 class NoHomogeneityFound(DesignerError, ValueError):
     """No homogeneity parameters within the search bounds give a usable approximation."""
+
+
+class MissingActuation(ModelError):
+    """A driftless model without ``[actuation]`` where the second-order extension (5) is needed.
+
+    One message for every place that needs the extension; the example it gives has one
+    entry per kinematic input, so that it works when pasted into the model file.
+    """
+
+    def __init__(self, model_name: str, m: int, needed_for: str = "the second-order extension (5)") -> None:
+        ones = ", ".join('"1"' for _ in range(m))
+        inputs = ", ".join(f'"u{j + 1}"' for j in range(m))
+        super().__init__(
+            f"model {model_name!r} has no [actuation] section, which {needed_for} needs; add one, e.g. "
+            f"[actuation] D = [{ones}], inputs = [{inputs}] (unit gains), or let designer.design() use unit gains "
+            "(Model.with_unit_actuation()).",
+            field="actuation",
+        )

@@ -196,8 +196,36 @@ def test_driftless_models_are_refused_with_a_fix():
     with pytest.raises(ModelError, match=r"second_order\(\)"):
         build_controller(kin, x**2, ControllerSettings())
     bare = Model(name="bare", states=kin.states, inputs=kin.inputs, G=kin.G)
-    with pytest.raises(ModelError, match=r"without \[actuation\] asked for a second-order controller.*Add an \[actuation\]"):
+    with pytest.raises(ModelError, match=r"no \[actuation\] section, which a controller of the second-order extension"):
         build_controller(bare, x**2, ControllerSettings())
+
+
+def test_the_missing_actuation_hint_works_when_followed(tmp_path):
+    """The example the message gives, pasted into the model file, gives a controller."""
+    import re
+
+    from designer import analyze, load_model
+    from designer.errors import MissingActuation
+
+    text = (
+        'name = "u"\nstates = ["x", "y", "theta"]\ninputs = ["v1", "v2"]\n'
+        '[kinematics]\nG = [["cos(theta)", 0], ["sin(theta)", 0], [0, 1]]\n'
+    )
+    with pytest.raises(MissingActuation) as info:
+        analyze(load_model_text(tmp_path, text)).control_model
+    section = re.search(r"\[actuation\] D = (\[.*?\]), inputs = (\[.*?\])", str(info.value))
+    fixed = text + f"[actuation]\nD = {section.group(1)}\ninputs = {section.group(2)}\n"
+    a = analyze(load_model_text(tmp_path, fixed))
+    assert [s.name for s in a.control_model.states] == ["x", "y", "theta", "v1", "v2"]
+    assert info.value.field == "actuation"
+
+
+def load_model_text(folder, text):
+    from designer import load_model
+
+    path = folder / "m.toml"
+    path.write_text(text, encoding="utf-8")
+    return load_model(str(path))
 
 
 @pytest.mark.parametrize(

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 import casadi as ca
@@ -38,8 +38,8 @@ import sympy as sp
 
 from ._casadi import to_casadi_function
 from ._transcription import compiled, interval_map
-from .settings import COST_RULES, INTEGRATORS, SOLVERS, WARM_STARTS, ControllerSettings
-from ..errors import DomainError, ModelError, SettingsError
+from .settings import INTEGRATORS, SOLVERS, ControllerSettings
+from ..errors import DomainError, MissingActuation, ModelError, SettingsError
 from ..model._model import Model
 
 __all__ = ["ControllerSettings", "MPCController", "Solution", "build_controller", "INTEGRATORS", "SOLVERS"]
@@ -451,11 +451,7 @@ def build_controller(model: Model, cost_expr: object, settings: ControllerSettin
         raise SettingsError(f"settings must be ControllerSettings, got {type(settings).__name__}.")
     if model.kind != "drift":
         if model.actuation is None:
-            raise ModelError(
-                f"a model without [actuation] asked for a second-order controller: {model.name!r} is driftless "
-                "kinematics. Add an [actuation] section (e.g. D = [\"1/m\", \"1/J\"], inputs = [\"u1\", \"u2\"]) "
-                "so that its second-order extension (5) can be controlled."
-            )
+            raise MissingActuation(model.name, model.m, "a controller of the second-order extension (5)")
         raise ModelError(
             f"model {model.name!r} is driftless kinematics; control its second-order extension: "
             "pass model.second_order() (or analyze(model).control_model)."

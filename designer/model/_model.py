@@ -18,7 +18,7 @@ from typing import Mapping
 
 import sympy as sp
 
-from ..errors import DomainError, ModelError
+from ..errors import DomainError, MissingActuation, ModelError
 
 __all__ = ["Actuation", "Model", "Pose"]
 
@@ -296,12 +296,7 @@ class Model:
     def second_order(self) -> "Model":
         """The second-order extension (5): ``x = [q; v]``, ``xdot = [G(q) v; D u]``."""
         if self.actuation is None:
-            raise ModelError(
-                f"model {self.name!r} has no [actuation] section; add one "
-                '(e.g. D = ["1", "1"], inputs = ["u1", "u2"]) for the second-order extension (5), '
-                "or use Model.with_unit_actuation().",
-                field="actuation",
-            )
+            raise MissingActuation(self.name, self.m)
         D = self.actuation.D
         u = self.actuation.inputs
         f = list(self.G * sp.Matrix(self.inputs)) + [d * ui for d, ui in zip(D, u)]

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from .approximation import HomogeneousApproximation, is_homogeneous
-from ..errors import SettingsError, VerificationError
+from ..errors import MissingActuation, SettingsError, VerificationError
 from ..model._model import Model
 
 __all__ = ["HomogeneityParameters", "homogeneity_parameters", "second_order_extension"]
@@ -80,10 +80,7 @@ def homogeneity_parameters(approx: HomogeneousApproximation, tau: object = 0) ->
 def second_order_extension(kin: HomogeneityParameters, model: Model) -> HomogeneityParameters:
     """Proposition 3.1: parameters and approximation ``hbar = [h; D u]`` of (5)."""
     if model.actuation is None:
-        raise SettingsError(
-            f"model {model.name!r} has no [actuation] section, so there is no second-order extension (5); "
-            'add e.g. [actuation] D = ["1/m", "1/J"], inputs = ["u1", "u2"].'
-        )
+        raise MissingActuation(model.name, model.m)
     D = model.actuation.D
     u = model.actuation.inputs
     sbar = tuple(sj + kin.tau for sj in kin.s)
