@@ -5,17 +5,27 @@ caller stated (origin ``default``) from what the analysis found, and records for
 that it was ``proposed`` and why.  The rules, measured on the library's vehicles
 (docs/choosing-settings.md, ``benchmarks/new_vehicles.py``):
 
-* **Cost degree.** ``d = 2 lcm(r, s)`` makes every exponent of (7) an even integer; past
-  :data:`MAX_DEGREE` (a car with one trailer: 24, two trailers: 120) the cost spans more
-  orders of magnitude than floating point holds near the setpoint, and ``d = 2 max(r, s)``
-  is proposed instead: every exponent ``d / r_i >= 2`` keeps the cost twice continuously
-  differentiable and homogeneous of degree ``d``, which is all Theorem 3.5 asks.
+* **Cost degree.** ``d = 2 lcm(r, s)`` makes every exponent of (7) an even integer; from a
+  degree of nonholonomy of :data:`DEEP` on (a car with one trailer: 24, two trailers: 120)
+  the cost spans more orders of magnitude than floating point holds near the setpoint, and
+  the first solves let the value rise; ``d = 2 max(r, s)`` is proposed instead: every
+  exponent ``d / r_i >= 2`` keeps the cost twice continuously differentiable and
+  homogeneous of degree ``d``, which is all Theorem 3.5 asks.
+* **Characteristic sizes.** From a degree of nonholonomy of 3 on, the states get the sizes
+  ``eps_i = a^(r_i)`` with ``a =`` :data:`SIZE_SCALE` and the velocities and inputs 1: the
+  cost keeps its homogeneity (all state terms scale alike) while moving becomes cheap
+  against being away.  On the chained form of degree 3 this is what decided parking
+  (``a = 1, 0.3, 0.1, 0.03`` left it 0.54 to 0.006 m away; ``1e-3`` parked it).
 * **Objective scaling.** The value falls by many orders of magnitude along a run: each
   solve's objective is divided by the cost of its initial guess and Ipopt's barrier is
   updated adaptively (theory note, Section 11), with the shifted primal warm start.
+* **Termination.** Ipopt's own "acceptable" termination (:data:`IPOPT_ACCEPTABLE`) and
+  :data:`MAX_ITERATIONS` per solve: the late solves near the setpoint, at the solver's
+  accuracy, otherwise fail on the iteration limit after thousands of iterations (the
+  offset-point robot: 64 failed solves and 46 s without, none and 10 s with).
 * **Sampling time and horizon.** What must be long enough is the horizon *time*
   ``T = N dt``, and it grows with the degree of nonholonomy (the shunting manoeuvres get
-  longer): :data:`HORIZON_TIME` per degree, at ``dt =`` :data:`SAMPLING_TIME`.
+  longer): :data:`HORIZON_TIME` per degree, with ``N =`` :data:`INTERVALS` (``dt = T / N``).
 * **Duration.** :data:`RUN_TIME` per degree of nonholonomy, long enough to settle.
 * **Input bounds.** None: the proposal does not invent actuator limits; bounds make the
   horizon needed longer (state them in ``[controller]`` where they are known).
@@ -38,19 +48,47 @@ import sympy as sp
 
 from .settings import DesignSettings
 
-__all__ = ["HORIZON_TIME", "MAX_DEGREE", "RUN_TIME", "SAMPLING_TIME", "depth", "propose_settings"]
+__all__ = [
+    "DEEP",
+    "SIZED",
+    "HORIZON_TIME",
+    "INTERVALS",
+    "IPOPT_ACCEPTABLE",
+    "MAX_ITERATIONS",
+    "RUN_TIME",
+    "SIZE_SCALE",
+    "depth",
+    "propose_settings",
+]
 
-#: Largest cost degree ``2 lcm(r, s)`` kept as it is; beyond it ``2 max(r, s)`` is proposed.
-MAX_DEGREE = 24
+#: From this degree of nonholonomy on, the cost degree ``2 max(r, s)`` is proposed.
+DEEP = 4
 
-#: Proposed sampling time, seconds.
-SAMPLING_TIME = 0.2
+#: From this degree of nonholonomy on, characteristic sizes ``a^(r_i)`` are proposed.
+SIZED = 3
+#: The length scale ``a`` of those sizes.
+SIZE_SCALE = sp.Rational(1, 1000)
+
+#: Ipopt's own defaults of its "acceptable" termination, which the controller otherwise
+#: tightens to the tolerance (the car's paper settings state the same).
+IPOPT_ACCEPTABLE = {
+    "acceptable_tol": 1e-6,
+    "acceptable_iter": 15,
+    "acceptable_dual_inf_tol": 1e10,
+    "acceptable_constr_viol_tol": 1e-2,
+    "acceptable_compl_inf_tol": 1e-2,
+}
+
+#: Proposed iteration limit per solve.
+MAX_ITERATIONS = 300
 
 #: Proposed horizon time ``T = N dt`` by degree of nonholonomy (the deepest weight), seconds.
-HORIZON_TIME = {1: 2.0, 2: 6.0, 3: 6.0, 4: 12.0, 5: 16.0}
+HORIZON_TIME = {1: 2.0, 2: 6.0, 3: 6.0, 4: 60.0, 5: 60.0}
+#: Proposed number of intervals ``N`` of the horizon (``dt = T / N``).
+INTERVALS = {1: 20, 2: 30, 3: 30, 4: 60, 5: 60}
 
 #: Proposed closed-loop duration by degree of nonholonomy, seconds.
-RUN_TIME = {1: 20.0, 2: 40.0, 3: 60.0, 4: 80.0, 5: 100.0}
+RUN_TIME = {1: 20.0, 2: 40.0, 3: 60.0, 4: 200.0, 5: 250.0}
 
 
 def depth(analysis) -> int:
@@ -90,15 +128,26 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
     k = depth(analysis)
     weights = _weights(analysis)
 
-    if "d" not in stated and "d_rule" not in stated:
+    if "d" not in stated and "d_rule" not in stated and k >= DEEP:
         d_lcm = _lcm_degree(weights)
-        if d_lcm > MAX_DEGREE:
-            d = 2 * max(weights)
+        d = 2 * max(weights)
+        if d < d_lcm:
             changes["d"] = (
                 d,
                 f"2 lcm(r, s) = {d_lcm} spans too many orders of magnitude for floating point near the setpoint; "
                 f"2 max(r, s) = {d} keeps every exponent d/r_i >= 2",
             )
+    if k >= SIZED and not {"cost_weights", "sizes"} & set(stated):
+        ext = getattr(analysis, "extension", None)
+        hp = ext.homogeneity if ext is not None else analysis.homogeneity
+        n_kin = len(analysis.coordinates.symbols) if ext is not None else len(hp.states)
+        r_states = list(hp.r)[:n_kin]
+        sizes = [SIZE_SCALE ** sp.Rational(r) for r in r_states] + [1] * (len(hp.r) - n_kin + len(hp.s))
+        changes["sizes"] = (
+            tuple(sizes),
+            f"states of weight r_i get the size {SIZE_SCALE}^r_i, velocities and inputs 1: moving is cheap "
+            f"against being away (degree of nonholonomy {k})",
+        )
     if "objective_scale" not in stated:
         changes["objective_scale"] = ("value", "the value falls by many orders of magnitude along a run: each solve "
                                                "is scaled by the cost of its initial guess")
@@ -106,14 +155,27 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
             changes["mu_strategy"] = ("adaptive", "with the scaled objective, Ipopt's adaptive barrier update")
         if "warm_start" not in stated:
             changes["warm_start"] = ("primal", "the previous plan shifted by one interval")
-    dt = settings.controller.dt
-    if "dt" not in stated:
-        dt = SAMPLING_TIME
-        changes["dt"] = (dt, f"{SAMPLING_TIME} s: fine enough for the manoeuvres, cheap per closed-loop second")
-    if "horizon" not in stated:
-        T = _by_depth(HORIZON_TIME, k)
+    if "solver_options" not in stated and settings.controller.solver == "ipopt":
+        changes["solver_options"] = (
+            dict(IPOPT_ACCEPTABLE),
+            "Ipopt's own 'acceptable' termination: near the setpoint, at the solver's accuracy, the solves end "
+            "there instead of failing on the iteration limit (the paper's car uses it too)",
+        )
+    if "max_iterations" not in stated:
+        changes["max_iterations"] = (MAX_ITERATIONS, "solves near the setpoint, at the solver's accuracy, "
+                                                     "would otherwise spend thousands of iterations")
+    T = _by_depth(HORIZON_TIME, k)
+    N = int(_by_depth(INTERVALS, k))
+    if "horizon" not in stated and "dt" not in stated:
+        changes["dt"] = (T / N, f"T / N for the proposed horizon time T = {T:g} s")
+        changes["horizon"] = (N, f"T = N dt = {T:g} s for a degree of nonholonomy of {k}")
+    elif "horizon" not in stated:
+        dt = settings.controller.dt
         N = max(1, int(round(T / dt)))
         changes["horizon"] = (N, f"T = N dt = {N * dt:g} s for a degree of nonholonomy of {k}")
+    elif "dt" not in stated:
+        N = settings.controller.horizon
+        changes["dt"] = (T / N, f"T / N for the proposed horizon time T = {T:g} s")
     if "duration" not in stated:
         changes["duration"] = (_by_depth(RUN_TIME, k), f"long enough to settle at a degree of nonholonomy of {k}")
     out = settings

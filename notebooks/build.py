@@ -504,6 +504,43 @@ form.export_button.click()
 display(HTML(form.export_output.value))
 '''),
     md("""
+## A vehicle nobody tuned
+
+The form above started from a library model. Here is one that is in no library: a differential-drive
+robot whose pose is the point $a = 0.3$ m ahead of its axle. Nothing but the kinematics and the declared
+pose is given; `design()` proposes the sampling time, the horizon, the cost's scaling and the run's length
+from the analysis (`docs/choosing-settings.md`) and says why. The closed loop counts as parked only if
+every state, the velocities included, stays within 1 mm (1 degree for the heading) until the end.
+The run takes about 10 s, also in quick mode.
+"""),
+    code('''
+from designer import design, model_from_toml
+from designer.products.report import format_closed_loop
+
+robot = model_from_toml(\'\'\'
+name = "robot steered by a point ahead"
+states = ["x", "y", "theta"]
+inputs = ["v1", "v2"]
+[parameters]
+a = 0.3
+[kinematics]
+G = [["cos(theta)", "-a*sin(theta)"], ["sin(theta)", "a*cos(theta)"], [0, 1]]
+[pose]
+position = ["x", "y"]
+heading = "theta"
+\'\'\')
+d = design(robot, {"certify": False})
+for name in ("dt", "horizon", "duration", "objective_scale"):
+    o = d.settings.origin(name)
+    print(f"{name:16} {o.origin:9} {o.why}")
+result = d.simulate()
+print(format_closed_loop(result))
+'''),
+    code('''
+fig_path = result.plot_path()
+fig_value = result.plot_value()
+'''),
+    md("""
 ## Your turn
 
 Pick *unicycle* or *brockett* in the drop-down, change $G$, the setpoint or the parameters, and press the

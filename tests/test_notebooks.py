@@ -101,5 +101,7 @@ def test_notebook_runs(name, tmp_path, quick_mode):
         assert "(2, 3, 4, 5)" in text  # growth vector of the car with one trailer
         assert "never closed" in text  # the broken G shown beside the field
         assert list(tmp_path.glob("designer-export/*/controller.py"))
+        # a vehicle that is in no library parks with the settings the designer proposed
+        assert "horizon          proposed" in text and "parked: every state inside its tolerance" in text
     if name.startswith("05"):
         assert "aligned with the model's coordinates: False" in text

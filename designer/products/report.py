@@ -149,6 +149,9 @@ def format_closed_loop(result) -> str:
                      f"({s['duration']:g} s)")
     else:
         lines.append(f"  DID NOT PARK within {s['duration']:g} s" + (" (interrupted)" if s["interrupted"] else ""))
+        failure = result.metadata.get("plant_failure")
+        if failure:
+            lines.append(f"    {failure}; try a shorter sampling time (--dt) or state bounds")
         for name, dev in s["out_of_tolerance"].items():
             lines.append(f"    {name}: |deviation| = {dev['deviation']:.3g} at the end (tolerance {dev['tolerance']:.3g})")
     lines.append("  first sub-mm, sub-degree pose (the paper's figure): "

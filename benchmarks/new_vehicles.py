@@ -1,0 +1,114 @@
+"""Do vehicles nobody tuned park?  ``designer design MODEL`` with no tuning flags, measured.
+
+Run by hand: ``python benchmarks/new_vehicles.py [--only NAME] [--budget SECONDS]``.
+
+For each library model and each model of ``benchmarks/models/`` (vehicles that are not in
+the library) this runs what ``designer design MODEL`` runs, with the settings the model file
+states and the designer proposes for the rest: the analysis, the certificate of (4), the
+controller and its closed loop.  It prints, per model, the degree of nonholonomy, the
+proposed horizon ``T = N dt``, whether the closed loop settled (every state inside its
+tolerance until the end) and when, the largest deviation left, whether the value ever
+rose, the failed solves, the median solve time and the wall time of the whole design.
+
+The targets of the new-vehicles issue: degree of nonholonomy up to 3 parks to 1 mm /
+1 degree on every state, degree 4 and 5 to 1 cm / 1 degree, each design within 10 minutes
+on a 2-core machine, the value never rising.  The 1 cm of the deeper systems is passed as
+``state_tolerances`` here (``designer design`` itself judges with 1 mm unless told).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from designer import design, load_model  # noqa: E402
+from designer.proposal import depth  # noqa: E402
+
+LIBRARY = ("unicycle", "brockett", "hovercraft", "diffdrive-dynamic", "chained-4", "car-trailer-1",
+           "chained-5", "car-trailer-2")
+OWN = tuple(sorted(str(p) for p in (ROOT / "benchmarks" / "models").glob("*.toml")))
+#: The paper's vehicles, whose files state the paper's settings (nothing is proposed for them).
+PAPER = ("diffdrive", "boat", "car")
+
+#: Wall-time target of one design, seconds.
+TARGET = 600.0
+
+
+def tolerances(d, k: int) -> dict[str, float]:
+    """1 cm on lengths and velocities for degree 4 and 5 (the issue's target), else none."""
+    if k < 4:
+        return {}
+    angles = {s.name for s in d.control_model.angle_states}
+    return {s.name: 1e-2 for s in d.control_model.states if s.name not in angles}
+
+
+def measure(spec: str, budget: float) -> dict:
+    start = time.perf_counter()
+    d = design(load_model(spec))  # as `designer design MODEL`: with the certificate
+    k = depth(d.analysis)
+    tol = tolerances(d, k)
+    deadline = start + budget
+
+    def stop_at_budget(step, t, x, value):
+        if time.perf_counter() > deadline:
+            raise KeyboardInterrupt  # the closed loop returns what ran, marked interrupted
+
+    res = d.simulate(progress=False, on_step=stop_at_budget, tolerances=tol or None)
+    wall = time.perf_counter() - start
+    s = res.summary()
+    worst = max(s["out_of_tolerance"].items(), key=lambda kv: kv[1]["deviation"] / kv[1]["tolerance"], default=None)
+    c = d.settings.controller
+    return {
+        "model": Path(spec).stem if spec.endswith(".toml") else spec,
+        "degree": k,
+        "T": c.dt * c.horizon,
+        "dt": c.dt,
+        "N": c.horizon,
+        "d": d.analysis.control_cost.d,
+        "settled": res.settled,
+        "settling_time": res.settling_time,
+        "duration": d.duration,
+        "worst": None if worst is None else f"{worst[0]} {worst[1]['deviation']:.2g}",
+        "value_falls": res.value_falls,
+        "failed": s["failed_steps"],
+        "median_solve": float(np.median(res.solve_time)) if res.solve_time.size else float("nan"),
+        "wall": wall,
+        "interrupted": res.interrupted,
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--only", default=None, help="substring filter on the model names")
+    ap.add_argument("--budget", type=float, default=TARGET, help="wall seconds per design before its run is cut")
+    args = ap.parse_args()
+    print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}")
+    print(f"{'model':<34} {'deg':>3} {'T/s':>5} {'d':>4} {'parked':>7} {'at/s':>7} {'worst left':>16} "
+          f"{'V falls':>7} {'failed':>6} {'solve/ms':>8} {'wall/s':>7}")
+    ok = True
+    for spec in (*LIBRARY, *OWN, *PAPER):
+        name = Path(spec).stem if spec.endswith(".toml") else spec
+        if args.only and args.only not in name:
+            continue
+        r = measure(spec, args.budget)
+        met = r["settled"] and r["value_falls"] and r["wall"] <= TARGET and not r["interrupted"]
+        ok &= met
+        at = "-" if r["settling_time"] is None else f"{r['settling_time']:.1f}"
+        parked = ("yes" if r["settled"] else "no") + ("*" if r["interrupted"] else "")
+        print(f"{r['model']:<34} {r['degree']:>3} {r['T']:>5.3g} {str(r['d']):>4} {parked:>7} {at:>7} "
+              f"{r['worst'] or '-':>16} {'yes' if r['value_falls'] else 'NO':>7} {r['failed']:>6} "
+              f"{1e3 * r['median_solve']:>8.1f} {r['wall']:>7.1f}", flush=True)
+    print("* the run was cut at the wall-time budget")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
