@@ -314,13 +314,22 @@ class DesignFiles:
         return None if self.result is None else self.result.summary()
 
 
+#: The names :func:`write_design` writes (``fnmatch`` patterns): in a folder designer wrote
+#: before, another file of one of these names is in the way (:mod:`designer.products._files`).
+DESIGN_FILES = (
+    "controller.py", "report.txt", "analysis.json", "result.npz", "result.csv", "value.png", "path.png",
+    "states.png", "horizon.png", "proof-*.tex", "proof-*.pdf", "proof-*.log",
+)
+
+
 def write_design(
     d: Design,
-    out_dir: str | Path,
+    out_dir: "str | Path | OutputFolder",
     *,
     simulate: bool = True,
     pdf: bool | None = None,
     progress: bool = True,
+    force: bool = False,
 ) -> DesignFiles:
     """Write a design's products to ``out_dir``.
 
@@ -329,50 +338,70 @@ def write_design(
     ``value.png``, ``path.png``, ``states.png``) and the proof sketch
     ``proof-<model>.tex`` with its PDF.
 
+    ``out_dir`` must be new, empty, or a folder designer wrote before (its
+    ``.designer-manifest.json`` lists the files); a folder holding other files is refused
+    with an :class:`~designer.errors.OutputError` naming them, unless ``force``.  Every file
+    is written under a temporary name and renamed, so a stopped run leaves whole files only.
+    A closed loop stopped with Ctrl-C is saved as far as it ran (with its plots, the report
+    and the JSON), without the proof sketch; ``result.interrupted`` says so.
+
     Parameters
     ----------
+    out_dir: the folder, or a checked :class:`designer.products._files.OutputFolder`.
     simulate: run the closed loop (the settings' duration from ``d.start``).
     pdf: compile the proof sketch; ``None`` (default) compiles where ``pdflatex`` is
         installed and otherwise notes how to install it.
     progress: tqdm bar for the closed loop.
+    force: write into a folder holding other files (files of the same names are replaced).
     """
+    from .products._files import OutputFolder
     from .products.codegen import write_controller_module
-    from .products.plots import save_figure
     from .products.proof import INSTALL_HINT, write_proof
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if isinstance(out_dir, OutputFolder):
+        folder = out_dir
+    else:  # checked before any work
+        folder = OutputFolder(out_dir, force=force, writes=DESIGN_FILES, option="out_dir")
+    out = folder.path
     files: dict[str, Path] = {}
     notes: list[str] = list(d.notes)
     result = None
 
-    files["controller"] = write_controller_module(d.controller, out / "controller.py", start=dict(d.start))
+    controller = d.controller
+    files["controller"] = folder.write(
+        ["controller.py"], lambda stage: write_controller_module(controller, stage / "controller.py", start=dict(d.start))
+    )[0]
     if simulate:
         result = d.simulate(progress=progress)
-        files["result"] = result.save(out / "result.npz")
-        csv = out / "result.csv"
-        if csv.exists():
+        files["result"], csv = folder.save_result(result, "result.npz")
+        if csv is not None:
             files["csv"] = csv
-        files["value_plot"] = save_figure(result.plot_value(), out / "value.png")
-        files["path_plot"] = save_figure(result.plot_path(), out / "path.png")
-        files["states_plot"] = save_figure(result.plot(), out / "states.png")
+        if result.u.shape[0]:  # a run stopped before its first step has nothing to draw
+            files["value_plot"] = folder.save_figure(result.plot_value(), "value.png")
+            files["path_plot"] = folder.save_figure(result.plot_path(), "path.png")
+            files["states_plot"] = folder.save_figure(result.plot(), "states.png")
+        if result.interrupted:
+            notes.append(
+                f"interrupted after {result.u.shape[0]} steps: the closed loop is saved as far as it ran, and no proof "
+                "sketch was written; run again for the whole design."
+            )
 
     report = d.report()
     if result is not None:
         from .products.report import format_closed_loop
 
         report += "\n\n" + format_closed_loop(result)
-    files["report"] = out / "report.txt"
-    files["report"].write_text(report + "\n", encoding="utf-8")
+    files["report"] = folder.write_text("report.txt", report + "\n")
     doc = d.to_dict()
     if result is not None:
         doc["closed_loop"]["result"] = result.summary()
     if d.horizon_evidence is not None and d.horizon_evidence.trials:
-        files["horizon_plot"] = save_figure(d.horizon_evidence.plot(), out / "horizon.png")
-    files["analysis"] = out / "analysis.json"
-    files["analysis"].write_text(json.dumps(doc, indent=2, default=str) + "\n", encoding="utf-8")
+        files["horizon_plot"] = folder.save_figure(d.horizon_evidence.plot(), "horizon.png")
+    files["analysis"] = folder.write_text("analysis.json", json.dumps(doc, indent=2, default=str) + "\n")
 
-    if d.certificate is None:
+    if result is not None and result.interrupted:
+        pass  # stop quickly: the proof sketch (and its PDF) would state a closed loop cut short
+    elif d.certificate is None:
         notes.append("no certificate was asked for, so no proof sketch was written.")
     else:
         if pdf is None:
@@ -383,7 +412,7 @@ def write_design(
                     f"e.g. `{INSTALL_HINT}`, and run `designer proof MODEL --pdf`."
                 )
         proof = write_proof(
-            d.analysis, out, pdf=pdf, certificate=d.certificate, controller=d.controller, result=result,
+            d.analysis, folder, pdf=pdf, certificate=d.certificate, controller=controller, result=result,
             horizon=d.horizon_evidence,
         )
         files["tex"] = proof.tex

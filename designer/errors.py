@@ -135,3 +135,39 @@ class MissingActuation(ModelError):
             "(Model.with_unit_actuation()).",
             field="actuation",
         )
+
+
+class OutputError(DesignerError, OSError):
+    """An output path (``--out``) cannot be used: it is a file where a folder is needed (or a
+    folder where a file is), it cannot be written, or it holds files designer did not write
+    (``--force`` overwrites them)."""
+
+
+class BudgetExceeded(DesignerError, TimeoutError):
+    """A symbolic stage ran longer than its time budget (:mod:`designer.symbolic._budget`).
+
+    Attributes
+    ----------
+    stage: the stage that was running (``"Lie brackets"``, ``"privileged coordinates"``, ...).
+    budget: the budget it had, in seconds.
+    step: the part of the stage that was running, if it has its own name (``"Taylor expansion"``).
+    """
+
+    def __init__(self, stage: str, budget: float, step: str | None = None, *, field: str | None = None,
+                 entry: str | None = None) -> None:
+        during = f" (in its {step})" if step and step != stage else ""
+        super().__init__(
+            f"the symbolic stage {stage!r}{during} ran past its time budget of {budget:g} s; the model is probably too "
+            "large for an exact analysis (long or deeply nested expressions, many states): simplify it, or give "
+            f"the stage more time with the environment variable DESIGNER_BUDGET (seconds, e.g. "
+            f"DESIGNER_BUDGET={max(2 * budget, 600):g}).",
+            field=field,
+            entry=entry,
+        )
+        self.stage = stage
+        self.budget = budget
+        self.step = step
+
+    def __reduce__(self):
+        # unpickling calls the class with ``args`` (the message only), which lacks stage and budget
+        return type(self), (self.stage, self.budget, self.step), self.__dict__

@@ -594,7 +594,7 @@ class ModelDesigner:
             self._set_status(f"the design failed unexpectedly ({type(exc).__name__}: {exc}); please report it.")
             return None
         self.design, self._design_key = d, key
-        self._set_status(f"designed {html.escape(d.model.name)}", ok=True)
+        self._set_status(f"designed {d.model.name}", ok=True)  # plain text: _set_status escapes it, once
         return d
 
     def _report(self, exc: DesignerError) -> None:
@@ -609,6 +609,7 @@ class ModelDesigner:
         self.errors[field].value = f'<span style="color:#b00020">&#9888; {html.escape(message)}</span>'
 
     def _set_status(self, message: str, ok: bool = False) -> None:
+        """Show ``message``, plain text (never HTML: it is escaped here, so callers must not escape it)."""
         color = "#1b5e20" if ok else "#b00020"
         self.status.value = f'<span style="color:{color}">{html.escape(message)}</span>'
 
@@ -638,7 +639,8 @@ def analysis_lines(d) -> list[str]:
     """The analysis of a design as lines of HTML with inline (``$...$``) and display LaTeX."""
     a = d.analysis
     model = d.model
-    lines = [f"<b>{html.escape(model.name)}</b> ({model.kind}), setpoint "
+    # the name is text, not LaTeX: MathJax must not typeset a "$" in it (HTMLMath typesets every $...$)
+    lines = [f'<b><span class="tex2jax_ignore mathjax_ignore">{html.escape(model.name)}</span></b> ({model.kind}), setpoint '
              f"${_tuple(model.setpoint)}$ in ${_tuple(model.states)}$"]
     if model.kind == "driftless":
         la = a.lie_algebra

@@ -62,8 +62,11 @@ def test_car_with_one_trailer_is_analyzed(form):
     assert "weights $w = (1, 1, 2, 3, 4)$" in text
     assert "degree of nonholonomy $r = 4$" in text
     assert r"\theta_{1} - \frac{y}{d_{1}}" in text  # a privileged coordinate that needs the correction
-    assert r"\ell =" in text and "d = 24" in text
+    # degree of nonholonomy 4: 2 lcm(r) = 24 is too wide for floating point, 2 max(r) = 8 is proposed
+    assert r"\ell =" in text and "d = 8" in text
     assert form.design is not None and form.design.analysis.growth_vector == (2, 3, 4, 5)
+    origin = form.design.settings.origin("d")
+    assert origin.origin == "proposed" and "2 lcm(r, s) = 24" in origin.why
     assert "designed" in form.status.value
 
 

@@ -17,6 +17,7 @@ __all__ = [
     "add_analysis_arguments",
     "add_closed_loop_arguments",
     "add_controller_arguments",
+    "add_force_argument",
     "add_model_argument",
     "changes_from_args",
     "load_model_from_args",
@@ -58,6 +59,20 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
                    help="compile the interval map and its derivatives to C (needs a C compiler); --no-jit to turn off")
 
 
+def add_force_argument(p: argparse.ArgumentParser, *, file: bool = False) -> None:
+    """``--force``: write over what is at ``--out`` although designer did not write it.
+
+    Without it, a command writes only into a new or empty folder or one designer wrote before
+    (its manifest lists the files), and replaces a single file only when designer generated it
+    (:mod:`designer.products._files`).
+    """
+    if file:
+        text = "replace --out even if designer did not write that file"
+    else:
+        text = "write into --out even if it holds files designer did not write (files of the same names are replaced)"
+    p.add_argument("--force", action="store_true", help=text)
+
+
 def add_closed_loop_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("closed loop (defaults: the model file's [closed_loop])")
     g.add_argument("--start", default=None,
@@ -68,7 +83,14 @@ def add_closed_loop_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def parse_assignments(text: str | None, what: str) -> dict[str, str]:
-    """``"a=1,b=pi/6"`` -> ``{"a": "1", "b": "pi/6"}`` (a name given twice is an error)."""
+    """``"a=1,b=pi/6"`` -> ``{"a": "1", "b": "pi/6"}`` (a name given twice is an error).
+
+    Names come back in Unicode's NFKC form, the form in which the model's names are declared
+    (as Python reads identifiers), so ``ℓ=1`` names the parameter ``l`` and ``x=1,ｘ=2`` names
+    ``x`` twice.
+    """
+    import unicodedata
+
     if not text:
         return {}
     out: dict[str, str] = {}
@@ -76,9 +98,13 @@ def parse_assignments(text: str | None, what: str) -> dict[str, str]:
         if "=" not in part:
             raise SettingsError(f"{what}: expected NAME=VALUE pairs separated by commas, got {part!r}.")
         k, v = (s.strip() for s in part.split("=", 1))
-        if k in out:
-            raise SettingsError(f"{what}: {k!r} is given twice.")
-        out[k] = v
+        name = unicodedata.normalize("NFKC", k)
+        if not name:
+            raise SettingsError(f"{what}: {part.strip()!r} has no name; write NAME=VALUE, e.g. phi=pi/6.")
+        if name in out:
+            same = "" if name == k else f" (it reads as {name!r})"
+            raise SettingsError(f"{what}: {k!r} is given twice{same}; give each name once.")
+        out[name] = v
     return out
 
 
@@ -116,7 +142,10 @@ def load_model_from_args(args: argparse.Namespace):
     model = load_model(args.model)
     over = parse_assignments(getattr(args, "setpoint", None), "--setpoint")
     if over:
-        model = model.with_setpoint({k: parse_number(v, where=f"--setpoint {k}") for k, v in over.items()})
+        # checked here, before any work: each value a finite real number (parse_number), then the
+        # names, the model's bounds and its domain at the new setpoint (Model.with_setpoint)
+        values = {k: parse_number(v, where=f"--setpoint {k}", field="setpoint", entry=k) for k, v in over.items()}
+        model = model.with_setpoint(values)
     return model
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import add_controller_arguments, add_model_argument, make_design
+from ._common import add_controller_arguments, add_force_argument, add_model_argument, make_design
 
 
 def add_parser(sub) -> None:
@@ -16,6 +16,7 @@ def add_parser(sub) -> None:
     )
     add_model_argument(p)
     p.add_argument("--out", required=True, metavar="FILE.py", help="the module to write")
+    add_force_argument(p, file=True)
     p.add_argument("--demo-duration", type=float, default=5.0, help="seconds simulated by `python FILE.py`")
     add_controller_arguments(p)
     p.add_argument("--start", default=None,
@@ -24,10 +25,13 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..products._files import OutputFile
     from ..products.codegen import write_controller_module
 
+    # a bad --out (a folder, a file designer did not write, a place that cannot be written) before any work
+    target = OutputFile(args.out, force=args.force)
     d = make_design(args, certify=False)
-    path = write_controller_module(d.controller, args.out, demo_duration=args.demo_duration, start=dict(d.start))
+    path = write_controller_module(d.controller, target, demo_duration=args.demo_duration, start=dict(d.start))
     s = d.settings.controller
     print(f"wrote {path} (N = {s.horizon}, dt = {s.dt} s, {s.solver}); run it with: python {path}")
     for note in d.notes:

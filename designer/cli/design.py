@@ -13,6 +13,7 @@ from ._common import (
     add_analysis_arguments,
     add_closed_loop_arguments,
     add_controller_arguments,
+    add_force_argument,
     add_model_argument,
     make_design,
 )
@@ -31,6 +32,7 @@ def add_parser(sub) -> None:
     )
     add_model_argument(p)
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the products")
+    add_force_argument(p)
     p.add_argument("--no-simulation", action="store_true", help="skip the closed-loop run")
     p.add_argument("--no-pdf", action="store_true", help="write the proof sketch as LaTeX only")
     p.add_argument("--find-horizon", action="store_true",
@@ -42,14 +44,25 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def with_searched_horizon(args: argparse.Namespace, d):
-    """The design with the shortest stabilizing horizon of a search, and the search as its evidence."""
+def with_searched_horizon(args: argparse.Namespace, d, out=None):
+    """The design with the shortest stabilizing horizon of a search, and the search as its evidence.
+
+    Stopped with Ctrl-C, the horizons tried so far are saved in the output folder ``out``
+    (``horizon.json``, ``horizon.png``) before the interrupt goes on.
+    """
     from dataclasses import replace
 
     search = search_horizon(args, d)
     print(format_search(search))
     print()
     if search.interrupted:
+        if out is not None:
+            import json
+
+            text = json.dumps(search.to_dict(), indent=2) + "\n"
+            print(f"wrote {out.write_text('horizon.json', text)}")
+            if search.trials:
+                print(f"wrote {out.save_figure(search.plot(), 'horizon.png')}")
         raise KeyboardInterrupt
     if search.shortest is None:
         return replace(d, horizon_evidence=search)
@@ -61,17 +74,20 @@ def with_searched_horizon(args: argparse.Namespace, d):
 
 
 def run(args: argparse.Namespace) -> int:
-    from .._design import write_design
+    from .._design import DESIGN_FILES, write_design
+    from ..products._files import OutputFolder
     from ..products.report import format_closed_loop
 
+    # a bad --out is refused before any work
+    out = OutputFolder(args.out, force=args.force, writes=(*DESIGN_FILES, "horizon.json"))
     d = make_design(args, certify=True)
     if args.find_horizon:
-        d = with_searched_horizon(args, d)
+        d = with_searched_horizon(args, d, out)
     print(d.report())
     print()
     files = write_design(
         d,
-        args.out,
+        out,
         simulate=not args.no_simulation,
         pdf=False if args.no_pdf else None,
         progress=not args.no_progress,

@@ -15,10 +15,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from ..errors import SettingsError
-from ._common import add_closed_loop_arguments, add_controller_arguments, add_model_argument, make_design
+from ._common import (
+    add_closed_loop_arguments,
+    add_controller_arguments,
+    add_force_argument,
+    add_model_argument,
+    make_design,
+)
 
 DEFAULT_HORIZONS = "10,20,40,80,160"
 
@@ -32,6 +37,7 @@ def add_parser(sub) -> None:
     add_model_argument(p)
     add_search_arguments(p)
     p.add_argument("--out", default=None, metavar="DIR", help="write horizon.json and horizon.png to DIR")
+    add_force_argument(p)
     p.add_argument("--json", action="store_true", help="print the search as JSON")
     add_controller_arguments(p)
     add_closed_loop_arguments(p)
@@ -107,17 +113,17 @@ def format_search(search) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..products._files import OutputFolder
+
+    # a bad --out is refused before any work
+    out = OutputFolder(args.out, force=args.force, writes=("horizon.json", "horizon.png")) if args.out else None
     d = make_design(args, certify=False, quiet=args.json)
     search = search_horizon(args, d, quiet=args.json)
     doc = search.to_dict()
-    if args.out:
-        from ..products.plots import save_figure
-
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "horizon.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    if out is not None:
+        out.write_text("horizon.json", json.dumps(doc, indent=2) + "\n")
         if search.trials:
-            save_figure(search.plot(), out / "horizon.png")
+            out.save_figure(search.plot(), "horizon.png")
     if args.json:
         json.dump(doc, sys.stdout, indent=2)
         sys.stdout.write("\n")

@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from ._common import add_force_argument
+
 
 def add_parser(sub) -> None:
     from ..control.settings import SOLVERS
@@ -21,6 +23,7 @@ def add_parser(sub) -> None:
     p.add_argument("--vehicle", choices=(*SCENARIOS, "all"), default="all")
     p.add_argument("--json", action="store_true", help="print the numbers as JSON")
     p.add_argument("--out", default="paper-results", metavar="DIR", help="folder for figure1.png and the runs")
+    add_force_argument(p)
     p.add_argument("--duration", type=float, default=None, help="simulated seconds (default per scenario)")
     p.add_argument("--solver", choices=SOLVERS, default=None, help="NLP solver (default per scenario)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -28,34 +31,41 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from ..products.plots import plot_values, save_figure
+    from ..products._files import OutputFolder
+    from ..products.plots import plot_values
     from ..paper import SCENARIOS, format_row, run_scenario
 
     names = list(SCENARIOS) if args.vehicle == "all" else [args.vehicle]
-    out_dir = Path(args.out)
+    # a bad --out is refused before any run
+    out_dir = OutputFolder(args.out, force=args.force, writes=("*.npz", "*.csv", "figure1.png"))
     rows, results = [], {}
     changes = {"solver": args.solver} if args.solver else {}
-    for name in names:
-        out = run_scenario(name, duration=args.duration, progress=not (args.no_progress or args.json), **changes)
-        res = out.pop("result")
-        res.save(out_dir / f"{name}.npz")
-        results[SCENARIOS[name].label] = res
-        rows.append(out)
-        if not args.json:
-            print(format_row(out), flush=True)
-        if out["interrupted"]:  # Ctrl-C: keep what ran, skip the other vehicles
-            print(f"designer: interrupted during {name}; the partial run is saved", file=sys.stderr)
-            break
-    figure = save_figure(plot_values(results), out_dir / "figure1.png")
+    stopped, name = None, names[0]
+    try:
+        for name in names:
+            out = run_scenario(name, duration=args.duration, progress=not (args.no_progress or args.json), **changes)
+            res = out.pop("result")
+            out_dir.save_result(res, f"{name}.npz")
+            if res.u.shape[0]:  # a run stopped before its first step has no curve
+                results[SCENARIOS[name].label] = res
+            rows.append(out)
+            if not args.json:
+                print(format_row(out), flush=True)
+            if out["interrupted"]:  # Ctrl-C in the closed loop: keep what ran, skip the other vehicles
+                stopped = name
+                break
+    except KeyboardInterrupt:  # Ctrl-C outside a closed loop (designing a vehicle): keep the runs done
+        stopped = name
+    figure = out_dir.save_figure(plot_values(results), "figure1.png") if results else None
     if args.json:
         json.dump({"vehicles": rows, "figure": str(figure)}, sys.stdout, indent=2, default=str)
         sys.stdout.write("\n")
     else:
         runs = ", ".join(f"{r['vehicle']}.npz" for r in rows)
-        print(f"wrote {figure} and the runs ({runs}) to {out_dir}")
-    if any(r["interrupted"] for r in rows):
+        if rows:
+            print(f"wrote {figure or 'no figure'} and the runs ({runs}) to {out_dir.path}")
+    if stopped is not None:
+        print(f"designer: interrupted during {stopped}; the runs so far are saved in {out_dir.path}", file=sys.stderr)
         return 130
     # 3: ran, but a time is off the paper's or the value rose somewhere
     return 0 if all(r["within_tolerance"] and r["value_falls"] for r in rows) else 3

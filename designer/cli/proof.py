@@ -6,7 +6,13 @@ import argparse
 import sys
 
 from ..errors import LatexNotFound
-from ._common import add_analysis_arguments, add_controller_arguments, add_model_argument, make_design
+from ._common import (
+    add_analysis_arguments,
+    add_controller_arguments,
+    add_force_argument,
+    add_model_argument,
+    make_design,
+)
 
 
 def add_parser(sub) -> None:
@@ -19,6 +25,7 @@ def add_parser(sub) -> None:
     )
     add_model_argument(p)
     p.add_argument("--out", required=True, metavar="DIR", help="directory for the .tex (and .pdf)")
+    add_force_argument(p)
     p.add_argument("--pdf", action="store_true", help="compile with pdflatex (needs TeX Live)")
     add_analysis_arguments(p)
     p.add_argument(
@@ -30,13 +37,16 @@ def add_parser(sub) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..certificate import format_constant
+    from ..products._files import OutputFolder
     from ..products.proof import write_proof
 
+    # a bad --out is refused before any work
+    out = OutputFolder(args.out, force=args.force, writes=("proof-*.tex", "proof-*.pdf", "proof-*.log"))
     d = make_design(args, certify=True)
     cert = d.certificate
     print(f"residual bound (4): rho = {cert.rho}, eta = {cert.eta}, M = {format_constant(cert.M)}")
     try:
-        files = write_proof(d.analysis, args.out, pdf=args.pdf, certificate=cert, controller=d.controller)
+        files = write_proof(d.analysis, out, pdf=args.pdf, certificate=cert, controller=d.controller)
     except LatexNotFound as exc:
         # the .tex is there; say so, then how to get the PDF (exit code 2 as for any DesignerError)
         print(f"wrote {exc.tex}")

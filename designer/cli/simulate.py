@@ -10,11 +10,19 @@ import argparse
 import json
 import sys
 
-from ._common import add_closed_loop_arguments, add_controller_arguments, add_model_argument, make_design
+from ._common import (
+    add_closed_loop_arguments,
+    add_controller_arguments,
+    add_force_argument,
+    add_model_argument,
+    make_design,
+)
 
 #: Exit code of a run that did not meet its goal (the closed loop did not park).
 NOT_PARKED = 3
 INTERRUPTED = 130
+#: What `simulate --out DIR` writes.
+FILES = ("result.npz", "result.csv", "states.png", "path.png", "value.png")
 
 
 def add_parser(sub) -> None:
@@ -27,6 +35,7 @@ def add_parser(sub) -> None:
     )
     add_model_argument(p)
     p.add_argument("--out", default=None, metavar="DIR", help="write result.npz/.csv and PNG plots to DIR")
+    add_force_argument(p)
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     add_controller_arguments(p)
     add_closed_loop_arguments(p)
@@ -41,31 +50,35 @@ def exit_code(result) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
+    from ..products._files import OutputFolder
     from ..products.report import format_closed_loop
 
+    # a bad --out is refused before any work
+    out = OutputFolder(args.out, force=args.force, writes=FILES) if args.out else None
     d = make_design(args, certify=False, quiet=args.json)
     res = d.simulate(progress=not (args.no_progress or args.json))
-    if args.out:
-        from ..products.plots import save_figure
-
-        out = Path(args.out)
-        res.save(out / "result.npz")
-        save_figure(res.plot(), out / "states.png")
-        save_figure(res.plot_path(), out / "path.png")
-        save_figure(res.plot_value(), out / "value.png")
+    steps = res.u.shape[0]
+    written = []
+    if out is not None:
+        written += [p.name for p in out.save_result(res, "result.npz") if p is not None]
+        if steps:  # a run stopped before its first step has nothing to draw
+            written.append(out.save_figure(res.plot(), "states.png").name)
+            written.append(out.save_figure(res.plot_path(), "path.png").name)
+            written.append(out.save_figure(res.plot_value(), "value.png").name)
     if args.json:
         json.dump(res.summary(), sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
         for note in d.notes:
             print(f"note: {note}")
-        print(res)
-        print(format_closed_loop(res))
+        if steps:
+            print(res)
+            print(format_closed_loop(res))
+        else:
+            print("closed loop: stopped before its first step")
         print("final state: " + ", ".join(f"{k} = {v:.3e}" for k, v in res.summary()["final_state"].items()))
-        if args.out:
-            print(f"wrote {args.out}/result.npz, result.csv, states.png, path.png, value.png")
+        if written:
+            print(f"wrote {args.out}/" + ", ".join(written))
     if res.interrupted:
         print("designer: interrupted; the partial run is kept" + (f" in {args.out}" if args.out else ""), file=sys.stderr)
     return exit_code(res)

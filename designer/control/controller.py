@@ -28,6 +28,9 @@ Transcription (theory note, Sections 10 and 11):
 from __future__ import annotations
 
 import math
+import signal
+import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Mapping, Sequence
@@ -49,6 +52,88 @@ _MEASURED_SLACK = 1e-6
 _IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
 
+class _SigintWatch:
+    """Notices a Ctrl-C (SIGINT) that turned into ``KeyboardInterrupt`` while it is active.
+
+    CasADi's Ipopt interface catches the ``KeyboardInterrupt`` raised inside a solve, stops
+    the solve ("NonIpopt_Exception_Thrown") and returns as from a failed one, so a closed
+    loop would count a failed step and go on.  Inside the watch the handler it replaced still
+    runs (and still raises, which is what stops Ipopt early); :attr:`caught` tells the caller
+    to raise ``KeyboardInterrupt`` itself once the call has returned.  Python runs signal
+    handlers in the main thread only; elsewhere (a Dask worker's thread), or where SIGINT is
+    ignored or left to the system, the watch does nothing.
+
+    With ``quiet``, CasADi's warning that it caught the ``KeyboardInterrupt`` is kept off
+    ``sys.stderr`` (the interrupt is reported once, by whoever handles it); every other line
+    passes.
+    """
+
+    def __init__(self, *, quiet: bool = False) -> None:
+        self.caught = False
+        self._previous = None
+        self._quiet = quiet
+        self._stderr = None
+
+    def __enter__(self) -> "_SigintWatch":
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.getsignal(signal.SIGINT)
+            if callable(previous):
+                self._previous = previous
+                signal.signal(signal.SIGINT, self._handle)
+                if self._quiet:
+                    self._stderr = sys.stderr = _WithoutInterruptNote(sys.stderr)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        try:
+            self._previous(signum, frame)
+        except KeyboardInterrupt:
+            self.caught = True
+            raise
+
+    def __exit__(self, *exc) -> bool:
+        if self._stderr is not None:
+            self._stderr.finish()
+            if sys.stderr is self._stderr:  # unless someone replaced it meanwhile
+                sys.stderr = self._stderr.stream
+            self._stderr = None
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+        return False
+
+
+class _WithoutInterruptNote:
+    """``sys.stderr`` inside a quiet :class:`_SigintWatch`: line by line (CasADi writes its
+    warnings in pieces), dropping only CasADi's notes about an interrupt: the caught
+    ``KeyboardInterruptException``, and the library it could not remove after a C compile that
+    Ctrl-C stopped (the compiler never wrote it)."""
+
+    NOTES = ("KeyboardInterruptException", "Failed to remove /tmp/tmp_casadi_compiler_shell")
+
+    def __init__(self, stream) -> None:
+        self.stream = stream
+        self._line = ""
+
+    def write(self, text: str) -> int:
+        *lines, self._line = (self._line + text).split("\n")
+        for line in lines:
+            if not any(note in line for note in self.NOTES):
+                self.stream.write(line + "\n")
+        return len(text)
+
+    def finish(self) -> None:
+        if self._line and not any(note in self._line for note in self.NOTES):
+            self.stream.write(self._line)
+        self._line = ""
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+    def __getattr__(self, name: str):  # fileno, encoding, isatty, ...
+        return getattr(self.stream, name)
+
+
 @dataclass(frozen=True)
 class Solution:
     """The result of one solve of (6).
@@ -56,7 +141,8 @@ class Solution:
     Attributes
     ----------
     u: the input to apply now (the first input of the plan; after a failed solve,
-        the first input of the previous plan shifted by one interval).
+        the first input of the previous plan shifted by one interval, or, when there is
+        no previous plan, the solver's last iterate: check ``success`` before applying it).
     x_pred: predicted states, shape ``(N + 1, n)``.
     u_pred: predicted inputs, shape ``(N, m)``.
     value: optimal value of (6) (unscaled) as reported by the solver.
@@ -318,16 +404,35 @@ class MPCController:
             state bound.  A start must lie inside (0); a measured state in closed loop
             may cross a bound by the solver's tolerance, as the plan it follows does
             (:meth:`solve` allows ``1e-6``).
+
+        Raises
+        ------
+        SettingsError
+            ``x`` is ``None``, not real numbers, or has the wrong number of entries.
+        DomainError
+            ``x`` is not finite, lies outside a state bound, or the dynamics or the stage
+            cost are not finite there (a state such as ``1e150`` overflows the cost, and the
+            solver could only return its initial guess).
         """
-        x = np.asarray(x, dtype=float).ravel()
-        if x.shape != (self.n,):
-            raise SettingsError(
-                f"the state has {x.size} entries; the model {self.model.name!r} has {self.n} states "
-                f"{[s.name for s in self.model.states]}."
-            )
         names = [s.name for s in self.model.states]
+        expected = f"{self.n} numbers, one per state {names} of the model {self.model.name!r}"
+        # np.asarray(None, float) is NaN and a string of digits a number: refuse them by name
+        if x is None or isinstance(x, (str, bytes)):
+            raise SettingsError(f"the state must be {expected}; got {type(x).__name__}.")
+        try:
+            kind = np.asarray(x).dtype.kind
+            x = np.asarray(x, dtype=float).ravel()
+        except (TypeError, ValueError):
+            kind = None
+        if kind not in ("b", "i", "u", "f"):
+            raise SettingsError(f"the state must be {expected}; got entries that are not real numbers.")
+        if x.shape != (self.n,):
+            raise SettingsError(f"the state has {x.size} entries; expected {expected}.")
         if not np.all(np.isfinite(x)):
-            raise DomainError(f"the state {dict(zip(names, x.tolist()))} is not finite.")
+            raise DomainError(
+                f"the state {dict(zip(names, x.tolist()))} is not finite; pass a measured state of finite numbers."
+            )
+
         def margin(b: float) -> float:
             return slack * max(1.0, abs(b)) if math.isfinite(b) else 0.0
 
@@ -339,19 +444,32 @@ class MPCController:
         if outside:
             nm, v, lo, hi = outside[0]
             raise DomainError(
-                f"the start lies outside the domain: {nm} = {v} is outside its bounds [{lo}, {hi}]; "
-                "start inside the bounds."
+                f"the state lies outside the domain: {nm} = {v} is outside its bounds [{lo}, {hi}]; "
+                "start inside the bounds (a measured state may cross them only by the solver's tolerance).",
+                entry=nm,
             )
-        fx = np.array(self.f(x, np.zeros(self.m))).ravel()
+        zero = np.zeros(self.m)
+        fx = np.array(self.f(x, zero)).ravel()
         if not np.all(np.isfinite(fx)):
             raise DomainError(
                 f"the dynamics are not defined at the start {dict(zip(names, x.tolist()))}; "
                 "start inside the model's domain."
             )
+        if not np.all(np.isfinite(np.array(self.l(x, zero)))):
+            raise DomainError(
+                f"the stage cost (7) is not finite at the state {dict(zip(names, x.tolist()))}: the state is too "
+                "far from the setpoint for a solver in double precision; start nearer the setpoint."
+            )
         return x
 
     def solve(self, x: Sequence[float]) -> Solution:
-        """Solve (6) from the measured state ``x`` and return the :class:`Solution`."""
+        """Solve (6) from the measured state ``x`` and return the :class:`Solution`.
+
+        ``x`` is validated first (:meth:`check_state`, with the solver's tolerance as
+        slack on the bounds): ``SettingsError`` or ``DomainError`` before any solve.  A
+        solve that does not converge is returned with ``success=False`` and the solver's
+        ``status`` (the closed loop records it as a failed step), never as a solution.
+        """
         x = self.check_state(x, slack=_MEASURED_SLACK)
         s = self.settings
         shifted = self._shifted(x) if self._previous is not None else None
@@ -364,9 +482,17 @@ class MPCController:
             ratio = scale / shifted["scale"]  # multipliers scale with the objective
             args["lam_x0"] = shifted["lam_x"] * ratio
             args["lam_g0"] = shifted["lam_g"] * ratio
-        solver = self._solver(warm)
-        t0 = time.perf_counter()
-        res = solver(**args)
+        # a Ctrl-C inside the solve (or the solver's construction) stops it, and is raised here
+        with _SigintWatch(quiet=True) as sigint:
+            try:
+                solver = self._solver(warm)
+                t0 = time.perf_counter()
+                res = solver(**args)
+            except (RuntimeError, SystemError):
+                if not sigint.caught:  # a real error, not CasADi reporting the interrupt
+                    raise
+        if sigint.caught:
+            raise KeyboardInterrupt
         elapsed = time.perf_counter() - t0
         stats = solver.stats()
         status = str(stats.get("return_status", "unknown"))
@@ -374,13 +500,15 @@ class MPCController:
         iterations = int(stats.get("iter_count", -1))
         w = np.array(res["x"]).ravel()
         value = float(res["f"]) / scale
-        if success or shifted is None:
+        if success or (shifted is None and np.all(np.isfinite(w))):
             self._previous = {
                 "w": w,
                 "lam_x": np.array(res["lam_x"]).ravel(),
                 "lam_g": np.array(res["lam_g"]).ravel(),
                 "scale": scale,
             }
+        elif shifted is None:  # a failed first solve with no usable iterate: the next one starts cold
+            self._previous = None
         else:  # follow the previous plan, shifted; it is also the next initial guess
             self._previous = shifted
             w = shifted["w"]

@@ -117,6 +117,8 @@ def run_loop(task: LoopTask) -> LoopResult:
         ctrl, np.asarray(task.start, float), task.duration, progress=False,
         tolerances=task.tolerances or None, substeps=10,
     )
+    if res.interrupted:  # Ctrl-C: a part of a loop is no evidence; the search stops (horizon_search)
+        raise KeyboardInterrupt
     stage = np.array([float(ctrl.F(x, u)[1]) for x, u in zip(res.x[:-1], res.u)])
     a = decrease_ratios(res.V, stage)
     return LoopResult(
@@ -355,6 +357,13 @@ def horizon_search(
     return HorizonSearch(tuple(trials), shortest, interrupted, model=design.model.name)
 
 
+def _quiet_cancellations() -> None:
+    """On a worker of the search's own LocalCluster: no warning per task cancelled by Ctrl-C."""
+    import logging
+
+    logging.getLogger("distributed.worker.state_machine").setLevel(logging.ERROR)
+
+
 class _executor:
     """``run_all(tasks, on_done) -> results in task order``, in this process or on Dask."""
 
@@ -374,6 +383,8 @@ class _executor:
             self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
                                         dashboard_address=None)
             self.client = Client(self.cluster)
+            # Ctrl-C cancels the loops still running; our own workers need not log each cancellation
+            self.client.run(_quiet_cancellations)
         elif isinstance(self.scheduler, str):
             try:
                 self.client = Client(self.scheduler, timeout=10)

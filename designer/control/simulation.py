@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from ._transcription import rk4
-from .controller import MPCController
+from .controller import MPCController, _SigintWatch
 from ..errors import SettingsError
 
 __all__ = [
@@ -442,7 +442,8 @@ def simulate(
         Called after every step as ``on_step(step, t, x, V)`` (steps done, time, state,
         optimal value of that step), e.g. to redraw a live plot.
 
-    Ctrl-C stops the run and returns the partial result (``interrupted=True``).
+    Ctrl-C stops the run and returns the partial result (``interrupted=True``), also when it
+    comes inside a solve (which CasADi's Ipopt interface would otherwise turn into a failed step).
     """
     from tqdm.auto import tqdm
 
@@ -477,14 +478,30 @@ def simulate(
     first = first_accuracy_time(t[:1], X[:1], watch, tols, sp_)
     done = 0
     interrupted = False
+    plant_failure = None
     start = time.perf_counter()
     bar = tqdm(total=K, disable=not progress, desc=controller.model.name, unit="step", leave=False)
+    # Ctrl-C: a CasADi call (a solve, the plant) may swallow the KeyboardInterrupt; the watch
+    # still ends the loop after that step, and the partial run is returned
+    sigint = _SigintWatch().__enter__()
     try:
         for k in range(K):
             sol = controller.solve(X[k])
             U[k], V[k], its[k], st[k], ok[k] = sol.u, sol.value, sol.iterations, sol.solve_time, sol.success
             status.append(sol.status)
-            xs = np.array(P(X[k], sol.u)).T  # substeps x n
+            try:
+                xs = np.array(P(X[k], sol.u)).T  # substeps x n
+            except RuntimeError as exc:
+                if sigint.caught:  # CasADi reporting the Ctrl-C, not the plant failing
+                    raise KeyboardInterrupt from None
+                # the plant left the model's domain inside an interval (e.g. a steering angle past
+                # pi/2 between two samples): the run stops there and says so; it did not park
+                plant_failure = (
+                    f"the plant integration failed in the interval from t = {t[k]:g} s "
+                    f"({str(exc).strip().splitlines()[-1][:160]})"
+                )
+                U, V, its, st, ok = U[: k + 1], V[: k + 1], its[: k + 1], st[: k + 1], ok[: k + 1]
+                break
             rows = slice(k * substeps + 1, (k + 1) * substeps + 1)
             fine_t[rows] = t[k] + dt * np.arange(1, substeps + 1) / substeps
             fine_x[rows] = xs
@@ -497,11 +514,14 @@ def simulate(
                 on_step(done, float(t[done]), X[done].copy(), float(V[k]))
             if not sol.success:
                 bar.set_postfix(failed=int(np.count_nonzero(~ok[:done])))
+            if sigint.caught:  # swallowed by a CasADi call of this step
+                raise KeyboardInterrupt
             if stop_at_accuracy and first is not None:
                 break
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        sigint.__exit__(None, None, None)
         bar.close()
     wall = time.perf_counter() - start
     meta = {
@@ -513,6 +533,8 @@ def simulate(
         "x0": X[0].tolist(),
     }
     meta.update(metadata or {})
+    if plant_failure is not None:
+        meta["plant_failure"] = plant_failure
     nf = done * substeps + 1
     settle = settling_time(
         fine_t[:nf], fine_x[:nf], [names.index(nm) for nm, _ in tol_all], [tol for _, tol in tol_all], sp_
@@ -537,7 +559,7 @@ def simulate(
         wall_time=wall,
         interrupted=interrupted,
         metadata=meta,
-        settling_time=None if interrupted else settle,
+        settling_time=None if interrupted or plant_failure else settle,
         tolerances=tol_all,
         pose=(*(pose.position if pose and pose.position else (None, None)), pose.heading if pose else None),
     )

@@ -12,7 +12,7 @@ import sympy as sp
 
 from ..errors import ModelError, ParseError
 from ._model import Actuation, Model, Pose
-from ._parsing import RESERVED_NAMES, did_you_mean, exact_number
+from ._parsing import RESERVED_NAMES, did_you_mean, exact_number, normalized, script_characters
 
 
 #: Keys allowed at the top level of a model file (besides the sections).
@@ -58,6 +58,8 @@ def _pose(pose: Pose | Mapping[str, Any] | None, states: tuple[sp.Symbol, ...]) 
         return pose
     if not isinstance(pose, Mapping):
         raise ModelError(f"[pose] must be a table such as position = [\"x\", \"y\"], heading = \"theta\"; got {pose!r}.", field="pose")
+    # pose names are compared as Python reads names (NFKC), and stored as the states spell them
+    by_form = {normalized(s.name): s.name for s in states}
     names = [s.name for s in states]
     position = pose.get("position")
     heading = pose.get("heading")
@@ -67,9 +69,12 @@ def _pose(pose: Pose | Mapping[str, Any] | None, states: tuple[sp.Symbol, ...]) 
     if heading is not None and not isinstance(heading, str):
         raise ModelError(f"[pose] heading must name one state, e.g. \"theta\"; got {heading!r}.", field="pose")
     for name in [*(position or ()), *([heading] if heading else [])]:
-        if name not in names:
+        if normalized(name) not in by_form:
             raise ModelError(f"[pose] names {name!r}, which is not a state; the states are {', '.join(names)}.", field="pose")
-    return Pose(position=tuple(position) if position else None, heading=heading)
+    return Pose(
+        position=tuple(by_form[normalized(p)] for p in position) if position else None,
+        heading=by_form[normalized(heading)] if heading else None,
+    )
 
 
 def _settings_sections(settings: Mapping[str, Mapping[str, Any]] | None) -> tuple:
@@ -155,28 +160,67 @@ def _declare(names: object, field: str) -> tuple[sp.Symbol, ...]:
     """Symbols for a list of declared names, each a valid, unreserved identifier."""
     if isinstance(names, (str, bytes)) or not isinstance(names, Sequence):
         raise ModelError(f"{_label(field)} must be a list of names, e.g. [\"x\", \"y\"]; got {names!r}.", field=field)
-    for name in names:
-        _check_identifier(name, field)
-    return tuple(sp.Symbol(name) for name in names)
+    return tuple(sp.Symbol(_check_identifier(name, field)) for name in names)
 
 
-def _check_identifier(name: object, field: str) -> None:
+def _check_identifier(name: object, field: str) -> str:
+    """``name`` in NFKC form, checked: a valid identifier, no keyword, not reserved.
+
+    Python's parser reads identifiers in NFKC form (``ℓ`` is ``l``), so a declared name is
+    checked, and becomes a symbol, in the form in which expressions will use it.
+    """
     what = _label(field)
     if not isinstance(name, str):
         raise ModelError(f"{what}: names must be strings, got {name!r}.", field=field)
-    if not name.isidentifier() or keyword.iskeyword(name):
+    scripts = script_characters(name)
+    if scripts:
+        raise ModelError(
+            f"{what}: {name!r} is not a valid name: the superscript or subscript {scripts[0]!r} would read as "
+            f"{normalized(scripts[0])!r}; use plain letters, digits and underscores (e.g. x1, theta_2).",
+            field=field,
+            entry=name,
+        )
+    plain = normalized(name)
+    if not plain.isidentifier() or keyword.iskeyword(plain):
         raise ModelError(
             f"{what}: {name!r} is not a valid name; use letters, digits and underscores, "
             "not starting with a digit (e.g. theta1, x_dot).",
             field=field,
             entry=name,
         )
-    if name in RESERVED_NAMES:
+    if plain in RESERVED_NAMES:
+        reads = "" if plain == name else f" (it reads as {plain!r} after Unicode normalization, as Python reads names)"
         raise ModelError(
-            f"{what}: {name!r} is reserved (a function or constant in expressions); choose another name.",
+            f"{what}: {name!r} is reserved{reads}: {plain!r} is a function or constant in expressions; "
+            "choose another name.",
             field=field,
             entry=name,
         )
+    return plain
+
+
+def _check_look_alikes(groups: Mapping[str, object]) -> None:
+    """Refuse two declared names that differ as written but read alike (``ℓ`` and ``l``).
+
+    ``groups`` maps a field (``"states"``, ``"parameters"``, ...) to its names as written.
+    Names equal as written are left to the model's own check ("declared twice").
+    """
+    seen: dict[str, tuple[str, str]] = {}  # NFKC form -> (name as written, field)
+    for field, names in groups.items():
+        if isinstance(names, (str, bytes)) or not isinstance(names, (Sequence, Mapping)):
+            continue
+        for name in names:
+            if not isinstance(name, str):
+                continue
+            first = seen.setdefault(normalized(name), (name, field))
+            if first[0] != name:
+                raise ModelError(
+                    f"{_label(field)}: {name!r} and {first[0]!r} ({_label(first[1])}) are the same name after "
+                    f"Unicode normalization (NFKC, as Python reads names: both read as {normalized(name)!r}); "
+                    "rename one of them.",
+                    field=field,
+                    entry=name,
+                )
 
 
 def _velocities(q: tuple[sp.Symbol, ...], given: tuple[sp.Symbol, ...] | None) -> tuple[sp.Symbol, ...]:
@@ -401,21 +445,34 @@ def _setpoint(
     index = _state_index(setpoint, states, "setpoint")
     values = [sp.Integer(0)] * len(states)
     for key, value in setpoint.items():
-        values[index[str(key)]] = _sympy_value(value, f"setpoint {str(key)!r}", field="setpoint", entry=str(key))
+        values[index[normalized(str(key))]] = _sympy_value(
+            value, f"setpoint {str(key)!r}", field="setpoint", entry=str(key)
+        )
     return tuple(values)
 
 
 def _state_index(keys: Mapping[SymbolLike, Any], states: tuple[sp.Symbol, ...], what: str) -> dict[str, int]:
     """Positions of the states by name; refuses keys that name no state."""
-    index = {s.name: i for i, s in enumerate(states)}
+    # keyed by the NFKC form, as Python reads names: a key 'ℓ' names the state 'l'
+    index = {normalized(s.name): i for i, s in enumerate(states)}
+    given: dict[str, str] = {}
     for key in keys:
-        if str(key) not in index:
+        plain = normalized(str(key))
+        if plain not in index:
             raise ModelError(
                 f"{what} names unknown state {str(key)!r}{did_you_mean(str(key), index)}; "
                 f"states are {', '.join(index)}.",
                 field=what,
                 entry=str(key),
             )
+        if plain in given:
+            raise ModelError(
+                f"{what} gives the state {plain!r} twice, as {given[plain]!r} and {str(key)!r} (they read alike "
+                "after Unicode normalization, as Python reads names); keep one.",
+                field=what,
+                entry=str(key),
+            )
+        given[plain] = str(key)
     return index
 
 
@@ -427,7 +484,7 @@ def _bounds(
         return ()
     bounds = dict(_items(bounds, "bounds"))
     index = _state_index(bounds, states, "bounds")
-    intervals = {index[str(key)]: _interval(value, str(key)) for key, value in bounds.items()}
+    intervals = {index[normalized(str(key))]: _interval(value, str(key)) for key, value in bounds.items()}
     return tuple((states[i], intervals[i]) for i in sorted(intervals))
 
 
@@ -461,4 +518,3 @@ def _check_bounds_contain_setpoint(model: Model) -> None:
                 field="bounds",
                 entry=state.name,
             )
-

@@ -46,6 +46,7 @@ from ._checks import (
     _check_excluded,
     _check_identifier,
     _check_keys,
+    _check_look_alikes,
     _check_mapping,
     _check_text,
     _declare,
@@ -111,6 +112,8 @@ def model_from_toml(path_or_text: str | os.PathLike[str], *, source: str | None 
     (3, 2)
     """
     text, label = _read_toml_source(path_or_text)
+    # a byte-order mark, as some Windows editors write it, is no part of the TOML text
+    text = text.removeprefix("\ufeff")
     label = source if source is not None else label
     prefix = f"{label}: " if label else ""
     try:
@@ -197,6 +200,14 @@ def model_from_strings(
     act = _check_mapping(actuation, "actuation", SECTIONS["actuation"], _REQUIRED["actuation"])
     velocities = _declare(mech["velocities"], "mechanics_velocities") if "velocities" in mech else None
     act_inputs = _declare(act["inputs"], "actuation_inputs") if act else ()
+    # names become symbols in NFKC form: two that read alike must be told apart while they differ
+    _check_look_alikes({
+        "states": states,
+        "inputs": inputs,
+        "parameters": [key for key, _ in _items(parameters, "parameters")],
+        "mechanics_velocities": mech.get("velocities", ()),
+        "actuation_inputs": act.get("inputs", ()),
+    })
     names = _namespace(q, u, tuple(params), _velocities(q, velocities) if mech else (), act_inputs)
     return model_from_sympy(
         name,
@@ -442,8 +453,8 @@ def _section(data: Mapping[str, Any], section: str) -> dict[str, Any] | None:
 def _parse_parameters(parameters: Mapping[str, Any] | None) -> dict[sp.Symbol, sp.Expr]:
     result = {}
     for name, value in _items(parameters, "parameters"):
-        _check_identifier(name, "parameters")
-        result[sp.Symbol(name)] = parse_number(value, where=f"parameter {name!r}", field="parameters", entry=name)
+        plain = _check_identifier(name, "parameters")
+        result[sp.Symbol(plain)] = parse_number(value, where=f"parameter {name!r}", field="parameters", entry=name)
     return result
 
 
@@ -502,4 +513,3 @@ def _parse_bounds(bounds: Mapping[str, Any] | None) -> dict[str, sp.Expr | list[
         else:
             result[str(name)] = parse_number(value, where=where, field="bounds", entry=str(name))
     return result
-

@@ -13,12 +13,14 @@ controllers).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Mapping
 
 import sympy as sp
 
 from ..errors import DomainError, MissingActuation, ModelError
+from ._parsing import normalized
 
 __all__ = ["Actuation", "Model", "Pose"]
 
@@ -113,18 +115,28 @@ class Model:
             "parameters": [p for p, _ in self.parameters],
             "actuation_inputs": self.actuation.inputs if self.actuation is not None else (),
         }
-        seen: dict[str, str] = {}
+        seen: dict[str, tuple[str, str]] = {}  # NFKC form -> (name as declared, group)
         for group, symbols in groups.items():
             for nm in (s.name for s in symbols):
-                if nm in seen:
+                # names are compared as Python's parser reads them: 'ℓ' and 'l' are one name
+                first = seen.get(normalized(nm))
+                if first is not None and first[0] == nm:
                     # marked where the name was declared first: states before inputs, as the form always showed it
                     raise ModelError(
                         f"model {self.name!r}: the name {nm!r} is declared twice "
                         "(states, inputs, parameters and actuation inputs must all differ).",
-                        field=seen[nm],
+                        field=first[1],
                         entry=nm,
                     )
-                seen[nm] = group
+                if first is not None:
+                    raise ModelError(
+                        f"model {self.name!r}: the names {first[0]!r} ({first[1].replace('_', ' ')}) and {nm!r} "
+                        f"({group.replace('_', ' ')}) are the same name after Unicode normalization (NFKC, as Python "
+                        f"reads identifiers: both read as {normalized(nm)!r}); rename one of them.",
+                        field=group,
+                        entry=nm,
+                    )
+                seen[normalized(nm)] = (nm, group)
         if (self.G is None) == (self.f is None):
             raise ModelError(
                 f"model {self.name!r}: give exactly one of [kinematics] G (driftless) "
@@ -218,19 +230,45 @@ class Model:
             )
 
     def _check_domain(self) -> None:
+        """Every entry, and every function and power inside it, must be a finite real number at
+        the setpoint: the symbolic stages expand them there, and a complex or infinite value
+        would surface as an obscure failure deep inside them."""
         at = dict(zip(self.states, self.setpoint))
         at.update(self.parameter_values)
-        at.update({u: 0 for u in self.inputs})
+        at.update({u: sp.Integer(0) for u in self.inputs})
         expr = self.G if self.G is not None else self.f
         for (i, j), e in sorted(expr.todok().items()):
-            value = sp.sympify(e).subs(at)
-            if value.has(sp.zoo, sp.oo, -sp.oo, sp.nan) or not value.is_finite:
-                # the entry is fine elsewhere: it is the setpoint that has to move
+            problem = _problem_at(sp.sympify(e), at)
+            if problem is None:
+                continue
+            kind, part, value = problem
+            where = f"model {self.name!r}: entry ({i + 1}, {j + 1}) = {e}"
+            inside = "" if part == e else f"{part} "
+            if kind == "imaginary":  # a SymPy entry with I (the parser refuses it): wrong everywhere
+                what = _field(self)
                 raise DomainError(
-                    f"model {self.name!r}: entry ({i + 1}, {j + 1}) = {e} is not defined at the setpoint "
-                    f"{self.setpoint_dict_str()}; choose a setpoint inside the model's domain.",
-                    field="setpoint",
+                    f"{where} contains the imaginary unit I; model entries must be real.",
+                    field=what,
+                    entry=_position(what, i, j),
                 )
+            # the entry is fine elsewhere: it is the setpoint that has to move (or the entry is wrong)
+            if kind == "undefined":
+                message = (
+                    f"{where} is not defined at the setpoint {self.setpoint_dict_str()}: {inside or 'it '}is "
+                    f"{_undefined_text(value)} there; choose a setpoint inside the model's domain."
+                )
+            elif kind == "complex":
+                message = (
+                    f"{where} is complex at the setpoint {self.setpoint_dict_str()}: {inside or 'it '}is {value}, "
+                    "not a real number; choose a setpoint where the model is real (a root or a log needs a "
+                    "positive argument), or correct the entry."
+                )
+            else:
+                message = (
+                    f"{where} is too large to evaluate at the setpoint {self.setpoint_dict_str()}: {inside or 'it '}"
+                    f"is {_short_text(value)}, beyond floating point; choose another setpoint or smaller numbers."
+                )
+            raise DomainError(message, field="setpoint")
 
     # -- views ----------------------------------------------------------------
     @property
@@ -336,16 +374,99 @@ class Model:
         from dataclasses import replace
 
         if isinstance(setpoint, Mapping):
-            names = {s.name: i for i, s in enumerate(self.states)}
+            # keys as Python reads names (NFKC), like the names of the model itself
+            names = {normalized(s.name): i for i, s in enumerate(self.states)}
             new = list(self.setpoint)
             for k, v in setpoint.items():
-                if k not in names:
+                if normalized(str(k)) not in names:
                     raise ModelError(
-                        f"setpoint names unknown state {k!r}; states are {list(names)}.", field="setpoint", entry=k
+                        f"setpoint names unknown state {k!r}; states are {[s.name for s in self.states]}.",
+                        field="setpoint",
+                        entry=str(k),
                     )
-                new[names[k]] = sp.sympify(v)
+                new[names[normalized(str(k))]] = sp.sympify(v)
             setpoint = tuple(new)
-        return replace(self, setpoint=tuple(sp.sympify(v) for v in setpoint))
+        setpoint = tuple(sp.sympify(v) for v in setpoint)
+        if len(setpoint) == self.n:
+            self._check_setpoint_in_bounds(setpoint)
+        # the new model checks the setpoint against the domain (_check_domain) before any analysis
+        return replace(self, setpoint=setpoint)
+
+    def _check_setpoint_in_bounds(self, setpoint: tuple[sp.Expr, ...]) -> None:
+        """A new setpoint must be a finite real number inside the model's state bounds."""
+        for s, value in zip(self.states, setpoint):
+            if not (value.is_number and value.is_finite and value.is_extended_real is not False):
+                raise ModelError(
+                    f"model {self.name!r}: setpoint of {s.name!r} must be a finite real number, got {value}.",
+                    field="setpoint",
+                    entry=s.name,
+                )
+        for state, interval in self.state_bounds:
+            value = setpoint[self.states.index(state)]
+            if not bool(interval.contains(value)):
+                raise ModelError(
+                    f"model {self.name!r}: the setpoint {state.name} = {value} lies outside its bounds "
+                    f"[{interval.start}, {interval.end}]; choose a setpoint inside them, or widen [bounds] in the "
+                    "model file.",
+                    field="setpoint",
+                    entry=state.name,
+                )
+
+
+def _field(model: Model) -> str:
+    return "G" if model.G is not None else "f"
+
+
+def _problem_at(expr: sp.Expr, at: Mapping[sp.Symbol, sp.Expr]) -> tuple[str, sp.Expr, sp.Expr] | None:
+    """``(kind, part, value)`` for the innermost function or power of ``expr`` (or ``expr``
+    itself) that is not a finite real number at ``at``, or ``None``.
+
+    ``kind`` is ``"imaginary"`` (``expr`` contains ``I``), ``"undefined"`` (a pole),
+    ``"complex"`` or ``"large"`` (beyond floating point, or too large to evaluate).
+    """
+    if expr.has(sp.I):
+        return "imaginary", expr, expr
+    parts = [node for node in sp.postorder_traversal(expr) if node.is_Pow or isinstance(node, sp.Function)]
+    seen: set = set()
+    for part in [*parts, expr]:  # postorder: the innermost part first, the cause rather than its effect
+        if part in seen:
+            continue
+        seen.add(part)
+        value = sp.sympify(part.xreplace(at))  # a bare symbol is replaced by the plain value given
+        kind = _value_kind(value)
+        if kind is not None:
+            return kind, part, value
+    return None
+
+
+def _value_kind(value: sp.Expr) -> str | None:
+    """``None`` for a finite real number; else what it is (see :func:`_problem_at`)."""
+    if value.has(sp.zoo, sp.oo, -sp.oo, sp.nan):
+        return "undefined"
+    if value.is_Rational or not value.is_number:
+        return None
+    if value.is_extended_real is False:
+        return "complex"
+    try:
+        real, imag = (float(part) for part in sp.N(value, 15).as_real_imag())
+    except (ArithmeticError, ValueError, TypeError, MemoryError, RecursionError):
+        return "large"  # OverflowError is an ArithmeticError: exp(exp(exp(1000)))
+    if not (math.isfinite(real) and math.isfinite(imag)):
+        return "large"
+    # evalf settles "real?" where the assumptions cannot (tan(sin(1)) is None for is_finite)
+    return "complex" if abs(imag) > 1e-12 * max(1.0, abs(real)) else None
+
+
+def _undefined_text(value: sp.Expr) -> str:
+    """``zoo`` and friends in words: messages never show SymPy's internal names."""
+    if value.has(sp.nan):
+        return "undefined"
+    return "infinite (complex infinity)" if value.has(sp.zoo) else "infinite"
+
+
+def _short_text(value: object, limit: int = 60) -> str:
+    text = str(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _position(what: str, i: int, j: int) -> str:

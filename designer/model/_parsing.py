@@ -5,11 +5,19 @@ Python's :mod:`ast` module and translated node by node; only the constructs belo
 are accepted, everything else raises :class:`~designer.errors.ParseError` with a
 message naming the offending piece of text and where it was found.
 
+The text is first brought to Unicode's NFKC form, the form in which Python's parser reads
+identifiers anyway (``ℓ`` is ``l``, ``ｐｉ`` is ``pi``), so that every later check sees the
+names the expression really uses; superscript and subscript characters are refused, since
+that form would silently turn ``x²`` into the name ``x2``.
+
 Accepted
     * integer and decimal literals, converted to exact rationals (``0.1`` -> ``1/10``);
     * declared names (states, inputs, parameters) and the constant ``pi``;
     * ``+ - * / **``, unary ``+``/``-`` and parentheses;
-    * calls of the functions in :data:`FUNCTIONS` with positional arguments.
+    * calls of the functions in :data:`FUNCTIONS` with positional arguments;
+    * real, finite values only (``sqrt(-1)`` and ``exp(exp(1000))`` are refused), and
+      expressions of a size the exact analysis can handle (:data:`MAX_DEGREE`,
+      :data:`MAX_TERMS`, :data:`MAX_FUNCTION_DEPTH`).
 
 Examples
 --------
@@ -25,6 +33,8 @@ from __future__ import annotations
 
 import ast
 import difflib
+import math
+import unicodedata
 from types import MappingProxyType
 from typing import Callable, Iterable, Mapping
 
@@ -38,6 +48,8 @@ __all__ = [
     "RESERVED_NAMES",
     "did_you_mean",
     "exact_number",
+    "normalized",
+    "script_characters",
     "parse_expression",
     "parse_number",
     "parse_value",
@@ -79,6 +91,26 @@ MAX_EXPONENT = 1000
 
 MAX_BITS = 100_000
 """Largest exact rational a power of numbers may produce, in bits of numerator or denominator."""
+
+# Sizes the symbolic stages handle in seconds: the library's models stay far below them
+# (degree 1, at most 9 terms, functions nested 1 deep), and beyond them the exact analysis
+# takes minutes (cos nested 6 deep: 8 s, 7 deep: a minute; (x+y+theta+1)**40: 9 s).
+MAX_DEGREE = 100
+"""Largest exponent (numerator or denominator) of a power of a non-number, and largest
+polynomial degree of an expression."""
+
+MAX_TERMS = 2000
+"""Most terms an expression may have once expanded (counting the arguments of functions);
+estimated without expanding it."""
+
+MAX_FUNCTION_DEPTH = 3
+"""Deepest nesting of functions (other than ``Abs``) and roots, e.g. ``cos(psi + atan(tan(delta)/2))``
+is 3 deep."""
+
+_LIMIT_HINT = (
+    "; the exact analysis expands every entry in Taylor series, so its cost grows steeply with the "
+    "size: write the entry in a simpler form, or introduce a parameter or a state for a large part"
+)
 
 _OPERATORS: Mapping[type, Callable[[sp.Expr, sp.Expr], sp.Expr]] = MappingProxyType(
     {
@@ -157,6 +189,26 @@ def did_you_mean(word: str, options: Iterable[str]) -> str:
     same_but_case = [option for option in options if option.lower() == word.lower()]
     close = same_but_case or difflib.get_close_matches(word, options, n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def normalized(text: str) -> str:
+    """``text`` in Unicode's NFKC form: how Python's parser reads identifiers.
+
+    Declared names and expressions are compared in this form, so that a look-alike
+    (``ℓ`` for ``l``, full-width ``ｐｉ`` for ``pi``) means what the parser will read.
+
+    Examples
+    --------
+    >>> normalized("ℓ"), normalized("ｐｉ"), normalized("θ")
+    ('l', 'pi', 'θ')
+    """
+    return unicodedata.normalize("NFKC", text)
+
+
+def script_characters(text: str) -> list[str]:
+    """The superscript and subscript characters of ``text`` (``²``, ``₁``, ...), which
+    NFKC turns into plain digits and letters (``x²`` would become the name ``x2``)."""
+    return sorted({c for c in text if unicodedata.decomposition(c).startswith(("<super>", "<sub>"))})
 
 
 def exact_number(value: int | float) -> sp.Rational:
@@ -347,7 +399,8 @@ class _Translator:
         entry: str | None = None,
     ) -> None:
         self.text = text
-        self.names = names
+        # the parser reads identifiers in NFKC form: so must the table it looks them up in
+        self.names = {normalized(name): symbol for name, symbol in names.items()}
         self.where = where
         self.numeric_only = numeric_only
         self.field = field
@@ -368,10 +421,46 @@ class _Translator:
             raise self._error("empty expression")
         if len(self.text) > MAX_LENGTH:
             raise self._error(f"expression longer than {MAX_LENGTH} characters")
+        scripts = script_characters(self.text)
+        if scripts:
+            raise self._error(
+                f"superscript or subscript character {scripts[0]!r} (it would read as "
+                f"{normalized(scripts[0])!r})",
+                "; write powers with ** (x**2) and indices as plain digits (x1)",
+            )
+        # from here on, the text as Python's parser reads it (one expansion, e.g. a ligature,
+        # may lengthen it, hence the second length check)
+        self.text = normalized(self.text)
+        if len(self.text) > MAX_LENGTH:
+            raise self._error(f"expression longer than {MAX_LENGTH} characters after Unicode normalization")
         tree = self._parse()
         if _depth(tree) > MAX_DEPTH:
             raise self._error(f"expression nested more than {MAX_DEPTH} levels deep; simplify or split it")
-        return self._visit(tree.body)
+        result = self._visit(tree.body)
+        self._check_size(result)
+        return result
+
+    def _check_size(self, expr: sp.Expr) -> None:
+        """Refuse expressions beyond :data:`MAX_DEGREE`, :data:`MAX_TERMS`, :data:`MAX_FUNCTION_DEPTH`."""
+        size = _Size()
+        terms, inner, _, depth = size.measure(expr)
+        if size.power is not None:
+            power, exponent = size.power
+            raise self._error(
+                f"the power {_short(str(power), 40)} has the exponent {exponent}; exponents of variables are limited "
+                f"to {MAX_DEGREE} (numerator and denominator)",
+                _LIMIT_HINT,
+            )
+        if size.degree is not None:
+            raise self._error(f"polynomial degree {size.degree}, above the limit of {MAX_DEGREE}", _LIMIT_HINT)
+        if terms + inner > MAX_TERMS:
+            count = f"{terms + inner}" if terms + inner < _Size.CAP else f"more than {_Size.CAP}"
+            raise self._error(f"about {count} terms once expanded, above the limit of {MAX_TERMS}", _LIMIT_HINT)
+        if depth > MAX_FUNCTION_DEPTH:
+            raise self._error(
+                f"functions nested {depth} deep (roots count as functions), above the limit of {MAX_FUNCTION_DEPTH}",
+                _LIMIT_HINT,
+            )
 
     def _parse(self) -> ast.Expression:
         try:
@@ -476,4 +565,98 @@ class _Translator:
     def _checked(self, result: sp.Expr, node: ast.AST) -> sp.Expr:
         if result.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
             raise self._error("undefined value (division by zero or a pole)", node=node)
+        if result.has(sp.I):
+            shown = _short(str(result), 40) if result.is_number else "with the imaginary unit"
+            raise self._error(
+                f"complex value {shown}, not a finite real number",
+                "; model entries are real (a root or a log of a negative number is complex)",
+                node=node,
+            )
+        new_value = isinstance(node, ast.Call) or (isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow))
+        if new_value and result.is_number and not result.is_Rational:
+            self._check_number(result, node)
         return result
+
+    def _check_number(self, value: sp.Expr, node: ast.AST) -> None:
+        """A new numeric value (of a call or a power) must be real and of a size that can be evaluated."""
+        if value.is_extended_real is False:
+            raise self._error(
+                f"complex value {_short(str(value), 40)}, not a finite real number",
+                "; model entries are real (a root or a log of a negative number is complex; for the real cube root "
+                "of -8 write -8**(1/3))",
+                node=node,
+            )
+        try:
+            real, imag = (float(part) for part in sp.N(value, 15).as_real_imag())
+        except (ArithmeticError, ValueError, TypeError, MemoryError, RecursionError):
+            # OverflowError is an ArithmeticError: mpmath gives up on numbers like exp(exp(exp(1000)))
+            real = imag = math.inf
+        if not (math.isfinite(real) and math.isfinite(imag)):
+            # beyond floating point (about 1.8e308): no controller can compute with it
+            raise self._error("number too large (beyond floating point)", node=node)
+        if abs(imag) > 1e-12 * max(1.0, abs(real)):
+            raise self._error(
+                f"complex value {_short(str(value), 40)} (about {real:.6g}{imag:+.6g}i), not a finite real number",
+                "; model entries are real (a root or a log of a negative number is complex)",
+                node=node,
+            )
+
+
+class _Size:
+    """Estimated size of an expression once expanded, found without expanding it.
+
+    ``measure`` gives ``(terms, inner, degree, depth)``: the terms of the expanded sum, the
+    terms inside the functions' arguments (counted once each), the polynomial degree, and the
+    nesting depth of functions and roots.  The first power or degree over :data:`MAX_DEGREE`
+    is recorded in ``power`` or ``degree``.
+    """
+
+    CAP = 10**12  # counts stop growing here: the limits are far below
+
+    def __init__(self) -> None:
+        self.memo: dict[sp.Basic, tuple[int, int, int, int]] = {}
+        self.power: tuple[sp.Expr, sp.Rational] | None = None
+        self.degree: int | None = None
+
+    def measure(self, expr: sp.Basic) -> tuple[int, int, int, int]:
+        if expr in self.memo:
+            return self.memo[expr]
+        result = self._measure(expr)
+        if result[2] > MAX_DEGREE and self.degree is None:
+            self.degree = result[2]
+        self.memo[expr] = result
+        return result
+
+    def _measure(self, expr: sp.Basic) -> tuple[int, int, int, int]:
+        cap = self.CAP
+        if not expr.args:
+            return 1, 0, 1 if expr.is_Symbol else 0, 0
+        if expr.is_number and not expr.has(sp.Function, sp.Pow):
+            return 1, 0, 0, 0
+        parts = [self.measure(arg) for arg in expr.args]
+        inner = min(sum(p[1] for p in parts), cap)
+        depth = max(p[3] for p in parts)
+        if expr.is_Add:
+            return min(sum(p[0] for p in parts), cap), inner, max(p[2] for p in parts), depth
+        if expr.is_Mul:
+            return min(math.prod(p[0] for p in parts), cap), inner, sum(p[2] for p in parts), depth
+        if expr.is_Pow:
+            base, exponent = expr.args
+            (b_terms, b_inner, b_degree, b_depth), e = parts[0], parts[1]
+            if exponent.is_Rational and not base.is_number:
+                size = max(abs(exponent.p), exponent.q)
+                if size > MAX_DEGREE and self.power is None:
+                    self.power = (expr, exponent)
+                    return 1, b_inner, 0, b_depth
+            if exponent.is_Integer and not base.is_number:
+                k = abs(int(exponent))  # a negative power is a fraction: its denominator is expanded too
+                terms = math.comb(b_terms + k - 1, k) if b_terms < cap and k <= MAX_DEGREE else cap
+                return min(terms, cap), b_inner, k * b_degree, b_depth
+            if exponent.is_Integer:
+                return 1, b_inner, 0, b_depth
+            # a root, or a variable exponent (exp(e log(b)) for the analysis): one opaque term
+            inner = min(b_terms + b_inner + e[0] + e[1], cap)
+            return 1, inner, 0, max(b_depth, e[3]) + 1
+        # a function call: one term, its arguments inside
+        inner = min(sum(p[0] + p[1] for p in parts), cap)
+        return 1, inner, 0, depth + (0 if isinstance(expr, sp.Abs) else 1)

@@ -6,6 +6,12 @@ generated file defines ``class Controller`` with ``step(x) -> u`` and
 :class:`designer.control.controller.MPCController` (serialised: the controller is built
 once per design) and the same solver options; ``python FILE.py`` simulates a short
 closed loop from the design's start and prints the final state.
+
+Every string that reaches the module (the model's name, the names of states and inputs,
+the dynamics and the cost) is written either as a ``repr()`` literal or as docstring text
+with backslashes, quotes and unprintable characters escaped (:func:`_doc_text`): a hostile
+name is documented, never run.  ``step(x)`` validates the state (``ValueError``) and raises
+``SolveFailed`` for a solve that did not converge unless called with ``allow_failure=True``.
 """
 
 from __future__ import annotations
@@ -23,6 +29,51 @@ from ..errors import SettingsError
 from ._templating import load_template
 
 __all__ = ["write_controller_module", "render_controller_module"]
+
+#: Characters of a name shown in the module's docstrings (the constant ``NAME`` holds it whole).
+DOC_NAME_LIMIT = 200
+
+
+class _Emitted(str):
+    """Text already made safe for its place in the generated module (a literal or docstring text).
+
+    The template's ``finalize`` passes these through and escapes every other string as
+    docstring text, so a value that reaches the module without a filter cannot become code.
+    """
+
+
+def _doc_text(value: object, limit: int | None = None) -> _Emitted:
+    """``value`` as text inside the module's non-raw ``\"\"\"`` docstrings.
+
+    A model name is any string, and a docstring is code's neighbour: a ``\"\"\"`` in the
+    name would end the docstring and run the rest on import.  Every backslash is doubled and
+    every double quote escaped (so no triple quote can form, nor a quote touch the closing
+    one), and characters that are not printable (newlines, NUL, lone surrogates, U+2028) are
+    written as their escape sequence, shown as text in ``__doc__``.  ``limit`` shortens a
+    very long value for reading; the full name stays in the constant ``NAME``.
+    """
+    text = str(value)
+    if limit is not None and len(text) > limit:
+        text = f"{text[:limit]}... ({len(text)} characters)"
+    out = []
+    for ch in text:
+        if ch == "\\":
+            out.append("\\\\")
+        elif ch == '"':
+            out.append('\\"')
+        elif not ch.isprintable():
+            out.append(ch.encode("unicode_escape", "backslashreplace").decode("ascii").replace("\\", "\\\\"))
+        else:
+            out.append(ch)
+    return _Emitted("".join(out))
+
+
+def _finalize(value: object) -> object:
+    """Every ``{{ ... }}`` of the template: filtered text as it is, anything else as docstring text."""
+    if isinstance(value, _Emitted) or isinstance(value, (bool, int, float)):
+        return value
+    return _doc_text(value)
+
 
 def _pylit(value: object) -> str:
     """A Python literal for numbers, strings, booleans, lists, tuples, dicts and arrays."""
@@ -75,11 +126,15 @@ def render_controller_module(
     expand = s.expanded or s.jit
     cold_options = {**ctrl.solver_options(False), "expand": expand}
     warm_options = {**ctrl.solver_options(True), "expand": expand}
-    env = jinja2.Environment(keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True, autoescape=False)
-    env.filters["pylit"] = _pylit
+    env = jinja2.Environment(
+        keep_trailing_newline=True, trim_blocks=True, lstrip_blocks=True, autoescape=False, finalize=_finalize
+    )
+    env.filters["pylit"] = lambda value: _Emitted(_pylit(value))
+    env.filters["doc"] = _doc_text
     template = env.from_string(load_template("controller.py.j2"))
     return template.render(
         name=model.name,
+        doc_limit=DOC_NAME_LIMIT,
         version=__version__,
         casadi_version=ca.__version__,
         state_names=names,
@@ -101,6 +156,7 @@ def render_controller_module(
         cold_options=cold_options,
         warm_options=warm_options,
         f_serialized=ctrl.f.serialize(),
+        l_serialized=ctrl.l.serialize(),
         F_serialized=ctrl.F.serialize(),
         demo_duration=float(demo_duration),
         start=start,
@@ -113,6 +169,7 @@ def write_controller_module(
     *,
     demo_duration: float = 5.0,
     start: Mapping[str, float] | None = None,
+    force: bool = False,
 ) -> Path:
     """Write a standalone Python module with the MPC controller ``controller``.
 
@@ -123,7 +180,11 @@ def write_controller_module(
         (:attr:`designer.Design.controller`): the module holds its dynamics, cost,
         bounds and solver options.
     path:
-        The ``.py`` file to write (folders are created).
+        The ``.py`` file to write (folders are created), or a checked
+        :class:`designer.products._files.OutputFile`.  An existing file is replaced only
+        when designer generated it (its first line is the marker comment
+        ``# Generated by designer``), or with ``force``; the file is written under a
+        temporary name and renamed, so it is never left half-written.
     demo_duration:
         Seconds simulated by ``python FILE.py`` (overridable with ``--duration``).
     start:
@@ -132,12 +193,13 @@ def write_controller_module(
 
     Returns
     -------
-    The path written.  The module defines ``Controller`` (``step(x) -> u``,
-    ``last_value``, ``last_plan``, ``reset()``), ``simulate(x0, duration)`` and
-    ``start_pose()``.
+    The path written.  The module defines ``Controller`` (``step(x, allow_failure=False)
+    -> u``, ``last_value``, ``last_status``, ``last_success``, ``last_plan``, ``reset()``),
+    ``SolveFailed``, ``check_state(x)``, ``simulate(x0, duration)`` and ``start_pose()``.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from ._files import OutputFile, marker_line
+
+    target = path if isinstance(path, OutputFile) else OutputFile(path, force=force, option="path")
     text = render_controller_module(controller, demo_duration=demo_duration, start=start)
-    path.write_text(text, encoding="utf-8")
-    return path
+    # the marker comment first: it tells a later run that this file may be replaced
+    return target.write_text(marker_line() + "\n" + text)

@@ -48,6 +48,8 @@ from ._latex import (
     _vector,
     _visible_length,
     tex_escape,
+    tex_listing,
+    tex_name,
 )
 from ._templating import load_template
 
@@ -90,7 +92,7 @@ class ProofFiles:
 def _model_context(model) -> dict:
     states = list(model.states)
     ctx: dict[str, Any] = {
-        "name": tex_escape(model.name),
+        "name": tex_name(model.name),  # any string: escaped, and shortened if absurdly long
         "description": [tex_escape(line) for line in model.description.strip().splitlines() if line.strip()],
         "source": tex_escape(model.source or "given in code"),
         "states": _tuple(states),
@@ -230,8 +232,8 @@ def _cost_context(cost) -> dict:
         "terms": terms,
         "numbered_rows": numbered,
         "in_states_rows": _rows(r"\ell", in_states) if in_states != expression else [],
-        "plain": str(expression),
-        "plain_in_states": str(in_states) if in_states != expression else "",
+        "plain": tex_listing(str(expression)),
+        "plain_in_states": tex_listing(str(in_states)) if in_states != expression else "",
         "variables": _tuple(vars_),
         "weights_all_one": all(sp.sympify(w) == 1 for w in cost.cost_weights),
     }
@@ -544,7 +546,7 @@ def _errors(log_text: str) -> str:
 
 def write_proof(
     analysis,
-    out_dir: str | Path,
+    out_dir: "str | Path | OutputFolder",
     pdf: bool = False,
     *,
     certificate: ResidualCertificate | None = None,
@@ -553,32 +555,39 @@ def write_proof(
     result=None,
     horizon=None,
     stem: str | None = None,
+    force: bool = False,
 ) -> ProofFiles:
     """Write the proof sketch to ``out_dir/<stem>.tex`` and, with ``pdf=True``, compile it.
 
     Parameters
     ----------
     analysis: the analysis (driftless or with drift).
-    out_dir: directory to write into (created if missing).
+    out_dir: directory to write into (created if missing), or a checked
+        :class:`designer.products._files.OutputFolder`.  A folder holding files designer did
+        not write is refused (``force`` writes anyway); see :mod:`designer.products._files`.
     pdf: run ``pdflatex -interaction=nonstopmode -halt-on-error`` twice (for references).
     certificate, controller_settings, controller, result, horizon: as for :func:`proof_sketch`.
     stem: file name without extension; default ``proof-<model>``.
+    force: write into a folder holding other files (files of the same names are replaced).
 
     Raises
     ------
+    OutputError
+        ``out_dir`` cannot be written, or holds files designer did not write.
     LatexNotFound
         ``pdf=True`` but ``pdflatex`` is not installed.
     LatexError
         pdflatex failed (the message quotes the first errors of the log).
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    from ._files import OutputFolder
+
     stem = stem or f"proof-{_slug(analysis.model)}"
-    tex_path = out / f"{stem}.tex"
-    tex_path.write_text(
-        proof_sketch(analysis, certificate, controller_settings, controller=controller, result=result, horizon=horizon),
-        encoding="utf-8",
-    )
+    if isinstance(out_dir, OutputFolder):
+        folder = out_dir
+    else:
+        folder = OutputFolder(out_dir, force=force, writes=(f"{stem}.*",), option="out_dir")
+    text = proof_sketch(analysis, certificate, controller_settings, controller=controller, result=result, horizon=horizon)
+    tex_path = folder.write_text(f"{stem}.tex", text)
     if not pdf:
         return ProofFiles(tex=tex_path)
     exe = shutil.which("pdflatex")
@@ -589,23 +598,31 @@ def write_proof(
             "elsewhere with `pdflatex` (twice, for the references).",
             tex=tex_path,
         )
-    log_path = out / f"{stem}.log"
-    for _ in range(2):
-        try:
-            run = subprocess.run(
-                [exe, "-interaction=nonstopmode", "-halt-on-error", "-file-line-error", tex_path.name],
-                cwd=out,
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.STDOUT,
-                timeout=PDFLATEX_TIMEOUT,
-                check=False,
-            )
-        except subprocess.TimeoutExpired as exc:
-            raise LatexError(f"pdflatex did not finish within {PDFLATEX_TIMEOUT} s on {tex_path}.") from exc
-        if run.returncode != 0:
-            text = log_path.read_text(encoding="latin-1") if log_path.exists() else run.stdout.decode("latin-1")
-            raise LatexError(f"pdflatex failed on {tex_path}: {_errors(text)} (log: {log_path}).")
-    text = log_path.read_text(encoding="latin-1")
-    pdf_path = out / f"{stem}.pdf"
-    return ProofFiles(tex=tex_path, pdf=pdf_path if pdf_path.exists() else None, log=log_path, warnings=_warnings(text))
+    log_path = folder.path / f"{stem}.log"
+    # compiled in a staging folder: pdflatex's .aux and a half-written .pdf never reach the output folder
+    with folder.stage() as stage:
+        (stage / tex_path.name).write_text(text, encoding="utf-8")
+        staged_log = stage / log_path.name
+        for _ in range(2):
+            try:
+                run = subprocess.run(
+                    [exe, "-interaction=nonstopmode", "-halt-on-error", "-file-line-error", tex_path.name],
+                    cwd=stage,
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.STDOUT,
+                    timeout=PDFLATEX_TIMEOUT,
+                    check=False,
+                )
+            except subprocess.TimeoutExpired as exc:
+                raise LatexError(f"pdflatex did not finish within {PDFLATEX_TIMEOUT} s on {tex_path}.") from exc
+            if run.returncode != 0:
+                log_text = staged_log.read_text(encoding="latin-1") if staged_log.exists() else run.stdout.decode("latin-1")
+                if staged_log.exists():  # kept, for the message points to it
+                    folder.commit(staged_log)
+                raise LatexError(f"pdflatex failed on {tex_path}: {_errors(log_text)} (log: {log_path}).")
+        log_text = staged_log.read_text(encoding="latin-1")
+        staged_pdf = stage / f"{stem}.pdf"
+        pdf_path = folder.commit(staged_pdf) if staged_pdf.exists() else None
+        folder.commit(staged_log)
+    return ProofFiles(tex=tex_path, pdf=pdf_path, log=log_path, warnings=_warnings(log_text))

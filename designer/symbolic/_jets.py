@@ -24,6 +24,8 @@ from sympy.polys.constructor import construct_domain
 from sympy.polys.polyerrors import CoercionFailed
 from sympy.polys.rings import PolyElement, PolyRing, ring
 
+from ._budget import check_budget, symbolic_stage
+
 __all__ = ["Jet", "JetSpace", "VectorJet"]
 
 EXACT = 10**9  # precision of a polynomial known exactly
@@ -77,6 +79,7 @@ def _mul(a: PolyElement, b: PolyElement, order: int) -> PolyElement:
     zero = R.domain.zero
     b_items = sorted(((sum(m), m, c) for m, c in b.items()), key=lambda t: t[0])
     for ma, ca in a.items():
+        check_budget()  # one product of large jets can take long: look at the clock per row
         da = sum(ma)
         if da > order:
             continue
@@ -129,6 +132,7 @@ class JetSpace:
 
     # -- construction ---------------------------------------------------------
     @classmethod
+    @symbolic_stage("Taylor expansion", translate=False)  # its callers handle CoercionFailed
     def for_fields(
         cls,
         fields: Sequence[Sequence[sp.Expr]],
@@ -167,12 +171,19 @@ class JetSpace:
                              for X in polys]
                     R, gens, domain = R2, gens2, smaller
         if polys is None:
-            R, *gens = ring(xi, sp.EX)
-            ex_polys = _expand_fields(fields, states, point, R, gens, order)
+            R_ex, *gens_ex = ring(xi, sp.EX)
+            ex_polys = _expand_fields(fields, states, point, R_ex, gens_ex, order)
             coeffs = [v.ex for X in ex_polys for c in X for v in c.values()]
             domain = sp.RR if numeric else construct_domain(coeffs or [sp.Integer(1)], field=True, extension=True)[0]
             R, *gens = ring(xi, domain)
-            polys = [[R.from_dict({m: domain.from_sympy(v.ex) for m, v in c.items()}) for c in X] for X in ex_polys]
+            try:
+                polys = [[R.from_dict({m: domain.from_sympy(v.ex) for m, v in c.items()}) for c in X] for X in ex_polys]
+            except (CoercionFailed, ValueError):
+                if numeric:
+                    raise
+                # construct_domain can choose generators in which a coefficient has no exact form
+                # (log(4) in QQ(log(2))): stay in EX, slower but exact
+                R, gens, domain, polys = R_ex, gens_ex, sp.EX, ex_polys
         space = cls.__new__(cls)
         space.states = tuple(states)
         space.point = point
@@ -207,6 +218,7 @@ class JetSpace:
 
     def lie_derivative(self, X: VectorJet, f: Jet) -> Jet:
         """``X f = sum_k X_k df/dxi_k``."""
+        check_budget()
         df_prec = f.precision - 1 if f.precision < EXACT else EXACT
         prec = min(X.precision, df_prec)
         out = self.ring.zero
@@ -278,6 +290,25 @@ def _tan_like(c: sp.Expr, order: int, value: sp.Expr, sign: int) -> list[sp.Expr
     return out
 
 
+def _call_text(f, c: sp.Expr) -> str:
+    """``log(0)`` or ``0**(-1/2)``: a function applied to the point, as the user would write it."""
+    if isinstance(f, sp.Lambda):
+        return str(f.expr.xreplace({f.variables[0]: sp.UnevaluatedExpr(c)}))
+    return f"{getattr(f, '__name__', f)}({c})"
+
+
+def _value_text(value: object) -> str:
+    """What a value at a singularity is, in words rather than SymPy's ``zoo``, ``oo``, ``nan``."""
+    value = sp.sympify(value)
+    if value.has(sp.zoo):
+        return "infinite (complex infinity)"
+    if value.has(sp.oo, -sp.oo):
+        return "infinite"
+    if value.has(sp.nan):
+        return "undefined"
+    return f"{value} with an infinite derivative"
+
+
 def _derivatives_at(f, c: sp.Expr, order: int, cache: dict) -> list[sp.Expr]:
     """``f^(k)(c) / k!`` for ``k = 0..order``.
 
@@ -290,7 +321,12 @@ def _derivatives_at(f, c: sp.Expr, order: int, cache: dict) -> list[sp.Expr]:
     from ..errors import DomainError
 
     def singular() -> DomainError:
-        return DomainError(f"{f(c)} is not analytic at the expansion point; choose another setpoint.")
+        # name the function and the point (``log(0)``), never SymPy's value of it (``zoo``)
+        return DomainError(
+            f"{_call_text(f, c)} is {_value_text(f(c))}, so the model is not analytic at the expansion point; "
+            "choose another setpoint.",
+            field="setpoint",
+        )
 
     ks = range(order + 1)
     if f is sp.sin:
@@ -341,6 +377,7 @@ def taylor_polynomial(expr: sp.Expr, shift: dict, R: PolyRing, order: int, cache
     Elementary functions are composed through their derivatives at the constant
     term, which avoids ``sympy.series`` and its expression swell.
     """
+    check_budget()  # one call per node of the expression tree
     if expr in shift:
         p, g = shift[expr]
         return R(p) + g
@@ -359,6 +396,17 @@ def taylor_polynomial(expr: sp.Expr, shift: dict, R: PolyRing, order: int, cache
     if expr.is_Pow:
         base, e = expr.args
         if e.free_symbols & set(shift):
+            at = {q: p for q, (p, _) in shift.items()}
+            b0 = base.xreplace(at)
+            if b0.is_extended_positive is False:
+                from ..errors import DomainError
+
+                # exp(e log(base)) below would report log(0); say it in the user's terms
+                raise DomainError(
+                    f"{expr} is not analytic at the expansion point: a power with a variable exponent needs a "
+                    f"positive base, and {base} is {b0} there; choose another setpoint.",
+                    field="setpoint",
+                )
             return taylor_polynomial(sp.exp(e * sp.log(base)), shift, R, order, cache)
         b = taylor_polynomial(base, shift, R, order, cache)
         if e.is_Integer and e >= 0:

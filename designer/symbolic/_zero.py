@@ -6,6 +6,8 @@ import random
 
 import sympy as sp
 
+from ._budget import check_budget
+
 __all__ = ["is_zero"]
 
 _PROBES = 3
@@ -20,6 +22,7 @@ def is_zero(expr: object) -> bool:
     value clearly away from zero *proves* ``expr != 0``.  Only when every probe is
     numerically zero is the (slow) ``simplify`` asked for the proof of ``expr == 0``.
     """
+    check_budget()  # called in the stages' loops, and expand / simplify below can be long
     e = sp.expand(sp.sympify(expr))
     if e == 0:
         return True

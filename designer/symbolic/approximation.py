@@ -17,6 +17,7 @@ import sympy as sp
 from sympy.polys.rings import PolyElement, ring
 
 from ..errors import VerificationError
+from ._budget import check_budget, symbolic_stage
 from ._jets import EXACT, Jet, JetSpace, VectorJet
 from .privileged import PrivilegedCoordinates
 from ._zero import is_zero
@@ -58,6 +59,7 @@ def _wmul(a: PolyElement, b: PolyElement, weights: Sequence[int], maxdeg: int) -
     zero = R.domain.zero
     bl = [(_wdeg(m, weights), m, c) for m, c in b.items()]
     for ma, ca in a.items():
+        check_budget()  # per row of the product, as in _jets._mul
         da = _wdeg(ma, weights)
         if da > maxdeg:
             continue
@@ -106,6 +108,7 @@ def weighted_components(space: JetSpace, pc: PrivilegedCoordinates, f: Jet, maxd
     return parts
 
 
+@symbolic_stage("homogeneous approximation")
 def homogeneous_approximation(pc: PrivilegedCoordinates) -> HomogeneousApproximation:
     """The nilpotent approximation ``h`` (theory §5), verified.
 

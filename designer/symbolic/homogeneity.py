@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from ._budget import symbolic_stage
 from .approximation import HomogeneousApproximation, is_homogeneous
 from ..errors import MissingActuation, SettingsError, VerificationError
 from ..model._model import Model
@@ -63,6 +64,7 @@ def _tau(tau: object) -> sp.Rational:
     return t
 
 
+@symbolic_stage("homogeneity parameters")
 def homogeneity_parameters(approx: HomogeneousApproximation, tau: object = 0) -> HomogeneityParameters:
     """``(r, s, tau)`` of the kinematic approximation: ``r = w``, ``s = 1 + tau``."""
     t = _tau(tau)
@@ -77,6 +79,7 @@ def homogeneity_parameters(approx: HomogeneousApproximation, tau: object = 0) ->
     ).check()
 
 
+@symbolic_stage("homogeneity parameters")
 def second_order_extension(kin: HomogeneityParameters, model: Model) -> HomogeneityParameters:
     """Proposition 3.1: parameters and approximation ``hbar = [h; D u]`` of (5)."""
     if model.actuation is None:

@@ -14,8 +14,11 @@ from typing import Sequence
 
 import numpy as np
 import sympy as sp
+from sympy.polys.polyerrors import CoercionFailed
+
 
 from ..errors import NotBracketGenerating
+from ._budget import check_budget, symbolic_stage
 from ._jets import JetSpace, VectorJet
 from ..model._model import Model
 
@@ -29,6 +32,7 @@ def lyndon_words(m: int, length: int) -> list[Word]:
     words: list[Word] = []
     w = [-1]
     while w:
+        check_budget()  # m^length / length words: many inputs and long brackets add up
         w[-1] += 1
         if len(w) == length:
             words.append(tuple(w))
@@ -124,6 +128,7 @@ def _flag(
     tried = 0
     for s in range(1, max_length + 1):
         for word in lyndon_words(m, s):
+            check_budget()  # the number of Lyndon words grows like m^s / s
             if word not in cache:
                 u, v = standard_factorization(word)
                 cache[word] = space.bracket(cache[u], cache[v])
@@ -175,6 +180,7 @@ def _float_rank(values) -> int:
     return int(np.sum(sv > 1e-8 * max(1.0, sv[0])))
 
 
+@symbolic_stage("Lie brackets")
 def lie_algebra(model: Model, *, max_length: int | None = None, seed: int = 0) -> LieAlgebra:
     """Brackets, growth vector and degree of nonholonomy at the setpoint.
 
@@ -229,7 +235,7 @@ def lie_algebra(model: Model, *, max_length: int | None = None, seed: int = 0) -
         nspace, njets = JetSpace.for_fields(num_fields, model.states, near, max(r - 1, 0), numeric=True)
         ngrowth, *_ = _flag(nspace, njets, m, n, r, _float_rank)
         generic = tuple(ngrowth)
-    except (ValueError, TypeError, ZeroDivisionError):  # pragma: no cover - singular nearby point
+    except (ValueError, TypeError, ZeroDivisionError, CoercionFailed):  # pragma: no cover - singular nearby point
         generic = tuple(growth)
     frame_values = tuple(tuple(space.to_expr(c) for c in v) for v in vals)
     return LieAlgebra(

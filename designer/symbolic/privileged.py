@@ -24,7 +24,10 @@ from typing import Sequence
 
 import sympy as sp
 
-from ..errors import VerificationError
+from sympy.polys.polyerrors import CoercionFailed
+
+from ..errors import DomainError, VerificationError
+from ._budget import check_budget, symbolic_stage
 from ._jets import EXACT, Jet, JetSpace, VectorJet, _truncate
 from .lie_algebra import LieAlgebra, lie_algebra
 from ..model._model import Model
@@ -140,6 +143,7 @@ def nonholonomic_order(space: JetSpace, fields: Sequence[VectorJet], f: Jet, lim
     for k in range(1, limit + 1):
         nxt = []
         for g in level:
+            check_budget()  # m^k Lie derivatives at level k
             for X in fields:
                 h = space.lie_derivative(X, g)
                 if h.precision < 0:
@@ -166,6 +170,7 @@ def _apply_sequence(
     return out
 
 
+@symbolic_stage("privileged coordinates")
 def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Sequence[sp.Symbol] | None = None) -> PrivilegedCoordinates:
     """Privileged coordinates at the setpoint, verified (theory §4).
 
@@ -189,6 +194,7 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
     B = _choose_linear_coordinates(A_num, A, w)
     L = sp.simplify(B * A)
     Linv = sp.simplify(L.inv())
+    plain_inverse = None
     # frame dual to y: Y'_k = sum_i Y_i (L^{-1})_{ik}
     frame: list[VectorJet] = []
     for k in range(n):
@@ -197,7 +203,15 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
             c = Linv[i, k]
             if c == 0:
                 continue
-            term = la.frame_jets[i].scale(space.domain.from_sympy(c))
+            try:
+                coefficient = space.domain.from_sympy(c)
+            except (CoercionFailed, ValueError):
+                # simplify may rewrite a value outside the jets' domain (tan(2) -> sin(2)/cos(2),
+                # ...); the inverse of the unsimplified matrix keeps the domain's own generators
+                if plain_inverse is None:
+                    plain_inverse = (B * A).inv()
+                coefficient = _domain_element(space, plain_inverse[i, k])
+            term = la.frame_jets[i].scale(coefficient)
             acc = term if acc is None else acc + term
         frame.append(acc)
     ysyms = sp.symbols(f"y1:{n + 1}", cls=sp.Dummy)
@@ -215,6 +229,7 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
             cache: dict = {}
             h = sp.Integer(0)
             for alpha in _multi_indices(len(lower), k):
+                check_budget()
                 if sum(a * w[i] for a, i in zip(alpha, lower)) >= w[j]:
                     continue
                 seq = tuple(i for i, a in sorted(zip(lower, alpha), reverse=True) for _ in range(a))
@@ -278,6 +293,21 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
         construction_order=tuple(perm),
         z_jets=z_jets,
         xi_of_z=xi_of_z,
+    )
+
+
+def _domain_element(space: JetSpace, value: sp.Expr):
+    """``value`` in the jets' coefficient domain, trying its forms after ``cancel``."""
+    for form in (value, sp.cancel(value), sp.together(value)):
+        try:
+            return space.domain.from_sympy(form)
+        except (CoercionFailed, ValueError):
+            continue
+    raise DomainError(
+        f"privileged coordinates: the value {value} at the setpoint cannot be written with the other values of "
+        f"the model there ({space.domain}); choose a setpoint with simpler values (e.g. 0 or rational multiples "
+        "of pi), or simplify the model's expressions.",
+        field="setpoint",
     )
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from ._budget import check_budget, symbolic_stage
 from .approximation import weighted_components
 from ..errors import VerificationError
 from .homogeneity import HomogeneityParameters
@@ -57,12 +58,14 @@ def _exact_components(pc: PrivilegedCoordinates, h) -> list[sp.Expr]:
     out = []
     dyn = model.dynamics()
     for zq, hj in zip(pc.z_of_q, h):
+        check_budget()
         grad = [sp.diff(zq, q) for q in model.states]
         zdot = sum(g * f for g, f in zip(grad, dyn) if g != 0)
         out.append(sp.expand(sp.sympify(zdot).xreplace(q_sub)) - hj)
     return out
 
 
+@symbolic_stage("residual")
 def residual(pc: PrivilegedCoordinates, hp: HomogeneityParameters, *, max_order: int | None = None) -> Residual:
     """Residual components and their orders in ``alpha`` (condition (4)).
 
@@ -95,6 +98,7 @@ def residual(pc: PrivilegedCoordinates, hp: HomogeneityParameters, *, max_order:
             wj = pc.weights[j]
             best = None
             for i, X in enumerate(jets):
+                check_budget()
                 parts = weighted_components(space, pc, space.lie_derivative(X, zj), P)
                 for d in sorted(parts):
                     if d <= wj - 1:

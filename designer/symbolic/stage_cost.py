@@ -16,6 +16,7 @@ from typing import Mapping, Sequence
 import sympy as sp
 
 from ..errors import SettingsError
+from ._budget import symbolic_stage
 
 __all__ = ["StageCost", "stage_cost", "cost_degree", "json_number"]
 
@@ -97,6 +98,7 @@ def cost_degree(r: Sequence[object], rule: str = "lcm") -> sp.Rational:
     raise SettingsError(f"unknown rule for d: {rule!r}; use 'lcm', 'prod' or give d explicitly.")
 
 
+@symbolic_stage("stage cost")
 def stage_cost(
     r: Sequence[object],
     s: Sequence[object],

@@ -1,0 +1,401 @@
+"""Hardening of the model entry and the symbolic stages (issue 12): look-alike Unicode names,
+one-line errors instead of tracebacks, size limits at parse time, and the time budget."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import pickle
+import re
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import sympy as sp
+from sympy.polys.polyerrors import CoercionFailed
+
+from designer.cli import main
+from designer.cli._common import load_model_from_args, parse_assignments
+from designer.errors import BudgetExceeded, DomainError, ModelError, ParseError, SettingsError
+from designer.model._loading import library_models, load_model, model_from_strings, model_from_sympy, model_from_toml
+from designer.model._parsing import (
+    MAX_DEGREE,
+    MAX_FUNCTION_DEPTH,
+    MAX_TERMS,
+    _Size,
+    normalized,
+    parse_expression,
+    parse_number,
+)
+from designer.symbolic import _budget
+from designer.symbolic._budget import check_budget, default_budget, remaining, symbolic_stage, time_budget
+from designer.symbolic._jets import JetSpace, _derivatives_at
+from designer.symbolic.lie_algebra import lie_algebra
+from designer.symbolic.privileged import _domain_element, privileged_coordinates
+
+x, y, theta, phi, l = sp.symbols("x y theta phi l")
+NAMES = {"x": x, "y": y, "theta": theta, "phi": phi, "l": l}
+
+CAR = """
+name = "car"
+states = ["x", "y", "theta", "phi"]
+inputs = ["v1", "v2"]
+[parameters]
+l = 1.0
+[kinematics]
+G = [["cos(theta)", 0], ["sin(theta)", 0], ["tan(phi)/l", 0], [0, 1]]
+"""
+
+UNICYCLE = """
+name = "unicycle"
+states = ["x", "y", "theta"]
+inputs = ["v1", "v2"]
+[kinematics]
+G = [["ENTRY", 0], ["sin(theta)", 0], [0, 1]]
+"""
+
+
+def unicycle(entry: str) -> str:
+    return UNICYCLE.replace("ENTRY", entry)
+
+
+def run_cli(*argv: str) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(argv))
+        except SystemExit as exc:  # argparse
+            code = exc.code
+    return code, out.getvalue(), err.getvalue()
+
+
+def assert_one_line_error(code: int, err: str, match: str) -> None:
+    assert code == 2, err
+    assert "Traceback" not in err and err.count("\n") == 1, err
+    assert re.search(match, err), err
+
+
+# -- 1. look-alike Unicode names ----------------------------------------------------------------
+def test_expressions_are_read_in_nfkc_form_like_python_reads_them() -> None:
+    assert normalized("ℓ") == "l" and normalized("ｐｉ") == "pi" and normalized("θ") == "θ"
+    # a name declared with a look-alike is found under the name the parser reads
+    assert parse_expression("tan(phi)/ℓ", {"ℓ": l, "phi": phi}, where="G") == sp.tan(phi) / l
+    assert parse_expression("ｐｉ*x", NAMES, where="G") == sp.pi * x
+    assert parse_expression("ｘ＋ｙ", NAMES, where="G") == x + y  # full-width letters and plus
+
+
+def test_a_look_alike_parameter_is_the_parameter_the_expressions_use() -> None:
+    # before: the declared 'ℓ = 100' was never used, the expression's 'ℓ' read as an undeclared 'l'
+    model = model_from_toml(CAR.replace("l = 1.0", '"ℓ" = 100').replace("tan(phi)/l", "tan(phi)/ℓ"))
+    assert dict((p.name, v) for p, v in model.parameters) == {"l": 100}
+    assert model.numeric(model.G[2, 0]) == sp.tan(sp.Symbol("phi")) / 100
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "field", "entry", "match"),
+    [
+        ('"phi"]', '"ｐｉ"]', "states", "ｐｉ", r"states: 'ｐｉ' is reserved \(it reads as 'pi' after Unicode normalization"),
+        ("l = 1.0", '"ｓｉｎ" = 1', "parameters", "ｓｉｎ", r"parameters: 'ｓｉｎ' is reserved .*'sin' is a function"),
+        ('"phi"]', '"phi", "ｐｈｉ"]', "states", "ｐｈｉ",
+         r"states: 'ｐｈｉ' and 'phi' \(states\) are the same name after Unicode normalization .*both read as 'phi'"),
+        ("l = 1.0", 'l = 1.0\n"ℓ" = 2', "parameters", "ℓ", r"parameters: 'ℓ' and 'l' \(parameters\) are the same name"),
+        ('inputs = ["v1", "v2"]', 'inputs = ["v1", "ｙ"]', "inputs", "ｙ", r"inputs: 'ｙ' and 'y' \(states\)"),
+        ('"phi"]', '"φ₁"]', "states", "φ₁", r"states: 'φ₁' is not a valid name: the superscript or subscript '₁'"),
+        ('"phi"]', '"ｉｆ"]', "states", "ｉｆ", r"states: 'ｉｆ' is not a valid name"),
+    ],
+)
+def test_names_that_read_alike_or_as_reserved_names_are_refused(old, new, field, entry, match) -> None:
+    with pytest.raises(ModelError, match=match) as info:
+        model_from_toml(CAR.replace(old, new, 1))
+    assert (info.value.field, info.value.entry) == (field, entry)
+
+
+def test_model_from_sympy_refuses_symbols_that_read_alike() -> None:
+    ell = sp.Symbol("ℓ")
+    with pytest.raises(ModelError, match=r"the names 'l' \(parameters\) and 'ℓ' \(parameters\) are the same name") as info:
+        model_from_sympy("m", [x, y, theta], ["v1", "v2"], parameters={l: 1, ell: 2},
+                         G=[[sp.cos(theta), 0], [sp.sin(theta), 0], [0, 1]])
+    assert (info.value.field, info.value.entry) == ("parameters", "ℓ")
+
+
+def test_superscripts_in_expressions_are_refused_not_read_as_digits() -> None:
+    with pytest.raises(ParseError, match=r"superscript or subscript character '²' \(it would read as '2'\)"):
+        parse_expression("x²", {"x": x, "x2": sp.Symbol("x2")}, where="G[1][1]")
+    with pytest.raises(ParseError, match="after Unicode normalization"):
+        parse_expression("x+" + "\ufdfa" * 600, NAMES, where="G[1][1]")  # one character, 18 once normalized
+
+
+def test_setpoint_bounds_and_pose_keys_are_normalized_too() -> None:
+    text = CAR + '[setpoint]\n"ｐｈｉ" = "pi/6"\n[bounds]\n"ｐｈｉ" = 1\n[pose]\nheading = "ｔｈｅｔａ"\n'
+    model = model_from_toml(text)
+    assert model.setpoint[3] == sp.pi / 6 and model.state_bounds[0][0].name == "phi"
+    assert model.pose.heading == "theta"
+    assert model.with_setpoint({"ｐｈｉ": 0}).setpoint[3] == 0
+    with pytest.raises(ModelError, match=r"setpoint gives the state 'phi' twice, as 'phi' and 'ｐｈｉ'") as info:
+        model_from_toml(CAR + '[setpoint]\nphi = 0\n"ｐｈｉ" = 0.1\n')
+    assert (info.value.field, info.value.entry) == ("setpoint", "ｐｈｉ")
+
+
+def test_command_line_names_are_normalized_and_given_once() -> None:
+    assert parse_assignments("ｐｈｉ=pi/6", "--setpoint") == {"phi": "pi/6"}
+    with pytest.raises(SettingsError, match=r"--setpoint: 'x' is given twice; give each name once"):
+        parse_assignments("x=1,x=2", "--setpoint")
+    with pytest.raises(SettingsError, match=r"--setpoint: 'ｘ' is given twice \(it reads as 'x'\)"):
+        parse_assignments("x=1,ｘ=2", "--setpoint")
+    with pytest.raises(SettingsError, match=r"--start: '=1' has no name; write NAME=VALUE"):
+        parse_assignments("=1", "--start")
+    code, _, err = run_cli("analyze", "car", "--setpoint", "x=1,x=2", "--no-certificate", "--no-progress")
+    assert_one_line_error(code, err, r"--setpoint: 'x' is given twice")
+
+
+# -- 2. user mistakes are one line, never a traceback -------------------------------------------------
+@pytest.mark.parametrize(
+    ("entry", "error", "match"),
+    [
+        ("sqrt(-1)*theta", ParseError, r"G\[1\]\[1\]: complex value 'I', not a finite real number \('sqrt\(-1\)'\)"),
+        ("(-8)**(1/3)*cos(theta)", ParseError, r"complex value '2\*\(-1\)\*\*\(1/3\)'.*write -8\*\*\(1/3\)"),
+        ("cos(2)**pi*cos(theta)", ParseError, r"complex value 'cos\(2\)\*\*pi' \(about -0.05745\d*-0.02739\d*i\)"),
+        ("log(-1)*theta", ParseError, r"complex value 'I\*pi'"),
+        ("exp(exp(exp(exp(1000))))*cos(theta)", ParseError, r"number too large \(beyond floating point\) \('exp\(1000\)'\)"),
+        ("log(theta - 1)*cos(theta)", DomainError,
+         r"entry \(1, 1\) = log\(theta - 1\)\*cos\(theta\) is complex at the setpoint \(x=0, y=0, theta=0\): "
+         r"log\(theta - 1\) is I\*pi, not a real number"),
+        ("sqrt(theta - 1)", DomainError, r"= sqrt\(theta - 1\) is complex at the setpoint .*: it is I, not a real number"),
+        ("1/theta", DomainError, r"is not defined at the setpoint \(x=0, y=0, theta=0\): it is infinite \(complex infinity\)"),
+        ("cos(theta)*log(theta)", DomainError, r"log\(theta\) is infinite \(complex infinity\) there"),
+    ],
+)
+def test_complex_and_huge_entries_are_refused_naming_the_entry(tmp_path: Path, entry, error, match) -> None:
+    with pytest.raises(error, match=match) as info:
+        model_from_toml(unicycle(entry))
+    assert "zoo" not in str(info.value)
+    assert info.value.field in ("G", "setpoint")
+    path = tmp_path / "m.toml"
+    path.write_text(unicycle(entry), encoding="utf-8")
+    code, _, err = run_cli("analyze", str(path), "--no-certificate", "--no-progress")
+    assert_one_line_error(code, err, match)
+
+
+def test_sympy_entries_are_checked_at_the_setpoint_too() -> None:
+    fields = lambda e: [[e, 0], [sp.sin(theta), 0], [0, 1]]  # noqa: E731
+    with pytest.raises(DomainError, match=r"contains the imaginary unit I; model entries must be real") as info:
+        model_from_sympy("m", [x, y, theta], ["v1", "v2"], G=fields(sp.I * theta))
+    assert (info.value.field, info.value.entry) == ("G", "row 1, column 1")
+    with pytest.raises(DomainError, match=r"= cos\(theta \+ 2\)\*\*pi is complex at the setpoint .*: it is cos\(2\)\*\*pi"):
+        model_from_sympy("m", [x, y, theta], ["v1", "v2"], G=fields(sp.cos(theta + 2) ** sp.pi))
+    with pytest.raises(DomainError, match=r"is too large to evaluate at the setpoint .*beyond floating point"):
+        model_from_sympy("m", [x, y, theta], ["v1", "v2"], G=fields(sp.exp(sp.exp(1000) * (theta + 1))))
+
+
+def test_values_the_assumptions_cannot_decide_are_evaluated_not_refused() -> None:
+    # is_finite of tan(sin(1)) is None: this used to be "not defined at the setpoint"
+    assert sp.tan(sp.sin(1)).is_finite is None
+    model = model_from_toml(unicycle("tan(sin(cos(theta)))"))
+    assert model.G[0, 0] == sp.tan(sp.sin(sp.cos(sp.Symbol("theta"))))
+
+
+def test_a_setpoint_outside_the_bounds_is_refused_before_any_work() -> None:
+    code, _, err = run_cli("analyze", "car", "--setpoint", "phi=2", "--no-certificate", "--no-progress")
+    assert_one_line_error(code, err, r"the setpoint phi = 2 lies outside its bounds \[-pi/3, pi/3\]; choose a setpoint")
+    car = load_model("car")
+    with pytest.raises(ModelError, match="lies outside its bounds") as info:
+        car.with_setpoint({"phi": 2})
+    assert (info.value.field, info.value.entry) == ("setpoint", "phi")
+    with pytest.raises(ModelError, match=r"setpoint of 'x' must be a finite real number, got oo") as info:
+        car.with_setpoint({"x": sp.oo})
+    assert (info.value.field, info.value.entry) == ("setpoint", "x")
+    with pytest.raises(ParseError, match=r"--setpoint phi: non-numeric value: 'q' is a name") as info:
+        load_model_from_args(argparse.Namespace(model="car", setpoint="phi=q"))
+    assert (info.value.field, info.value.entry) == ("setpoint", "phi")
+    with pytest.raises(DomainError, match=r"is not defined at the setpoint"):
+        model_from_toml(unicycle("1/(theta - 1)")).with_setpoint({"theta": 1})
+
+
+def test_a_setpoint_where_simplify_leaves_the_jets_domain_is_analysed() -> None:
+    # phi = 2 (no bounds): simplify wrote the frame's inverse with cos(2), outside QQ(l, tan(2))
+    model = model_from_toml(CAR).with_setpoint({"phi": 2})
+    pc = privileged_coordinates(model)
+    assert pc.orders == pc.weights and sorted(pc.weights) == [1, 1, 2, 3]
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path: Path) -> None:
+    assert model_from_toml("\ufeff" + CAR).n == 4
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + CAR.encode("utf-8"))
+    code, out, err = run_cli("models", str(path))
+    assert code == 0 and "car" in out, err
+
+
+def test_singularities_are_described_in_words_not_sympy_names() -> None:
+    with pytest.raises(DomainError, match=r"^log\(0\) is infinite \(complex infinity\), so the model is not analytic"):
+        _derivatives_at(sp.log, sp.Integer(0), 3, {})
+    with pytest.raises(DomainError, match=r"theta\*\*\(theta\*\*theta\) is not analytic .* needs a positive base, "
+                                          r"and theta is 0 there") as info:
+        lie_algebra(model_from_toml(unicycle("theta**theta**theta")))
+    assert "zoo" not in str(info.value) and info.value.field == "setpoint"
+
+
+# -- 3. limits ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("theta**99999999", rf"the power 'theta\*\*99999999' has the exponent 99999999; exponents of variables are "
+                            rf"limited to {MAX_DEGREE}"),
+        ("(theta**50)**50", r"the power 'theta\*\*2500' has the exponent 2500"),
+        ("x**(1/1000)", r"has the exponent 1/1000; exponents of variables are limited"),
+        ("x**60*y**60", rf"polynomial degree 120, above the limit of {MAX_DEGREE}"),
+        ("(x+y+theta+1)**60", rf"about 39711 terms once expanded, above the limit of {MAX_TERMS}"),
+        ("cos(" * 9 + "theta" + ")" * 9, rf"functions nested 9 deep \(roots count as functions\), above the limit of "
+                                         rf"{MAX_FUNCTION_DEPTH}"),
+        ("sqrt(1+sqrt(2+sqrt(3+sqrt(4+x))))", r"functions nested 4 deep"),
+    ],
+)
+def test_expressions_beyond_the_size_limits_are_refused_at_parse_time(text: str, match: str) -> None:
+    with pytest.raises(ParseError, match=match) as info:
+        parse_expression(text, NAMES, where="G[1][1]", field="G", entry="row 1, column 1")
+    assert "write the entry in a simpler form" in str(info.value)
+    assert (info.value.field, info.value.entry) == ("G", "row 1, column 1")
+
+
+def test_expressions_within_the_limits_are_accepted() -> None:
+    for text in ("theta**100", "(x+y+theta+1)**20", "cos(x + atan(tan(phi)/2))", "abs(abs(abs(abs(x))))",
+                 "+".join(["x"] * 150)):
+        parse_expression(text, NAMES, where="G")
+    # the kinematic bicycle (slip angle atan(l_r tan(delta) / l)) is 3 deep and analyses
+    bicycle = model_from_strings(
+        "bicycle", ["x", "y", "psi", "delta"], ["v1", "v2"], parameters={"lr": 0.5},
+        G=[["cos(psi + atan(tan(delta)/2))", 0], ["sin(psi + atan(tan(delta)/2))", 0],
+           ["sin(atan(tan(delta)/2))/lr", 0], [0, 1]],
+    )
+    assert lie_algebra(bicycle).growth_vector == (2, 3, 4)
+
+
+def test_the_library_stays_far_below_the_limits() -> None:
+    for name in library_models():
+        model = load_model(name)
+        for entry in (model.G if model.G is not None else model.f):
+            size = _Size()
+            terms, inner, degree, depth = size.measure(entry)
+            assert size.power is None and degree <= MAX_DEGREE // 10, (name, entry)
+            assert terms + inner <= MAX_TERMS // 100 and depth <= MAX_FUNCTION_DEPTH - 2, (name, entry)
+
+
+def test_a_huge_power_is_refused_by_the_command_line_at_once(tmp_path: Path) -> None:
+    path = tmp_path / "power.toml"
+    path.write_text(unicycle("theta**99999999"), encoding="utf-8")
+    code, _, err = run_cli("analyze", str(path), "--no-certificate", "--no-progress")
+    assert_one_line_error(code, err, r"has the exponent 99999999")
+
+
+def test_numbers_keep_their_own_limits() -> None:
+    with pytest.raises(ParseError, match=r"parameter 'l': functions nested 4 deep"):
+        parse_number("cos(cos(cos(cos(1))))", where="parameter 'l'")
+    assert parse_number("cos(cos(cos(1)))", where="parameter 'l'") == sp.cos(sp.cos(sp.cos(1)))
+
+
+# -- 4. the time budget -------------------------------------------------------------------------------
+def test_check_budget_raises_past_the_deadline() -> None:
+    with pytest.raises(BudgetExceeded, match=r"the symbolic stage 'demo' ran past its time budget of 0.05 s; .*"
+                                             r"DESIGNER_BUDGET=600") as info:
+        with time_budget("demo", 0.05):
+            assert 0 < remaining() <= 0.05
+            deadline = time.monotonic() + 0.1
+            while time.monotonic() < deadline:  # busy: no signal needed
+                pass
+            check_budget()
+    assert (info.value.stage, info.value.budget, info.value.step) == ("demo", 0.05, None)
+    copy = pickle.loads(pickle.dumps(info.value))
+    assert (copy.stage, copy.budget, str(copy)) == ("demo", 0.05, str(info.value))
+    assert remaining() is None
+    check_budget()  # outside any stage: nothing to check
+
+
+def test_a_nested_stage_shares_the_outer_deadline_and_is_named_as_its_step() -> None:
+    with pytest.raises(BudgetExceeded, match=r"'outer' \(in its inner\) ran past its time budget of 0.05 s") as info:
+        with time_budget("outer", 0.05):
+            with time_budget("inner", 1000):  # ignored: the outer deadline holds
+                assert remaining() <= 0.05
+                time.sleep(0.1)
+                check_budget()
+    assert info.value.step == "inner"
+
+
+def test_the_timer_interrupts_one_long_call_in_the_main_thread(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the timer interrupts SymPy's and designer's code only; this test's long call stands for one of them
+    monkeypatch.setattr(_budget, "_INTERRUPTIBLE", (*_budget._INTERRUPTIBLE, __name__))
+    start = time.monotonic()
+    with pytest.raises(BudgetExceeded, match="'sleeper' ran past"):
+        with time_budget("sleeper", 0.2):
+            time.sleep(10)  # one call that never reaches check_budget
+    assert time.monotonic() - start < 5
+    assert signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, signal.SIG_IGN, None)
+
+
+def test_another_users_alarm_is_left_alone_and_threads_check_cooperatively() -> None:
+    def theirs(signum, frame):
+        pass
+
+    previous = signal.signal(signal.SIGALRM, theirs)
+    try:
+        with pytest.raises(BudgetExceeded):
+            with time_budget("polite", 0.01):
+                time.sleep(0.05)
+                check_budget()
+        assert signal.getsignal(signal.SIGALRM) is theirs
+    finally:
+        signal.signal(signal.SIGALRM, previous)
+    caught: list[BaseException] = []
+
+    def worker() -> None:
+        try:
+            with time_budget("thread", 0.01):
+                time.sleep(0.05)
+                check_budget()
+        except BudgetExceeded as exc:
+            caught.append(exc)
+
+    thread = threading.Thread(target=worker)
+    thread.start()
+    thread.join()
+    assert len(caught) == 1 and caught[0].stage == "thread"
+
+
+def test_the_budget_comes_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("DESIGNER_BUDGET", raising=False)
+    assert default_budget() == 300
+    monkeypatch.setenv("DESIGNER_BUDGET", "12.5")
+    assert default_budget() == 12.5
+    for bad in ("abc", "-1", "0", "inf", "nan"):
+        monkeypatch.setenv("DESIGNER_BUDGET", bad)
+        with pytest.raises(SettingsError, match=r"DESIGNER_BUDGET must be a positive number of seconds") as info:
+            default_budget()
+        assert info.value.field == "DESIGNER_BUDGET"
+    with pytest.raises(SettingsError, match=r"the time budget must be a positive number of seconds, got -2"):
+        with time_budget("demo", -2):
+            pass
+
+
+def test_a_stage_past_its_budget_names_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("DESIGNER_BUDGET", "0.001")
+    with pytest.raises(BudgetExceeded, match=r"the symbolic stage 'Lie brackets'.* time budget of 0.001 s") as info:
+        lie_algebra(load_model("car-trailer-2"))
+    assert info.value.stage == "Lie brackets"
+    code, _, err = run_cli("analyze", "car", "--no-certificate", "--no-progress")
+    assert_one_line_error(code, err, r"ran past its time budget of 0.001 s")
+
+
+def test_representation_failures_of_a_stage_become_domain_errors() -> None:
+    @symbolic_stage("demo stage")
+    def failing():
+        raise CoercionFailed("expected an integer, got exp(1 + E)")
+
+    with pytest.raises(DomainError, match=r"the symbolic stage 'demo stage' cannot work exactly .*exp\(1 \+ E\)") as info:
+        failing()
+    assert info.value.field == "setpoint"
+    space, _ = JetSpace.for_fields([[sp.Integer(1)]], [x], [0], 2)
+    with pytest.raises(DomainError, match=r"privileged coordinates: the value sqrt\(2\) at the setpoint cannot be "
+                                          r"written with the other values"):
+        _domain_element(space, sp.sqrt(2))
