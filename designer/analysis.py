@@ -10,7 +10,6 @@ the widgets, the notebooks, the controller and the proof sketch all read.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
 
 
 from .symbolic.approximation import HomogeneousApproximation, homogeneous_approximation
@@ -21,7 +20,7 @@ from .model._model import Model
 from .symbolic.privileged import PrivilegedCoordinates, privileged_coordinates
 from .symbolic.residual import Residual, residual
 from .symbolic.settings import AnalysisSettings
-from .symbolic.stage_cost import StageCost, json_number, stage_cost
+from .symbolic.stage_cost import StageCost, json_number
 
 __all__ = ["AnalysisSettings", "Analysis", "analyze", "with_cost_settings"]
 
@@ -121,9 +120,6 @@ def analysis_to_dict(a: Analysis, certificate=None) -> dict:
     return out
 
 
-def _tuple_or_none(x: Sequence | None):
-    return None if x is None else tuple(x)
-
 
 def analyze(model: Model, settings: AnalysisSettings | None = None, *, progress=None) -> Analysis:
     """Run the symbolic design for a driftless model (with optional actuation).
@@ -159,31 +155,11 @@ def analyze(model: Model, settings: AnalysisSettings | None = None, *, progress=
     res = residual(pc, hp)
     step("stage cost")
     sub = pc.substitution
-    cost = stage_cost(
-        hp.r,
-        hp.s,
-        pc.symbols,
-        model.inputs,
-        d=settings.d,
-        d_rule=settings.d_rule,
-        cost_weights=_tuple_or_none(settings.kinematic_cost_weights),
-        sizes=_tuple_or_none(settings.kinematic_sizes),
-        substitution=sub,
-    )
+    cost = settings.stage_cost(hp.r, hp.s, pc.symbols, model.inputs, substitution=sub, kinematic=True)
     ext = None
     if model.actuation is not None:
         ehp = second_order_extension(hp, model)
-        ecost = stage_cost(
-            ehp.r,
-            ehp.s,
-            ehp.states,
-            ehp.inputs,
-            d=settings.d,
-            d_rule=settings.d_rule,
-            cost_weights=_tuple_or_none(settings.cost_weights),
-            sizes=_tuple_or_none(settings.sizes),
-            substitution=sub,
-        )
+        ecost = settings.stage_cost(ehp.r, ehp.s, ehp.states, ehp.inputs, substitution=sub)
         ext = Extension(model=model.second_order(), homogeneity=ehp, stage_cost=ecost)
     return Analysis(
         model=model,
@@ -212,18 +188,10 @@ def with_cost_settings(analysis, settings: AnalysisSettings):
     if analysis.model.kind == "drift":
         return analyze(analysis.model, settings)
     pc, hp = analysis.coordinates, analysis.homogeneity
-    cost = stage_cost(
-        hp.r, hp.s, pc.symbols, analysis.model.inputs, d=settings.d, d_rule=settings.d_rule,
-        cost_weights=_tuple_or_none(settings.kinematic_cost_weights), sizes=_tuple_or_none(settings.kinematic_sizes),
-        substitution=pc.substitution,
-    )
+    cost = settings.stage_cost(hp.r, hp.s, pc.symbols, analysis.model.inputs, substitution=pc.substitution, kinematic=True)
     ext = analysis.extension
     if ext is not None:
         ehp = ext.homogeneity
-        ecost = stage_cost(
-            ehp.r, ehp.s, ehp.states, ehp.inputs, d=settings.d, d_rule=settings.d_rule,
-            cost_weights=_tuple_or_none(settings.cost_weights), sizes=_tuple_or_none(settings.sizes),
-            substitution=pc.substitution,
-        )
+        ecost = settings.stage_cost(ehp.r, ehp.s, ehp.states, ehp.inputs, substitution=pc.substitution)
         ext = replace(ext, stage_cost=ecost)
     return replace(analysis, settings=settings, stage_cost=cost, extension=ext)

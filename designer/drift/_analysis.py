@@ -16,7 +16,7 @@ from ..model._model import Model
 from ..symbolic.homogeneity import HomogeneityParameters
 from ..symbolic.residual import Residual
 from ..symbolic.settings import AnalysisSettings
-from ..symbolic.stage_cost import StageCost, json_number, stage_cost
+from ..symbolic.stage_cost import StageCost, json_number
 from ._candidates import Candidate, HomogeneityProposal
 from ._equilibrium import _require_drift, check_equilibrium
 from ._proposal import propose_homogeneity
@@ -92,9 +92,6 @@ class DriftAnalysis:
         return out
 
 
-def _tuple_or_none(x):
-    return None if x is None else tuple(x)
-
 
 def analyze_drift(model: Model, settings=None, progress: Callable[[str], None] | None = None) -> DriftAnalysis:
     """Run the design for ``xdot = f(x, u)``: parameters, approximation, residual, cost.
@@ -132,17 +129,7 @@ def analyze_drift(model: Model, settings=None, progress: Callable[[str], None] |
     res = drift_residual(model, hp)
     step(DRIFT_STAGES[3])
     shift = {x: x - p for x, p in zip(model.states, model.setpoint) if p != 0}
-    cost = stage_cost(
-        hp.r,
-        hp.s,
-        model.states,
-        model.inputs,
-        d=settings.d,
-        d_rule=settings.d_rule,
-        cost_weights=_tuple_or_none(settings.cost_weights),
-        sizes=_tuple_or_none(settings.sizes),
-        substitution=shift or None,
-    )
+    cost = settings.stage_cost(hp.r, hp.s, model.states, model.inputs, substitution=shift or None)
     return DriftAnalysis(
         model=model, settings=settings, proposal=proposal, homogeneity=hp, residual=res, stage_cost=cost
     )

@@ -39,3 +39,18 @@ class AnalysisSettings:
             raise SettingsError(f"d_rule must be 'lcm' or 'prod', got {self.d_rule!r}.")
         if self.max_length is not None and (not isinstance(self.max_length, int) or self.max_length < 1):
             raise SettingsError(f"max_length must be a positive integer, got {self.max_length!r}.")
+
+    def stage_cost(self, r, s, states, inputs, *, substitution=None, kinematic: bool = False):
+        """The stage cost (7) for homogeneity parameters ``r, s`` with these choices
+        (``d``, ``d_rule``, the cost weights or sizes; ``kinematic`` picks the kinematic ones)."""
+        from .stage_cost import stage_cost
+
+        weights = self.kinematic_cost_weights if kinematic else self.cost_weights
+        sizes = self.kinematic_sizes if kinematic else self.sizes
+        return stage_cost(
+            r, s, states, inputs, d=self.d, d_rule=self.d_rule,
+            cost_weights=None if weights is None else tuple(weights),
+            sizes=None if sizes is None else tuple(sizes),
+            substitution=substitution,
+        )
+
