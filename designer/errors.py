@@ -159,7 +159,7 @@ class BudgetExceeded(DesignerError, TimeoutError):
         super().__init__(
             f"the symbolic stage {stage!r}{during} ran past its time budget of {budget:g} s; the model is probably too "
             "large for an exact analysis (long or deeply nested expressions, many states): simplify it, or give "
-            f"the stage more time with the environment variable DESIGNER_BUDGET (seconds, e.g. "
+            f"the stage more time with --budget SECONDS (or the environment variable DESIGNER_BUDGET, e.g. "
             f"DESIGNER_BUDGET={max(2 * budget, 600):g}).",
             field=field,
             entry=entry,

@@ -399,3 +399,29 @@ def test_representation_failures_of_a_stage_become_domain_errors() -> None:
     with pytest.raises(DomainError, match=r"privileged coordinates: the value sqrt\(2\) at the setpoint cannot be "
                                           r"written with the other values"):
         _domain_element(space, sp.sqrt(2))
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["--duration", "1e12"], r"1e\+13 steps, whose recorded trajectory would take .* GiB"),
+        (["--dt", "1e-300"], r"give a shorter --duration or a larger --dt"),
+        (["--tolerance", "inf"], r"tolerance"),
+        (["--tolerance", "1e400"], r"number too large"),
+    ],
+)
+def test_impossible_closed_loops_are_refused_before_any_allocation(capsys, argv, match):
+    import re
+
+    from designer.cli import main
+
+    assert main(["simulate", "diffdrive", "--no-progress", *argv]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and re.search(match, err), err
+
+
+def test_the_budget_option(capsys):
+    from designer.cli import main
+
+    assert main(["analyze", "unicycle", "--budget", "-1", "--no-progress"]) == 2
+    assert "--budget must be a positive number of seconds" in capsys.readouterr().err

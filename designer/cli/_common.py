@@ -9,6 +9,8 @@ model the same settings, cost and controller.
 from __future__ import annotations
 
 import argparse
+import math
+import os
 from typing import Any
 
 from ..errors import SettingsError
@@ -40,6 +42,8 @@ def add_analysis_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--d-rule", choices=("lcm", "prod"), default=None, help="rule for d when not given")
     g.add_argument("--rho", default=None, help="radius of the certificate's box |z|, |v| <= rho (default: chosen)")
     g.add_argument("--eta", default=None, help="exponent eta of (4) (default: the residual's, the largest possible)")
+    g.add_argument("--budget", type=float, default=None, metavar="SECONDS",
+                   help="time budget of each symbolic stage (default 300 s, or DESIGNER_BUDGET)")
 
 
 def add_controller_arguments(p: argparse.ArgumentParser) -> None:
@@ -155,6 +159,12 @@ def make_design(args: argparse.Namespace, *, certify: bool, quiet: bool = False,
     from ..progress import STAGES, stage_progress
     from ..settings import design_settings
 
+    budget = getattr(args, "budget", None)
+    if budget is not None:
+        if not (budget > 0 and math.isfinite(budget)):
+            raise SettingsError(f"--budget must be a positive number of seconds, got {budget:g}.")
+        # the stages read their budget from the environment when they start
+        os.environ["DESIGNER_BUDGET"] = repr(float(budget))
     model = load_model_from_args(args)
     changes = changes_from_args(args)
     changes.update(extra)

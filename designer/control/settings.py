@@ -155,8 +155,8 @@ class ControllerSettings:
             raise SettingsError(f"unknown cost_rule {self.cost_rule!r}; choose one of {', '.join(COST_RULES)}.")
         if self.solver not in SOLVERS:
             raise SettingsError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}.")
-        if not (self.tolerance > 0):
-            raise SettingsError(f"the tolerance must be positive, got {self.tolerance!r}.")
+        if not (self.tolerance > 0 and math.isfinite(self.tolerance)):
+            raise SettingsError(f"the solver tolerance must be a positive finite number, got {self.tolerance!r}.")
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
             raise SettingsError(f"max_iterations must be a positive integer, got {self.max_iterations!r}.")
         if self.mu_strategy not in ("monotone", "adaptive"):

@@ -281,6 +281,21 @@ class SimulationResult:
         return plot_path(self, **kwargs)
 
 
+#: Largest memory the arrays of one closed loop may take, bytes (the fine grid dominates).
+MAX_RUN_BYTES = 2 * 1024**3
+
+
+def _check_memory(steps: int, substeps: int, n: int, duration: float, dt: float) -> None:
+    """Refuse a run whose arrays would not fit, before allocating them (``--duration 1e12``)."""
+    need = 8 * (steps * substeps + 1) * (n + 1) + 8 * steps * (n + 8)
+    if need > MAX_RUN_BYTES:
+        raise SettingsError(
+            f"a closed loop of {duration:g} s at dt = {dt:g} s is {steps:.3g} steps, whose recorded trajectory "
+            f"would take {need / 1024**3:.3g} GiB (the limit is {MAX_RUN_BYTES / 1024**3:g} GiB); "
+            "give a shorter --duration or a larger --dt."
+        )
+
+
 def value_increase(V: np.ndarray) -> tuple[float | None, int | None]:
     """The largest one-step rise of the value function, relative to ``V(0)``.
 
@@ -462,6 +477,7 @@ def simulate(
     P = _plant(controller, plant, int(substeps))
 
     K = max(1, int(round(duration / dt)))
+    _check_memory(K, int(substeps), controller.n, duration, dt)
     n, m = controller.n, controller.m
     t = dt * np.arange(K + 1)
     X = np.empty((K + 1, n))
