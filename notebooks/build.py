@@ -1,21 +1,52 @@
 """Write the guided notebooks of ``notebooks/`` (stored without outputs).
 
 Run ``python notebooks/build.py`` after editing the cells below; the notebooks are
-generated, so edit this file rather than the ``.ipynb`` files.  Every notebook reads
-``DESIGNER_NOTEBOOK_QUICK``: set to ``1`` it shortens horizons and closed-loop runs so
-that the test suite can execute all notebooks in a few minutes (``docs/notebooks.md``).
+generated, so edit this file rather than the ``.ipynb`` files.  Every notebook has one
+switch in its first code cell, ``FULL_REPRODUCTION = False``: quick runs by default (Run All
+in well under 3 minutes), ``True`` for the paper's full runs.  The environment variable
+``DESIGNER_NOTEBOOK_QUICK`` overrides it (``1``: quick, as the tests run; ``0``: full).
+
+``python notebooks/build.py --strip [FILE]`` writes a notebook (FILE, else standard input)
+to standard output without outputs, execution counts and the metadata a run adds: the git
+filter of ``.gitattributes`` (``docs/notebooks.md``), and what ``tests/test_notebooks.py``
+checks.  ``python notebooks/build.py --time [--full] [NAME ...]`` runs notebooks with
+nbclient and prints the wall time of Run All (the timings in ``docs/notebooks.md``).
 """
 
 from __future__ import annotations
 
+import json
+import sys
 from pathlib import Path
-
-import nbformat
-from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
 HERE = Path(__file__).resolve().parent
 
-SETUP = '''\
+#: Run All on this project's 2-core machine (``--time``; docs/notebooks.md): the default
+#: (quick) and with ``FULL_REPRODUCTION = True``.
+TIMES = {
+    "01": ("20 s", "25 s"),
+    "02": ("30 s", "15 minutes"),
+    "03": ("1.5 minutes", "2 minutes"),
+    "04": ("15 s", "30 s"),
+    "05": ("10 s", "30 s"),
+}
+
+
+def switch(number: str, full: str) -> str:
+    """The first lines of a notebook's first code cell: its one switch, with the times."""
+    quick_time, full_time = TIMES[number]
+    return f"""\
+# The one switch of this notebook. False: quick runs, Run All in about {quick_time} here.
+FULL_REPRODUCTION = False  # True: {full}, about {full_time}
+# (DESIGNER_NOTEBOOK_QUICK in the environment, if set, overrides it: 1 quick, as the tests run; 0 full)
+_env = os.environ.get("DESIGNER_NOTEBOOK_QUICK", "").strip()
+QUICK = _env != "0" if _env else not FULL_REPRODUCTION
+print(("quick mode" if QUICK else "full runs") + (" (set by DESIGNER_NOTEBOOK_QUICK)" if _env else ""))"""
+
+
+def setup(number: str, full: str) -> str:
+    """The first code cell of notebooks 1, 2, 3 and 5: the switch and the imports."""
+    return f"""\
 import os
 from dataclasses import replace
 
@@ -25,23 +56,28 @@ from IPython.display import Math, display
 from designer import analyze, load_model
 from designer._design import design
 
-# DESIGNER_NOTEBOOK_QUICK=1 shortens the simulations (the tests use it); unset, the runs are the paper's.
-QUICK = os.environ.get("DESIGNER_NOTEBOOK_QUICK", "") not in ("", "0")
-print("quick mode (short runs)" if QUICK else "full runs, as in the paper")'''
-
-QUICK_NOTE = (
-    "> **Quick mode.** With the environment variable `DESIGNER_NOTEBOOK_QUICK=1` the closed loop below is "
-    "shortened (shorter horizon and simulated time) so that the notebook runs in seconds; the numbers then do "
-    "not reach the paper's accuracy. Unset it for the full run (see `docs/notebooks.md`)."
-)
+{switch(number, full)}"""
 
 
-def paper_comparison(paper_time: float):
-    """The cell comparing the run's first sub-mm, sub-degree time with the paper's."""
+def quick_note(quick: str, full: str) -> str:
+    """The note above a notebook's closed loop: what quick mode runs, and the full run."""
+    return (f"> **Quick mode** (the default, `FULL_REPRODUCTION = False` in the first code cell): {quick} "
+            f"With `FULL_REPRODUCTION = True` {full} (times in `docs/notebooks.md`).")
+
+
+def paper_comparison(paper_time: float, recorded: str | None = None):
+    """The cell comparing the run's first sub-mm, sub-degree time with the paper's.
+
+    ``recorded``: the full run's result (docs/paper-results.md), quoted when a quick run
+    cannot reach the paper's accuracy.
+    """
+    quote = "" if recorded is None else f"""
+    if QUICK:
+        print("the full run (FULL_REPRODUCTION = True), recorded in docs/paper-results.md: {recorded}")"""
     return code(f"paper_time = {paper_time}\n" + """t = result.first_accuracy_time
 if t is None:
     print(f"sub-mm, sub-degree accuracy not reached within {duration} s (paper: {paper_time} s)"
-          + (" -- expected in quick mode" if QUICK else ""))
+          + (" -- expected in quick mode" if QUICK else ""))""" + quote + """
 else:
     print(f"first sub-mm, sub-degree accuracy: {t:.2f} s (paper: {paper_time} s, "
           f"difference {100 * (t - paper_time) / paper_time:+.2f} %)")
@@ -49,11 +85,11 @@ else:
 
 
 def md(text: str):
-    return new_markdown_cell(text.strip("\n"))
+    return ("markdown", text.strip("\n"))
 
 
 def code(text: str):
-    return new_code_cell(text.strip("\n"))
+    return ("code", text.strip("\n"))
 
 
 # -- 01 differential drive ------------------------------------------------------------------
@@ -76,7 +112,7 @@ example, the differential-drive robot (8). We go through the design procedure on
 
 Each step is one function of `designer`; `designer.design(model)` runs them all.
 """),
-    code(SETUP),
+    code(setup("01", "the paper's whole closed loop (50 s simulated)")),
     md("""
 ## The model
 
@@ -210,14 +246,15 @@ print("equal to the paper's cost:", sp.expand(cost - paper) == 0)
 Section 5 of the paper: sampling time $\\Delta t = 0.1$ s, horizon $N = 60$, $|u_1| \\le 0.2$ N,
 $|u_2| \\le \\pi/5$ N m, start at $x = -1.5$ m, $y = 0.75$ m, every angle and velocity zero.
 The paper reports the first time with $|x|, |y| < 1$ mm and $|\\theta| < 1°$: **26.51 s**.
-The full run takes about a minute.
 
-""" + QUICK_NOTE),
+""" + quick_note(
+        "the closed loop is the paper's, with the paper's settings, and stops as soon as it reaches the "
+        "paper's accuracy, so the comparison below is a real one.",
+        "it runs the paper's whole 50 s, the value function falling to about $10^{-11}$ as in its Figure 1.")),
     code('''
-run = design(model, {"horizon": 30, "duration": 3.0, "certify": False}) if QUICK else d
-settings, duration = run.settings.controller, run.duration
+settings, duration = d.settings.controller, d.duration
 print(f"dt = {settings.dt} s, N = {settings.horizon}, input bounds {settings.input_bounds_dict}, {duration} s")
-result = run.simulate()
+result = d.simulate(stop_at_accuracy=QUICK)  # quick: stop at the paper's accuracy
 print(result)
 '''),
     code('''
@@ -246,7 +283,7 @@ steering angle $\\varphi$. It is driven with speed $v_1$ and steering rate $v_2$
 dynamics $\\dot v_1 = c_v u_1$, $\\dot v_2 = c_\\theta u_2$. Compared with the differential drive, one more
 bracket is needed, and the stage cost shows why a single quadratic cost cannot work.
 """),
-    code(SETUP),
+    code(setup("02", "the paper's closed loop (150 s simulated, N = 400)")),
     code('''
 model = load_model("car")
 print(model.description)
@@ -318,8 +355,12 @@ $|\\varphi| \\le \\pi/3$, from $x = -1.5$ m, $y = 0.75$ m. First sub-mm, sub-deg
 **125.72 s**. With terms up to the 12th power near the setpoint Newton's method converges only linearly,
 so the full run takes far longer than those of the other two vehicles (see `docs/paper-results.md`).
 
-""" + QUICK_NOTE + """ In quick mode the horizon is 40 and each solve's objective is scaled by its initial
-value (`objective_scale="value"`), which keeps Ipopt fast with a cost that spans 30 orders of magnitude."""),
+""" + quick_note(
+        "the closed loop runs 1 s with a horizon of 40 (the paper's accuracy is out of reach in minutes), "
+        "each solve's objective scaled by its initial value (`objective_scale=\"value\"`), which keeps Ipopt "
+        "fast with a cost that spans 30 orders of magnitude; the comparison below then quotes the full run "
+        "recorded in `docs/paper-results.md`.",
+        "it runs the paper's 150 s with $N = 400$.")),
     code('''
 run = design(model, {"horizon": 40, "duration": 1.0, "certify": False}) if QUICK else d
 settings, duration = run.settings.controller, run.duration
@@ -331,7 +372,7 @@ print(result)
 fig_path = result.plot_path()
 fig_states = result.plot()
 '''),
-    paper_comparison(125.72),
+    paper_comparison(125.72, recorded="127.63 s (paper: 125.72 s, difference +1.52 %)"),
     md("""
 The car parks by a sequence of back-and-forth manoeuvres, each shorter than the last: the homogeneous cost
 keeps the sideways error $y$ (weight 3) in proportion to the cheap directions, so the optimiser never
@@ -351,7 +392,7 @@ model $\\dot q = G(q) v$ here: the state is $x = (q, \\dot q)$ and the dynamics 
 apply directly; Section 4 of the paper asks instead for homogeneity parameters $(r, s, \\tau)$ found
 from the Taylor expansion of $f$.
 """),
-    code(SETUP),
+    code(setup("03", "the whole closed loop (90 s simulated, until the boat has settled)")),
     code('''
 model = load_model("boat")
 print(model.description)
@@ -402,14 +443,16 @@ print("equal to the paper's cost:", sp.expand(d.cost - paper) == 0)
 
 Paper's Section 5: $m = 10$ kg, $I = 2$ kg m², $\\Delta t = 0.1$ s, $N = 240$, $|u_1| \\le 1.5$ N,
 $|u_2| \\le 0.5$ N m, from $x_1 = -1.5$ m, $x_2 = 0.75$ m at rest. First sub-mm, sub-degree accuracy:
-**34.06 s**. The full run (500 steps with a horizon of 240) takes several minutes.
+**34.06 s**.
 
-""" + QUICK_NOTE),
+""" + quick_note(
+        "the closed loop is the paper's, with the paper's settings, and stops as soon as it reaches the "
+        "paper's accuracy (about 340 steps with a horizon of 240), so the comparison below is a real one.",
+        "it runs the whole closed loop of the model file, 90 s (900 steps), until every state has settled.")),
     code('''
-run = design(model, {"horizon": 30, "duration": 3.0, "certify": False}) if QUICK else d
-settings, duration = run.settings.controller, run.duration
+settings, duration = d.settings.controller, d.duration
 print(f"dt = {settings.dt} s, N = {settings.horizon}, input bounds {settings.input_bounds_dict}, {duration} s")
-result = run.simulate()
+result = d.simulate(stop_at_accuracy=QUICK)  # quick: stop at the paper's accuracy
 print(result)
 '''),
     code('''
@@ -455,7 +498,8 @@ from IPython.display import HTML, display
 
 from designer.widgets import ModelDesigner
 
-QUICK = os.environ.get("DESIGNER_NOTEBOOK_QUICK", "") not in ("", "0")
+''' + switch("04", "the form's closed loop with N = 40 over 20 s") + '''
+
 form = ModelDesigner("car-trailer-1")
 form
 '''),
@@ -487,11 +531,12 @@ form.fields["G"].value = good_G
     md("""
 ## Simulate and export
 
-A closed loop of 20 s from the start pose (in quick mode a horizon of 15 and 1 s), then the export: a
+A closed loop of 20 s from the start pose with $\\Delta t = 0.1$ s (in quick mode a horizon of 15 and 1 s), then the export: a
 `controller.py` that needs only CasADi and NumPy (`python controller.py` runs a demo) and the proof sketch
 `proof-*.tex`. Both are written to `designer-export/<model>/` beside this notebook.
 """),
     code('''
+form.fields["dt"].value = "0.1"  # stated: left empty, the designer would propose dt = T / N for its own T
 form.fields["horizon"].value = "15" if QUICK else "40"
 form.fields["duration"].value = "1" if QUICK else "20"
 form.fields["input_bounds"].value = "u1 = 1, u2 = 1"
@@ -564,7 +609,7 @@ Two experiments show what the design procedure buys:
 2. the car parked at a **steered** setpoint $\\varphi = \\pi/6$, where the model's coordinates are not
    privileged and the cost has to be written in corrected coordinates $z(q)$.
 """),
-    code(SETUP + '''
+    code(setup("05", "both closed loops over 30 s with N = 60") + '''
 
 from designer import build_controller, simulate
 from designer.products.plots import plot_values
@@ -581,7 +626,8 @@ Automatica 2017) proved this for the differential drive, whatever the horizon; C
 (SIAM J. Control Optim. 2020) showed that homogeneous costs restore *cost controllability*. The designed cost weighs $y$ (weight 2) with $y^2$ but $x, \\theta$ with fourth
 powers, so both sides of the trade-off scale alike.
 
-""" + QUICK_NOTE),
+""" + quick_note("both closed loops run 10 s with a horizon of 30; the quadratic cost's stall shows already.",
+                 "they run 30 s with the paper's horizon of 60.")),
     code('''
 d = design(load_model("diffdrive"), {"horizon": 30 if QUICK else 60, "certify": False})
 model = d.control_model
@@ -670,14 +716,27 @@ NOTEBOOKS = {
 }
 
 
+#: The notebook metadata written; JupyterLab writes the same kernelspec when it saves (and
+#: more language_info, which :func:`strip` removes again).
+KERNELSPEC = {"name": "python3", "display_name": "Python 3 (ipykernel)", "language": "python"}
+
+#: Metadata that running or viewing a notebook adds (JupyterLab, nbclient, ipywidgets).
+RUN_METADATA = ("widgets", "signature")
+RUN_CELL_METADATA = ("execution", "ExecuteTime", "collapsed", "scrolled", "jupyter", "trusted")
+
+
 def build(folder: Path = HERE) -> list[Path]:
     """Write the notebooks into ``folder`` (without outputs); return their paths."""
+    import nbformat
+    from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
+
+    new = {"markdown": new_markdown_cell, "code": new_code_cell}
     written = []
     for name, cells in NOTEBOOKS.items():
-        nb = new_notebook(cells=cells)
+        nb = new_notebook(cells=[new[kind](text) for kind, text in cells])
         for i, cell in enumerate(nb.cells):  # stable ids: rebuilding changes nothing
             cell["id"] = f"{name[:2]}-{i:02d}"
-        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        nb.metadata["kernelspec"] = dict(KERNELSPEC)
         nb.metadata["language_info"] = {"name": "python"}
         path = folder / name
         nbformat.write(nb, path)
@@ -685,6 +744,70 @@ def build(folder: Path = HERE) -> list[Path]:
     return written
 
 
-if __name__ == "__main__":
+def strip(text: str) -> str:
+    """A notebook's JSON text without outputs, execution counts and the metadata a run adds.
+
+    Formatted as nbformat writes notebooks, so that a notebook that was only run (and saved
+    by JupyterLab's autosave) strips to exactly what :func:`build` writes.  Needs only the
+    standard library: it is the clean filter of git (``.gitattributes``).
+    """
+    nb = json.loads(text)
+    for cell in nb.get("cells", []):
+        if cell.get("cell_type") == "code":
+            cell["outputs"] = []
+            cell["execution_count"] = None
+        for key in RUN_CELL_METADATA:
+            cell.get("metadata", {}).pop(key, None)
+    metadata = nb.get("metadata", {})
+    for key in RUN_METADATA:
+        metadata.pop(key, None)
+    if isinstance(metadata.get("language_info"), dict):
+        metadata["language_info"] = {"name": metadata["language_info"].get("name", "python")}
+    return json.dumps(nb, sort_keys=True, indent=1, ensure_ascii=False, separators=(",", ": ")) + "\n"
+
+
+def time_notebooks(names: list[str], full: bool = False) -> None:
+    """Run All with nbclient, as the tests do, and print the wall time of each notebook."""
+    import os
+    import tempfile
+    import time
+
+    import nbclient
+    import nbformat
+
+    os.environ["DESIGNER_NOTEBOOK_QUICK"] = "0" if full else "1"
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    for name in names or list(NOTEBOOKS):
+        nb = nbformat.read(HERE / name, as_version=4)
+        with tempfile.TemporaryDirectory() as folder:
+            client = nbclient.NotebookClient(nb, timeout=None, kernel_name="python3",
+                                             resources={"metadata": {"path": folder}})
+            start = time.perf_counter()
+            client.execute()
+            seconds = time.perf_counter() - start
+        print(f"{name}: Run All {seconds:.0f} s ({'full' if full else 'quick'}; "
+              f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)", flush=True)
+
+
+def main(argv: list[str]) -> int:
+    if argv[:1] == ["--strip"]:
+        if len(argv) > 1:  # a file (git's textconv for diffs)
+            text = Path(argv[1]).read_text(encoding="utf-8")
+        else:  # standard input (git's clean filter)
+            text = sys.stdin.buffer.read().decode("utf-8")
+        sys.stdout.buffer.write(strip(text).encode("utf-8"))
+        return 0
+    if argv[:1] == ["--time"]:
+        rest = argv[1:]
+        time_notebooks([a for a in rest if a != "--full"], full="--full" in rest)
+        return 0
+    if argv:
+        print(__doc__, file=sys.stderr)
+        return 2
     for path in build():
         print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
