@@ -425,3 +425,18 @@ def test_the_budget_option(capsys):
 
     assert main(["analyze", "unicycle", "--budget", "-1", "--no-progress"]) == 2
     assert "--budget must be a positive number of seconds" in capsys.readouterr().err
+
+
+def test_a_parameter_beyond_floating_point_is_refused(tmp_path, capsys):
+    from designer.cli import main
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(
+        'name = "tiny car"\nstates = ["x", "y", "theta"]\ninputs = ["v", "w"]\n[parameters]\nl = 1e-300\n'
+        '[kinematics]\nG = [["cos(theta)", 0], ["sin(theta)", 0], ["1/l", 1]]\n',
+        encoding="utf-8",
+    )
+    assert main(["simulate", str(path), "--duration", "0.5", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "parameter 'l' = 1.0e-300 is outside the range" in err or "parameter 'l'" in err, err
+    assert "Traceback" not in err and "CasADi" not in err

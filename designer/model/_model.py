@@ -22,7 +22,11 @@ import sympy as sp
 from ..errors import DomainError, MissingActuation, ModelError
 from ._parsing import normalized
 
-__all__ = ["Actuation", "Model", "Pose"]
+__all__ = ["Actuation", "Model", "PARAMETER_RANGE", "Pose"]
+
+#: Magnitudes a nonzero parameter may have: the controller and the closed loop compute in
+#: doubles, where products of such parameters with the states' powers still fit.
+PARAMETER_RANGE = (1e-100, 1e100)
 
 
 @dataclass(frozen=True)
@@ -175,6 +179,16 @@ class Model:
             if not (sp.sympify(value).is_number and sp.sympify(value).is_finite):
                 raise ModelError(
                     f"model {self.name!r}: parameter {p.name!r} must have a finite numeric value, got {value!r}.",
+                    field="parameters",
+                    entry=p.name,
+                )
+            magnitude = abs(sp.sympify(value))
+            if magnitude != 0 and not (PARAMETER_RANGE[0] <= magnitude <= PARAMETER_RANGE[1]):
+                # exact here, but the controller computes in doubles: 1/l with l = 1e-300 overflows
+                raise ModelError(
+                    f"model {self.name!r}: parameter {p.name!r} = {sp.sstr(value)} is outside the range "
+                    f"{PARAMETER_RANGE[0]:g} to {PARAMETER_RANGE[1]:g} (in magnitude) that floating point can work "
+                    "with; choose other units.",
                     field="parameters",
                     entry=p.name,
                 )
