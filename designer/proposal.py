@@ -87,6 +87,10 @@ HORIZON_TIME = {1: 2.0, 2: 6.0, 3: 6.0, 4: 60.0, 5: 60.0}
 #: Proposed number of intervals ``N`` of the horizon (``dt = T / N``).
 INTERVALS = {1: 20, 2: 30, 3: 30, 4: 60, 5: 60}
 
+#: Largest sampling time proposed where the horizon N is stated and T / N would be longer:
+#: a steering angle can pass pi/2 between two samples of a longer one.
+MAX_SAMPLING_TIME = 1.0
+
 #: Proposed closed-loop duration by degree of nonholonomy, seconds.
 RUN_TIME = {1: 20.0, 2: 40.0, 3: 60.0, 4: 200.0, 5: 250.0}
 
@@ -175,7 +179,11 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
         changes["horizon"] = (N, f"T = N dt = {N * dt:g} s for a degree of nonholonomy of {k}")
     elif "dt" not in stated:
         N = settings.controller.horizon
-        changes["dt"] = (T / N, f"T / N for the proposed horizon time T = {T:g} s")
+        dt = min(T / N, MAX_SAMPLING_TIME)
+        why = f"T / N for the proposed horizon time T = {T:g} s"
+        if dt < T / N:
+            why = f"{MAX_SAMPLING_TIME:g} s at most (T / N = {T / N:g} s would step over the manoeuvres)"
+        changes["dt"] = (dt, why)
     if "duration" not in stated:
         changes["duration"] = (_by_depth(RUN_TIME, k), f"long enough to settle at a degree of nonholonomy of {k}")
     out = settings
