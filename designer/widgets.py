@@ -9,7 +9,8 @@ A drop-down fills the form from a library model.  Three buttons run the design:
   vector, weights, privileged coordinates, homogeneous approximation, ``(r, s, tau)``,
   residual bound (4), stage cost (7));
 * **Simulate**: the closed loop with a progress bar and a live plot of the optimal
-  value, then plots of the path and of the value;
+  value, then plots of the path and of the value; **Stop** ends a running closed loop
+  after the current step and keeps (and plots) what ran;
 * **Export**: the standalone controller module and the proof sketch (``.tex``) as
   files in a folder, with download links.
 
@@ -25,6 +26,22 @@ a browser (this is what the tests do)::
     >>> form.errors["G"].value                                 # doctest: +SKIP
 
 In a notebook, ``ModelDesigner()`` as the last line of a cell shows the form.
+
+Stopping a run in Jupyter: the kernel handles a button's click only between two
+messages, and a running simulation (started by Simulate, or by ``form.simulate()`` in a
+cell) is one message; the click on Stop waits behind it.  Pumping the kernel's messages
+from inside the run is neither cheap nor safe with ipykernel 7 (its message loop is
+asynchronous and would run other cells inside this one), so the form does not try:
+inside a running cell use **Kernel > Interrupt** (or the stop square of the toolbar).
+The simulation turns that ``KeyboardInterrupt`` into a partial result, which the form
+keeps and plots exactly as after Stop.  ``stop_button`` (or :meth:`ModelDesigner.stop`)
+acts at once whenever the click reaches the form during a run (from Python, from a
+thread, or a front end that delivers it).
+
+The outputs below the buttons always belong together: Analyze, and choosing a library
+model, clear the analysis, the plots, the live plot and the export links before
+showing anything new; Simulate analyzes again when the entries changed since the
+analysis shown.
 
 Entry syntax
 ------------
@@ -43,6 +60,7 @@ from __future__ import annotations
 import base64
 import html
 import re
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -50,6 +68,17 @@ from typing import Any, Mapping
 import numpy as np
 import sympy as sp
 
+from ._form import (
+    FIELDS,
+    _assignments,
+    _bounds,
+    _names,
+    _number,
+    _rows,
+    _strings,
+    analysis_lines,
+    split_top_level,
+)
 from .errors import DesignerError, DomainError, FieldError, NotBracketGenerating
 from .model._loading import library_models, load_model, model_from_strings
 from .model._model import Model
@@ -64,129 +93,23 @@ except ImportError as exc:  # pragma: no cover - depends on the environment
 
 __all__ = ["FieldError", "ModelDesigner", "FIELDS", "split_top_level"]
 
-#: The form's fields: key -> (label, placeholder, multi-line).
-FIELDS: Mapping[str, tuple[str, str, bool]] = {
-    "name": ("Name", "my vehicle", False),
-    "states": ("States", "x, y, theta", False),
-    "inputs": ("Inputs", "v1, v2", False),
-    "parameters": ("Parameters", "l = 1, m = 2", False),
-    "kind": ("Model kind", "", False),
-    "G": ("G(q)", "one line per state, entries separated by commas:\ncos(theta), 0\nsin(theta), 0\n0, 1", True),
-    "f": ("f(x, u)", "one entry per line:\nx4\nu1*cos(x3)/m", True),
-    "setpoint": ("Setpoint", "phi = pi/6   (states not named are 0)", False),
-    "bounds": ("State bounds", "phi = pi/3   or   phi = -1 : 2", False),
-    "actuation_D": ("Actuation D", "1/m, 1/J   (vdot = diag(D) u; empty: kinematics only)", False),
-    "actuation_inputs": ("Actuation inputs", "u1, u2", False),
-    "dt": ("Sampling time dt (s)", "empty: proposed by the designer", False),
-    "horizon": ("Horizon N", "empty: proposed by the designer", False),
-    "input_bounds": ("Input bounds", "u1 = 0.2, u2 = pi/5   (empty: none)", False),
-    "start": ("Start state", "x = -1.5, y = 0.75   (absolute; empty: the default start)", False),
-    "duration": ("Duration (s)", "empty: proposed by the designer", False),
-}
 
 #: The form's fields that are settings of the design (the others describe the model).
 _SETTING_FIELDS = ("dt", "horizon", "input_bounds", "start", "duration")
 
-LIVE_FRAMES = 25
-"""How often the live plot of a running simulation is redrawn (frames per run)."""
+LIVE_INTERVAL = 0.5
+"""Least wall time (s) between two redraws of the live plot of a running simulation.  The
+interval also grows to ten times the cost of the last redraw, so the live plot takes
+under 10 % of a run however slow drawing is."""
+
+STOPPED = "stopped"
+"""What the status line says (first word) after a run ended by Stop or Kernel > Interrupt."""
 
 _KINDS = (("driftless: qdot = G(q) v", "driftless"), ("with drift: xdot = f(x, u)", "drift"))
 
 #: The model-file fields (an error's ``field``) that the form names differently; the
 #: others (``"G"``, ``"states"``, ``"setpoint"``, ``"actuation_D"``, ...) are the same.
 _FORM_FIELDS: Mapping[str, str] = {"kinematics": "G", "dynamics": "f", "actuation": "actuation_D"}
-
-
-# -- reading the entries -----------------------------------------------------------------
-def split_top_level(text: str, separators: str = ",", *, field: str = "", what: str = "entry") -> list[str]:
-    """Split ``text`` at ``separators`` outside parentheses; stripped, empty pieces dropped.
-
-    Raises :class:`FieldError` (for ``field``) on unbalanced parentheses, so that
-    ``cos(theta, 0`` is reported as such and not as a wrong number of entries.
-
-    >>> split_top_level("atan2(y, x), 0")
-    ['atan2(y, x)', '0']
-    """
-    pieces, depth, current = [], 0, []
-    for ch in text:
-        if ch in "([":
-            depth += 1
-        elif ch in ")]":
-            depth -= 1
-            if depth < 0:
-                raise FieldError(field, f"{what}: {text.strip()!r} closes a parenthesis that was never opened.")
-        if ch in separators and depth == 0:
-            pieces.append("".join(current))
-            current = []
-        else:
-            current.append(ch)
-    if depth > 0:
-        unclosed = "a parenthesis that is" if depth == 1 else f"{depth} parentheses that are"
-        raise FieldError(field, f"{what}: {text.strip()!r} opens {unclosed} never closed.")
-    pieces.append("".join(current))
-    return [p.strip() for p in pieces if p.strip()]
-
-
-def _names(text: str, field: str) -> list[str]:
-    return split_top_level(text, ",", field=field, what="list")
-
-
-def _assignments(text: str, field: str) -> dict[str, str]:
-    """``a = 1, b = pi/2`` (commas or new lines) as ``{"a": "1", "b": "pi/2"}``."""
-    out: dict[str, str] = {}
-    for piece in split_top_level(text, ",\n;", field=field, what="entry"):
-        name, sep, value = piece.partition("=")
-        name, value = name.strip(), value.strip()
-        if not sep or not name or not value:
-            raise FieldError(field, f"{piece!r} is not an assignment; write name = value, e.g. l = 1.", entry=piece)
-        if name in out:
-            raise FieldError(field, f"{name!r} is given twice.", entry=name)
-        out[name] = value
-    return out
-
-
-def _rows(text: str, field: str) -> list[list[str]]:
-    lines = [line for line in text.splitlines() if line.strip()]
-    if not lines:
-        raise FieldError(field, "empty; give one line per state, entries separated by commas, e.g. cos(theta), 0.")
-    rows = []
-    return [split_top_level(line, ",", field=field, what=f"line {i}") for i, line in enumerate(lines, start=1)]
-
-
-def _bounds(text: str, field: str) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for name, value in _assignments(text, field).items():
-        if ":" in value:
-            lo, _, hi = value.partition(":")
-            out[name] = [lo.strip(), hi.strip()]
-        else:
-            out[name] = value
-    return out
-
-
-def _number(text: str, field: str, *, integer: bool = False, positive: bool = True) -> float | int:
-    from .model._parsing import parse_number
-
-    try:
-        value = parse_number(text.strip(), where=FIELDS[field][0])
-    except DesignerError as exc:
-        raise FieldError(field, str(exc)) from None
-    number = float(value)
-    if integer:
-        if number != int(number):
-            raise FieldError(field, f"must be a whole number, got {text.strip()!r}.")
-        number = int(number)
-    if positive and not number > 0:
-        raise FieldError(field, f"must be positive, got {text.strip()!r}.")
-    return number
-
-
-def _strings(exprs) -> str:
-    return ", ".join(sp.sstr(e) for e in exprs)
-
-
-def _tuple(items) -> str:
-    return "(" + ", ".join(sp.latex(sp.sympify(x)) for x in items) + ")"
 
 
 @dataclass(frozen=True)
@@ -214,10 +137,12 @@ class ModelDesigner:
     Attributes
     ----------
     library: drop-down of library models; choosing one fills the form.
-    fields: ``{key: widget}`` for the keys of :data:`FIELDS`.
+    fields: ``{key: widget}`` for the keys of ``FIELDS`` (the form's fields).
     errors: ``{key: HTML label}`` beside each field; empty when the entry is fine.
     status: an HTML line for messages that concern no single field.
     analyze_button, simulate_button, export_button: the buttons.
+    stop_button: ends a running simulation after its current step (disabled unless one
+        runs); see the module docstring for Jupyter's Kernel > Interrupt.
     analysis_view: ``HTMLMath`` with the analysis in LaTeX (MathJax renders it).
     plot_output: ``Output`` area of the simulation: progress bar, summary and plots.
     live_output: ``Output`` area of the live plot of ``V(t)`` while a simulation runs;
@@ -238,6 +163,8 @@ class ModelDesigner:
         self.figures: list[Any] = []
         self.exported: dict[str, Path] = {}
         self._design_key: tuple | None = None
+        self._shown = None  # the design whose analysis analysis_view shows
+        self._stop_requested = False
 
         models = library_models()
         self.library = W.Dropdown(
@@ -270,6 +197,10 @@ class ModelDesigner:
         self.analyze_button = W.Button(description="Analyze", button_style="primary", icon="calculator")
         self.simulate_button = W.Button(description="Simulate", button_style="success", icon="play")
         self.export_button = W.Button(description="Export", button_style="info", icon="download")
+        self.stop_button = W.Button(description="Stop", button_style="danger", icon="stop", disabled=True,
+                                    tooltip="end the running closed loop after this step (inside a running "
+                                            "cell: Kernel > Interrupt)")
+        self.stop_button.on_click(lambda _: self.stop())
         self.analyze_button.on_click(lambda _: self.analyze())
         self.simulate_button.on_click(lambda _: self.simulate())
         self.export_button.on_click(lambda _: self.export())
@@ -297,7 +228,7 @@ class ModelDesigner:
             model_box,
             W.HTML("<b>Controller and closed loop</b>"),
             control_box,
-            W.HBox([self.analyze_button, self.simulate_button, self.export_button]),
+            W.HBox([self.analyze_button, self.simulate_button, self.stop_button, self.export_button]),
             self.status,
             self.analysis_view,
             self.plot_output,
@@ -318,12 +249,12 @@ class ModelDesigner:
     # -- filling the form -------------------------------------------------------------------
     def _on_library(self, change: Mapping[str, Any]) -> None:
         if change["new"]:
+            self._clear_outputs()
             self.fill(change["new"])
 
     def fill(self, model: Model | str) -> None:
         """Fill the form from a model (or a library name), with the settings of its design
         (the ones its file states, e.g. the paper's for the paper's vehicles)."""
-        from ._design import default_start
         from .settings import design_settings
 
         self._clear_errors()
@@ -378,7 +309,7 @@ class ModelDesigner:
         """The model the form describes.
 
         Raises :class:`~designer.errors.DesignerError`: a :class:`FieldError` (``field`` a
-        key of :data:`FIELDS`) for an entry the form cannot read, otherwise the loader's
+        key of ``FIELDS`` (the form's fields)) for an entry the form cannot read, otherwise the loader's
         error, whose ``field`` is the model file's name of the wrong field.
         """
         f = {key: widget.value for key, widget in self.fields.items()}
@@ -470,36 +401,60 @@ class ModelDesigner:
     # -- the buttons ---------------------------------------------------------------------------
     def analyze(self) -> bool:
         """Analyze the form's model; the results go to :attr:`analysis_view`.  ``True`` on success."""
+        self._clear_outputs()
         d = self._design()
         if d is None:
             return False
-        self.analysis_view.value = self.analysis_html(d)
+        self._show_analysis(d)
         return True
+
+    def stop(self) -> None:
+        """Ask the running simulation to stop after its current step (what Stop does)."""
+        if not self.stop_button.disabled:
+            self._stop_requested = True
 
     def simulate(self) -> bool:
         """Simulate the closed loop (progress bar, then plots).  ``True`` on success."""
         d = self._design()
         if d is None:
+            self._clear_outputs()
             return False
-        self.plot_output.clear_output()
+        if d is not self._shown:  # the entries changed since the analysis shown: all of it is stale
+            self._clear_outputs()
+            self._show_analysis(d)
+        else:
+            self._clear_results()
         self.live_trace = ([], [])
-        every = max(1, int(round(d.duration / d.settings.controller.dt)) // LIVE_FRAMES)
+        self._stop_requested = False
+        clock = {"last": time.perf_counter(), "interval": LIVE_INTERVAL}
 
         def on_step(step: int, t: float, x, value: float) -> None:
             self.live_trace[0].append(t)
             self.live_trace[1].append(value)
-            if step % every == 0:
+            if self._stop_requested:
+                raise KeyboardInterrupt  # the simulation returns the partial run (interrupted)
+            now = time.perf_counter()
+            if now - clock["last"] >= clock["interval"]:
                 self._draw_live()
+                clock["last"] = time.perf_counter()
+                clock["interval"] = max(LIVE_INTERVAL, 10 * (clock["last"] - now))
 
+        self.stop_button.disabled = False
         try:
             with self.plot_output:
                 result = d.simulate(progress=True, on_step=on_step)
+        except KeyboardInterrupt:  # Kernel > Interrupt outside a step (e.g. while it starts)
+            self._set_status(f"{STOPPED} before the first step; nothing to show.")
+            return False
         except DesignerError as exc:
             self._report(exc)
             return False
         except Exception as exc:  # a solver failure is no reason for a traceback in the form
             self._set_status(f"the simulation failed unexpectedly ({type(exc).__name__}: {exc}); please report it.")
             return False
+        finally:
+            self.stop_button.disabled = True
+            self._stop_requested = False
         self.result = result
         self.figures = [result.plot_path(), result.plot_value()]
         self.plot_output.clear_output()
@@ -515,7 +470,13 @@ class ModelDesigner:
 
         for fig in self.figures:
             plt.close(fig)  # shown once, in the Output area, not again at the end of the cell
-        self._set_status(f"closed loop: {_accuracy_text(result)}", ok=True)
+        if result.interrupted:
+            steps = int(result.u.shape[0])
+            self._set_status(f"{STOPPED} at t = {float(result.t[-1]):.2f} s after {steps} step"
+                             f"{'s' if steps != 1 else ''} (kept and plotted); closed loop so far: "
+                             f"{_accuracy_text(result)}", ok=True)
+        else:
+            self._set_status(f"closed loop: {_accuracy_text(result)}", ok=True)
         return True
 
     def _draw_live(self) -> None:
@@ -542,6 +503,10 @@ class ModelDesigner:
         d = self._design()
         if d is None:
             return False
+        if d is not self._shown:  # exporting another design than the one shown: start afresh
+            self._clear_outputs()
+            self._show_analysis(d)
+        self.export_output.value = ""
         folder = self.out_dir / _slug(d.model.name)
         files: dict[str, Path] = {}
         try:
@@ -573,6 +538,26 @@ class ModelDesigner:
         return "".join(f"<p>{line}</p>" for line in analysis_lines(d))
 
     # -- internals ----------------------------------------------------------------------------------
+    def _show_analysis(self, d) -> None:
+        self.analysis_view.value = self.analysis_html(d)
+        self._shown = d
+
+    def _clear_results(self) -> None:
+        """Clear the simulation's plots, the live plot and the export links."""
+        self.result = None
+        self.figures = []
+        self.exported = {}
+        self.live_trace = ([], [])
+        self.plot_output.clear_output()
+        self.live_output.clear_output()
+        self.export_output.value = ""
+
+    def _clear_outputs(self) -> None:
+        """Clear every output below the buttons (analysis, plots, live plot, export links)."""
+        self.analysis_view.value = ""
+        self._shown = None
+        self._clear_results()
+
     def _design(self):
         """The design for the current entries (cached while they do not change), or ``None``."""
         from ._design import design
@@ -635,60 +620,6 @@ def _form_field(exc: DesignerError, kind: str) -> str | None:
     return field if field in FIELDS else None
 
 
-def analysis_lines(d) -> list[str]:
-    """The analysis of a design as lines of HTML with inline (``$...$``) and display LaTeX."""
-    a = d.analysis
-    model = d.model
-    # the name is text, not LaTeX: MathJax must not typeset a "$" in it (HTMLMath typesets every $...$)
-    lines = [f'<b><span class="tex2jax_ignore mathjax_ignore">{html.escape(model.name)}</span></b> ({model.kind}), setpoint '
-             f"${_tuple(model.setpoint)}$ in ${_tuple(model.states)}$"]
-    if model.kind == "driftless":
-        la = a.lie_algebra
-        q = sp.Matrix(model.states)
-        lines.append(f"$$\\dot{{{sp.latex(q)}}} = {sp.latex(model.G)} {sp.latex(sp.Matrix(model.inputs))}$$")
-        lines.append(f"growth vector $(n_1, \\dots, n_r) = {_tuple(la.growth_vector)}$, degree of nonholonomy "
-                     f"$r = {la.degree_of_nonholonomy}$" + ("" if la.regular else " (the setpoint is singular)"))
-        lines.append(f"adapted frame ${', '.join(html.escape(label) for label in la.frame_labels)}$")
-        pc = a.coordinates
-        lines.append(f"weights $w = {_tuple(pc.weights)}$")
-        rows = " \\\\ ".join(f"{sp.latex(s)} &= {sp.latex(e)} && (w = {w})"
-                             for s, e, w in zip(pc.symbols, pc.z_of_q, pc.weights))
-        lines.append("privileged coordinates at the setpoint" + ("" if pc.aligned else
-                     " (not the model's own coordinates: linear and polynomial corrections needed)") +
-                     f"$$\\begin{{aligned}}{rows}\\end{{aligned}}$$")
-        h = a.approximation.h
-        lines.append("homogeneous approximation $$\\dot z = " + sp.latex(sp.Matrix(h)) + "$$")
-    hp = a.homogeneity
-    lines.append(f"homogeneity $r = {_tuple(hp.r)}$, $s = {_tuple(hp.s)}$, $\\tau = {sp.latex(hp.tau)}$")
-    if model.kind == "drift":
-        rows = " \\\\ ".join(f"\\dot {sp.latex(x)} &= {sp.latex(e)}" for x, e in zip(hp.states, hp.h))
-        lines.append(f"homogeneous approximation $$\\begin{{aligned}}{rows}\\end{{aligned}}$$")
-    ext = getattr(a, "extension", None)
-    if ext is not None:
-        lines.append(f"second-order extension (Proposition 3.1): $\\bar r = {_tuple(ext.homogeneity.r)}$, "
-                     f"$\\bar s = {_tuple(ext.homogeneity.s)}$")
-    eta = a.residual.eta
-    eta_tex = sp.latex(eta) if eta is not None else r"\infty"
-    lines.append(f"residual (4): $\\eta = {eta_tex}$")
-    cert = d.certificate
-    if cert is not None:
-        from .certificate import format_constant
-
-        lines.append(f"certified constants: $\\rho = {sp.latex(sp.sympify(cert.rho))}$, "
-                     f"$M = {format_constant(cert.M)}$, $\\eta = {sp.latex(sp.sympify(cert.eta))}$")
-    cost = a.stage_cost
-    lines.append(f"stage cost (7), $d = {sp.latex(cost.d)}$: $$\\ell = {sp.latex(cost.expression)}$$")
-    if ext is not None:
-        lines.append(f"stage cost of the extension (controller): $$\\ell = {sp.latex(ext.stage_cost.in_states)}$$")
-    for note in d.notes:
-        lines.append(f"<i>{html.escape(note)}</i>")
-    s = d.settings.controller
-    origin = {name: d.settings.origin(name).origin for name in ("dt", "horizon", "duration")}
-    lines.append(f"controller (6): $\\Delta t = {s.dt:g}$ s ({origin['dt']}), $N = {s.horizon}$ ({origin['horizon']}), "
-                 f"solver {s.solver}; closed loop of {d.duration:g} s ({origin['duration']})")
-    return lines
-
-
 def _in_kernel() -> bool:
     """Whether we run inside a Jupyter kernel (where ``Output`` widgets capture display)."""
     try:
@@ -712,5 +643,6 @@ def _download_link(path: Path) -> str:
     """An HTML download link carrying the file's content (works without a file server), and its path."""
     data = base64.b64encode(path.read_bytes()).decode("ascii")
     mime = "text/x-python" if path.suffix == ".py" else "application/x-tex"
-    return (f'<a download="{html.escape(path.name)}" href="data:{mime};base64,{data}" target="_blank">'
+    return (f'<a download="{html.escape(path.name)}" href="data:{mime};base64,{data}" target="_blank" '
+            f'style="color:#0b57d0; text-decoration:underline; cursor:pointer">'
             f"{html.escape(path.name)}</a> <small>({html.escape(str(path))})</small>")

@@ -266,3 +266,105 @@ def test_an_error_of_no_field_goes_to_the_status_line(form):
     form._report(DesignerError("the mass matrix is singular", field="mechanics_M"))  # no such field in the form
     assert errors(form) == {}
     assert "singular" in form.status.value
+
+
+# -- Stop, and outputs that belong together --------------------------------------------------
+def _quick_diffdrive(form: ModelDesigner, duration: str = "0.5") -> None:
+    form.library.value = "diffdrive"
+    form.fields["horizon"].value = "10"
+    form.fields["duration"].value = duration
+
+
+def test_stop_ends_a_running_simulation_and_keeps_what_ran(form, monkeypatch):
+    from designer._design import Design
+
+    _quick_diffdrive(form, duration="1.0")  # 10 steps; Stop is pressed after the third
+    assert form.stop_button.disabled  # nothing runs
+    seen = {}
+    original = Design.simulate
+
+    def simulate(self, *args, on_step=None, **kwargs):
+        def pressing_stop(step, t, x, value):
+            if step == 3:
+                seen["enabled while running"] = not form.stop_button.disabled
+                form.stop_button.click()  # what the browser's click does
+            on_step(step, t, x, value)
+
+        return original(self, *args, on_step=pressing_stop, **kwargs)
+
+    monkeypatch.setattr(Design, "simulate", simulate)
+    assert form.simulate() is True
+    assert seen == {"enabled while running": True}
+    result = form.result
+    assert result.interrupted and result.u.shape == (3, 2)
+    assert len(form.figures) == 2  # what ran is plotted
+    assert "stopped" in plain(form.status.value) and "3 steps" in plain(form.status.value)
+    assert form.stop_button.disabled and not form._stop_requested
+    form.stop_button.click()  # nothing runs: no effect on the next run
+    assert not form._stop_requested
+
+
+def test_analyze_and_a_new_model_clear_every_output_below(form):
+    _quick_diffdrive(form)
+    assert form.simulate() is True and form.export() is True
+    assert form.figures and form.result is not None and "Exported" in form.export_output.value
+    assert form.analyze() is True
+    assert form.figures == [] and form.result is None and form.exported == {}
+    assert form.export_output.value == "" and form.live_trace == ([], [])
+    assert form.plot_output.outputs == () and form.live_output.outputs == ()
+    assert "N = 10" in form.analysis_view.value
+    assert form.export() is True and form.export_output.value
+    form.library.value = "car"
+    assert form.analysis_view.value == "" and form.export_output.value == "" and form.exported == {}
+    assert form.figures == [] and form.result is None
+    assert form.analyze() is True and "car" in plain(form.analysis_view.value)
+
+
+def test_simulate_reanalyzes_when_the_entries_changed(form):
+    _quick_diffdrive(form)
+    assert form.analyze() is True
+    shown = form.analysis_view.value
+    assert "N = 10" in shown
+    form.fields["horizon"].value = "12"
+    assert form.simulate() is True
+    assert "N = 12" in form.analysis_view.value and form.analysis_view.value != shown
+    assert form.design.settings.controller.horizon == 12 and form._shown is form.design  # what ran is what is shown
+    # unchanged entries: the analysis stays, only the plots are redrawn
+    before = form.analysis_view.value
+    assert form.simulate() is True and form.analysis_view.value == before
+
+
+def test_the_live_plot_is_redrawn_by_wall_time_not_by_steps(form, monkeypatch):
+    import designer.widgets as widgets
+
+    draws = []
+    monkeypatch.setattr(form, "_draw_live", lambda: draws.append(len(form.live_trace[0])))
+    _quick_diffdrive(form)
+    monkeypatch.setattr(widgets, "LIVE_INTERVAL", 1e6)
+    assert form.simulate() is True
+    assert draws == []  # a run shorter than the interval is never redrawn
+    monkeypatch.setattr(widgets, "LIVE_INTERVAL", 0.0)
+    assert form.simulate() is True
+    assert draws == [1, 2, 3, 4, 5]  # every step once the interval has passed
+
+
+def test_export_links_look_like_links(form):
+    _quick_diffdrive(form)
+    assert form.export() is True
+    links = re.findall(r"<a [^>]*>", form.export_output.value)
+    assert len(links) == 2
+    for link in links:
+        assert "text-decoration:underline" in link and "color:" in link
+
+
+def test_a_zero_residual_is_stated_once(form):
+    f = form.fields
+    f["name"].value = "chained form"
+    f["states"].value = "x1, x2, x3"
+    f["inputs"].value = "v1, v2"
+    f["G"].value = "1, 0\n0, 1\n0, x1"
+    assert form.analyze() is True
+    text = plain(form.analysis_view.value)
+    assert text.count("the residual is zero: the approximation is exact") == 1
+    assert "infty" not in text and "certified constants" not in text
+    assert form.design.analysis.residual.eta is None
