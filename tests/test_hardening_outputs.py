@@ -293,25 +293,58 @@ def test_ctrl_c_inside_an_ipopt_solve_raises_after_it(monkeypatch):
     assert ctrl.solve(x).success  # the controller still works
 
 
-def _start(out: Path) -> subprocess.Popen:
+def _start(out: Path):
+    """``designer simulate`` in a subprocess, returned once its closed loop is running.
+
+    The progress bar on stderr says when the loop has started (a fixed sleep would race the
+    start-up on a loaded machine); the returned ``read()`` gives the rest of stderr.
+    """
+    import threading
+
     code = "import sys; from designer.cli import main; sys.exit(main())"
-    return subprocess.Popen(
-        [sys.executable, "-c", code, "simulate", "diffdrive", "--duration", "60", "--out", str(out), "--no-progress"],
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, "simulate", "diffdrive", "--duration", "60", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
+    chunks: list[str] = []
+    running = threading.Event()
+
+    def pump() -> None:
+        while True:
+            piece = proc.stderr.read(1)
+            if not piece:
+                return
+            chunks.append(piece)
+            if not running.is_set() and "step" in "".join(chunks[-400:]) and "/600" in "".join(chunks[-400:]):
+                running.set()
+
+    reader = threading.Thread(target=pump, daemon=True)
+    reader.start()
+    assert running.wait(120), "the closed loop did not start: " + "".join(chunks)
+    time.sleep(1.0)  # a few steps into the loop
+
+    def read(timeout: float) -> str:
+        proc.wait(timeout=timeout)
+        reader.join(5)
+        return "".join(chunks)
+
+    return proc, read
+
+
+def _lines(err: str) -> list[str]:
+    """stderr without the progress bar (tqdm redraws it with carriage returns)."""
+    return [ln.strip() for ln in err.replace("\r", "\n").splitlines() if ln.strip().startswith(("designer", "Traceback"))]
 
 
 def test_ctrl_c_stops_simulate_and_saves_the_partial_run(tmp_path):
     from designer.control.simulation import SimulationResult
 
     out = tmp_path / "run"
-    proc = _start(out)
-    # inside the closed loop of 600 steps (about 3 s of start-up, then 15 to 25 s of loop)
-    time.sleep(8)
+    proc, read = _start(out)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=6)
+    err = read(timeout=10)
     assert proc.returncode == 130, err
-    lines = err.strip().splitlines()
+    lines = _lines(err)
     assert len(lines) == 1 and "interrupted" in lines[0] and "Traceback" not in err, err
     res = SimulationResult.load(out / "result.npz")
     assert res.interrupted and 0 < res.u.shape[0] < 600
@@ -320,15 +353,14 @@ def test_ctrl_c_stops_simulate_and_saves_the_partial_run(tmp_path):
 
 
 def test_a_second_ctrl_c_exits_at_once(tmp_path):
-    proc = _start(tmp_path / "run")
-    time.sleep(8)
+    proc, read = _start(tmp_path / "run")
     proc.send_signal(signal.SIGINT)
     time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=3)
+    err = read(timeout=5)
     assert proc.returncode == 130, err
     # "interrupted again; stopped at once", after the first one's line if that was printed already
-    lines = err.strip().splitlines()
+    lines = _lines(err)
     assert "Traceback" not in err and 1 <= len(lines) <= 2 and all(ln.startswith("designer: interrupted") for ln in lines), err
 
 
