@@ -40,13 +40,12 @@ A proposal never overrides a stated value: the library's paper vehicles keep the
 
 from __future__ import annotations
 
-import math
-from functools import reduce
 from typing import Any
 
 import sympy as sp
 
 from .settings import DesignSettings
+from .symbolic.stage_cost import cost_degree
 
 __all__ = [
     "DEEP",
@@ -118,12 +117,6 @@ def _weights(analysis) -> tuple[sp.Rational, ...]:
     return tuple(sp.Rational(x) for x in (*hp.r, *hp.s))
 
 
-def _lcm_degree(weights) -> sp.Rational:
-    num = reduce(lambda a, b: a * b // math.gcd(a, b), (int(w.p) for w in weights), 1)
-    den = reduce(math.gcd, (int(w.q) for w in weights))
-    return sp.Rational(2 * num, den)
-
-
 def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
     """``settings`` with a proposal for every setting still at its default (origin
     ``proposed``, with the reason); stated settings are kept as they are."""
@@ -133,7 +126,7 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
     weights = _weights(analysis)
 
     if "d" not in stated and "d_rule" not in stated and k >= DEEP:
-        d_lcm = _lcm_degree(weights)
+        d_lcm = cost_degree(weights, "lcm")
         d = 2 * max(weights)
         if d < d_lcm:
             changes["d"] = (

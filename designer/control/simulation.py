@@ -516,7 +516,6 @@ def simulate(
                     f"the plant integration failed in the interval from t = {t[k]:g} s "
                     f"({str(exc).strip().splitlines()[-1][:160]})"
                 )
-                U, V, its, st, ok = U[: k + 1], V[: k + 1], its[: k + 1], st[: k + 1], ok[: k + 1]
                 break
             rows = slice(k * substeps + 1, (k + 1) * substeps + 1)
             fine_t[rows] = t[k] + dt * np.arange(1, substeps + 1) / substeps
