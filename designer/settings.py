@@ -318,7 +318,7 @@ def _pairs(value: object, what: str, *, positive: bool) -> tuple[tuple[str, floa
 
 # Values that reach a validator which would read strings as SymPy: parsed here through the
 # whitelist parser instead, so that a model file's strings are never handed to sympify.
-_NUMERIC = {"dt", "tolerance", "objective_scale", "warm_mu_init"}
+_NUMERIC = {"dt", "tolerance", "objective_scale", "warm_mu_init", "time_limit"}
 
 
 def _coerce(name: str, value: Any) -> Any:

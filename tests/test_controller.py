@@ -171,6 +171,38 @@ def test_failed_solve_applies_the_shifted_previous_plan():
     np.testing.assert_allclose(second.u, first.u_pred[1])
 
 
+def test_a_solve_past_its_time_limit_is_a_failed_step_with_the_shifted_plan():
+    model = diffdrive().second_order()
+    cost = stage_cost([1, 2, 1, 1, 1], [1, 1], model.states, model.inputs)
+    settings = ControllerSettings(dt=0.1, horizon=20, input_bounds={"u1": 0.2, "u2": 0.6}, warm_start="primal",
+                                  time_limit=1e-6)
+    ctrl = build_controller(model, cost, settings)
+    assert "max_wall_time" not in ctrl.solver_options(warm=False)["ipopt"]  # the first solve, from rest
+    first = ctrl.solve([-1.5, 0.75, 0, 0, 0])
+    assert first.success
+    second = ctrl.solve(first.x_pred[1])
+    assert not second.success and "WallTime" in second.status
+    np.testing.assert_allclose(second.u, first.u_pred[1])
+
+
+def test_the_jit_nlp_maps_one_compiled_interval_over_the_horizon():
+    """F.map(N) in the MX NLP gives the same problem as N calls of F (and as the SX NLP)."""
+    model = diffdrive().second_order()
+    cost = stage_cost([1, 2, 1, 1, 1], [1, 1], model.states, model.inputs)
+    base = dict(dt=0.1, horizon=15, input_bounds={"u1": 0.2, "u2": 0.6})
+    sx = build_controller(model, cost, ControllerSettings(**base))
+    mx = build_controller(model, cost, ControllerSettings(**base, expand=False))
+    rng = np.random.default_rng(3)
+    w = rng.normal(size=sx._w.shape[0])
+    nlp_sx = ca.Function("g", [sx._nlp["x"], sx._nlp["p"]], [sx._nlp["f"], sx._nlp["g"]])
+    nlp_mx = ca.Function("g", [mx._nlp["x"], mx._nlp["p"]], [mx._nlp["f"], mx._nlp["g"]])
+    p = np.append(rng.normal(size=5), 1.0)
+    for a, b in zip(nlp_sx(w, p), nlp_mx(w, p)):
+        np.testing.assert_allclose(np.array(a), np.array(b), rtol=1e-12, atol=1e-12)
+    x0 = [-1.5, 0.75, 0, 0, 0]
+    np.testing.assert_allclose(sx.solve(x0).u, mx.solve(x0).u, atol=1e-8)
+
+
 def test_value_decreases_along_the_diffdrive_closed_loop():
     model = diffdrive().second_order()
     cost = stage_cost([1, 2, 1, 1, 1], [1, 1], model.states, model.inputs)
@@ -244,6 +276,8 @@ def load_model_text(folder, text):
         ({"integrator": "cvodes", "expand": True}, "expand=True needs a symbolic integrator"),
         ({"integrator": "cvodes", "jit": True}, "jit=True compiles the RK4 interval map"),
         ({"jit": True, "expand": True}, "expand=True would inline"),
+        ({"time_limit": 0}, "time_limit must be a positive"),
+        ({"time_limit": 0.1, "solver": "fatrop"}, "time_limit stops a solve through Ipopt"),
     ],
 )
 def test_invalid_settings(kwargs, match):

@@ -61,6 +61,9 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--tolerance", default=None, help="solver tolerance (default 1e-13)")
     g.add_argument("--jit", action=argparse.BooleanOptionalAction, default=None,
                    help="compile the interval map and its derivatives to C (needs a C compiler); --no-jit to turn off")
+    g.add_argument("--time-limit", default=None, metavar="SECONDS",
+                   help="wall time a warm-started solve may take (Ipopt); a late solve is a failed step "
+                   "and the shifted plan is applied")
 
 
 def add_force_argument(p: argparse.ArgumentParser, *, file: bool = False) -> None:
@@ -125,7 +128,7 @@ def changes_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
     changes: dict[str, Any] = {}
     for name in ("tau", "d", "d_rule", "rho", "eta", "subdivisions", "dt", "horizon", "solver", "integrator",
-                 "warm_start", "tolerance", "jit", "duration"):
+                 "warm_start", "tolerance", "jit", "time_limit", "duration"):
         value = getattr(args, name, None)
         if value is not None:
             changes[name] = value

@@ -253,11 +253,20 @@ class MPCController:
             w += [X[k], U[k]]
             lbw += [np.full(n, -np.inf) if k == 0 else self.x_lb, self.u_lb]
             ubw += [np.full(n, np.inf) if k == 0 else self.x_ub, self.u_ub]
-            xf, qf = self._F_nlp(X[k], U[k])
-            J = J + qf
-            g.append(X[k + 1] - xf)  # dynamics gap of stage k first (fatrop's form) ...
-            if k == 0:
-                g.append(X[0] - p)  # ... then the stage's path constraints
+        if s.expanded:
+            for k in range(N):
+                xf, qf = self._F_nlp(X[k], U[k])
+                J = J + qf
+                g.append(X[k + 1] - xf)  # dynamics gap of stage k first (fatrop's form) ...
+                if k == 0:
+                    g.append(X[0] - p)  # ... then the stage's path constraints
+        else:
+            # One call of the mapped interval map: its derivatives (and the Hessian of the
+            # Lagrangian) are maps of F's derivatives, not N separate calls in the MX graph.
+            XF, QF = self._F_nlp.map(N)(ca.horzcat(*X[:-1]), ca.horzcat(*U))
+            gaps = ca.horzcat(*X[1:]) - XF
+            J = ca.sum2(QF)
+            g = [gaps[:, 0], X[0] - p, ca.vec(gaps[:, 1:])]
         w.append(X[N])
         lbw.append(self.x_lb)
         ubw.append(self.x_ub)
@@ -299,6 +308,8 @@ class MPCController:
             }
             if warm and s.warm_mu_init is not None:
                 ip["mu_init"] = s.warm_mu_init
+            if warm and s.time_limit is not None:
+                ip["max_wall_time"] = s.time_limit
             if warm and s.warm_start == "primal-dual":
                 ip.update(
                     {

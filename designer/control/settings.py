@@ -133,6 +133,14 @@ class ControllerSettings:
     interval, so it builds in seconds whatever ``N``, while the exact Hessian is evaluated
     as machine code instead of by CasADi's SX virtual machine."""
 
+    time_limit: float | None = None
+    """Wall-clock seconds a warm-started solve may take (Ipopt's ``max_wall_time``), or
+    ``None`` for no limit.  A solve that reaches it ends as a failed step: the closed loop
+    records its status and applies the previous plan shifted by one interval, as after any
+    failed solve, so a real-time controller never waits for a late solution and never
+    applies an unconverged one.  The first solve, from rest before the run starts, is not
+    limited.  Set it below ``dt`` (the time the plant waits for its input)."""
+
     solver_options: Mapping[str, object] | tuple = ()
     """Extra options passed verbatim to the solver (e.g. ``{"print_level": 5}``)."""
 
@@ -185,6 +193,16 @@ class ControllerSettings:
                 f"expand=True needs a symbolic integrator; {self.integrator!r} calls a numerical one. "
                 "Use integrator='rk4' or expand=False."
             )
+        if self.time_limit is not None:
+            limit = _number(self.time_limit, "time_limit")
+            if not (limit > 0 and math.isfinite(limit)):
+                raise SettingsError(f"time_limit must be a positive number of seconds (or None for no limit), got {self.time_limit!r}.")
+            if self.solver != "ipopt":
+                raise SettingsError(
+                    f"time_limit stops a solve through Ipopt's max_wall_time; {self.solver!r} has no such option. "
+                    "Use solver='ipopt' or time_limit=None."
+                )
+            object.__setattr__(self, "time_limit", limit)
         opts = self.solver_options
         opts = tuple(sorted((opts.items() if isinstance(opts, Mapping) else opts), key=lambda kv: kv[0]))
         object.__setattr__(self, "solver_options", opts)

@@ -128,6 +128,11 @@ class SimulationResult:
     pose: tuple[str | None, str | None, str | None] = (None, None, None)
 
     @property
+    def dt(self) -> float | None:
+        """The sampling time (the spacing of :attr:`t`)."""
+        return float(self.t[1] - self.t[0]) if self.t.size > 1 else None
+
+    @property
     def settled(self) -> bool:
         """Whether every state stayed within its tolerance from :attr:`settling_time` on."""
         return self.settling_time is not None
@@ -174,6 +179,11 @@ class SimulationResult:
             "wall_time": self.wall_time,
             "solve_time_median": float(np.median(st)) if st.size else None,
             "solve_time_max": float(np.max(st)) if st.size else None,
+            # the first solve runs from rest, before the plant waits for an input: real time
+            # is a property of the steps after it
+            "first_solve_time": float(st[0]) if st.size else None,
+            "step_time_max": float(np.max(st[1:])) if st.size > 1 else None,
+            "steps_over_dt": int(np.count_nonzero(st[1:] > self.dt)) if st.size > 1 and self.dt else 0,
             "iterations_median": float(np.median(self.iterations)) if st.size else None,
             "iterations_max": int(np.max(self.iterations)) if st.size else None,
             "failed_steps": self.failures,

@@ -165,6 +165,11 @@ def format_closed_loop(result) -> str:
         lines.append(f"  value function ROSE: by up to {rise:.2e} V(0) in one step")
     lines.append(f"  failed solves: {s['failed_steps']} of {s['steps']}; solve time median "
                  f"{1e3 * (s['solve_time_median'] or 0):.1f} ms, max {1e3 * (s['solve_time_max'] or 0):.1f} ms")
+    if s["step_time_max"] is not None:
+        late = s["steps_over_dt"]
+        verdict = "every step within dt" if not late else f"{late} steps took longer than dt"
+        lines.append(f"  real time: first solve {1e3 * s['first_solve_time']:.1f} ms (from rest), then at most "
+                     f"{1e3 * s['step_time_max']:.1f} ms per step against dt = {1e3 * result.dt:.0f} ms: {verdict}")
     if not s["settled"] and not s["interrupted"]:
         lines.append("  try: a longer horizon (--horizon N) or a longer run (--duration SECONDS)")
     return "\n".join(lines)
