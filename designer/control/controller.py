@@ -40,6 +40,7 @@ import numpy as np
 import sympy as sp
 
 from ._casadi import to_casadi_function
+from ._stages import compiled_stage_functions, structured_nlp
 from ._transcription import compiled, interval_map
 from .settings import INTEGRATORS, SOLVERS, ControllerSettings
 from ..errors import DomainError, MissingActuation, ModelError, SettingsError
@@ -196,7 +197,10 @@ class MPCController:
             xf = self.F(xs, us)[0]
             at = xs if settings.cost_rule == "sampled" else xf
             self.F = ca.Function("F", [xs, us], [xf, settings.dt * self.l(at, us)], ["x", "u"], ["xf", "qf"])
-        self._F_nlp = compiled(self.F) if settings.jit else self.F
+        # Ipopt takes the derivatives of the NLP from outside: with jit they are assembled from
+        # compiled stage functions (_stages); fatrop and sqpmethod call the compiled F instead
+        self._structured = settings.jit and settings.solver == "ipopt"
+        self._F_nlp = compiled(self.F) if settings.jit and not self._structured else self.F
 
         self.u_lb, self.u_ub = self._box(model.inputs, settings.input_bounds_dict, "input")
         merged = {}
@@ -241,18 +245,31 @@ class MPCController:
             )
 
     def _build_nlp(self) -> None:
+        n, m, N = self.n, self.m, self.N
+        free = np.full(n, np.inf)  # x0 is fixed by its constraint, not by the state bounds
+        self._lbw = np.concatenate([-free, self.u_lb] + [self.x_lb, self.u_lb] * (N - 1) + [self.x_lb])
+        self._ubw = np.concatenate([free, self.u_ub] + [self.x_ub, self.u_ub] * (N - 1) + [self.x_ub])
+        self._ng = N * n + n
+        self._layout = (n, m, N)
+        self._derivatives: dict = {}
+        if self._structured:
+            stages = structured_nlp(*compiled_stage_functions(self.F), n, m, N)
+            self._nlp, self._J_fun, self._derivatives = stages.nlp, stages.cost, stages.options
+        else:
+            self._nlp, self._J_fun = self._symbolic_nlp()
+        self._w = self._nlp["x"]
+
+    def _symbolic_nlp(self) -> tuple[dict, ca.Function]:
+        """The NLP as one CasADi expression graph, differentiated by CasADi."""
         n, m, N, s = self.n, self.m, self.N, self.settings
         sym = ca.SX if s.expanded else ca.MX
         p = sym.sym("x_init", n)
         scale = sym.sym("objective_scale")
-        w, g, lbw, ubw = [], [], [], []
+        g = []
         J = 0
         X = [sym.sym(f"x{k}", n) for k in range(N + 1)]
         U = [sym.sym(f"u{k}", m) for k in range(N)]
-        for k in range(N):
-            w += [X[k], U[k]]
-            lbw += [np.full(n, -np.inf) if k == 0 else self.x_lb, self.u_lb]
-            ubw += [np.full(n, np.inf) if k == 0 else self.x_ub, self.u_ub]
+        w = ca.vertcat(*[v for k in range(N) for v in (X[k], U[k])], X[N])
         if s.expanded:
             for k in range(N):
                 xf, qf = self._F_nlp(X[k], U[k])
@@ -267,16 +284,8 @@ class MPCController:
             gaps = ca.horzcat(*X[1:]) - XF
             J = ca.sum2(QF)
             g = [gaps[:, 0], X[0] - p, ca.vec(gaps[:, 1:])]
-        w.append(X[N])
-        lbw.append(self.x_lb)
-        ubw.append(self.x_ub)
-        self._w = ca.vertcat(*w)
-        self._J_fun = ca.Function("J", [self._w], [J])
-        self._nlp = {"x": self._w, "p": ca.vertcat(p, scale), "f": J * scale, "g": ca.vertcat(*g)}
-        self._lbw = np.concatenate(lbw)
-        self._ubw = np.concatenate(ubw)
-        self._ng = N * n + n
-        self._layout = (n, m, N)
+        nlp = {"x": w, "p": ca.vertcat(p, scale), "f": J * scale, "g": ca.vertcat(*g)}
+        return nlp, ca.Function("J", [w], [J])
 
     def _solver(self, warm: bool) -> ca.Function:
         key = "warm" if warm else "cold"
@@ -324,6 +333,7 @@ class MPCController:
 
             ip.update(extra)
             opts["ipopt"] = ip
+            opts.update(self._derivatives)
             opts["print_time"] = False
         elif s.solver == "fatrop":
             # fatrop has no dual warm start and no adaptive barrier through CasADi.
