@@ -1,82 +1,407 @@
-"""The generated standalone controller module behaves like the library's controller."""
+"""The generated standalone controller module: readable code that behaves like the library's
+controller, and stays consistent when its constants are edited."""
 
 from __future__ import annotations
 
+import ast
+import dataclasses
+import importlib.util
 import json
+import os
+import re
+import shutil
 import subprocess
 import sys
 
+import casadi as ca
 import numpy as np
 import pytest
 import sympy as sp
+from hypothesis import given, settings as hsettings, strategies as st
 
-from designer.products.codegen import render_controller_module, write_controller_module
-from designer.products._templating import load_template
+from designer import design, load_model
+from designer.control import _casadi
 from designer.control.controller import ControllerSettings, build_controller
-from designer.errors import ModelError
+from designer.control.settings import ControllerSettings as Settings
+from designer.errors import ModelError, SettingsError
+from designer.model import model_from_strings
+from designer.products import codegen
+from designer.products._templating import load_template
+from designer.products.codegen import SETTINGS_IN_MODULE, python_casadi, render_controller_module, write_controller_module
 from designer.symbolic.stage_cost import stage_cost
 
-
-SETTINGS = ControllerSettings(dt=0.1, horizon=20, input_bounds={"u1": 0.2, "u2": "pi/5"})
+#: A model name that would run as code if it were pasted into the module.
+HOSTILE = 'car """; __import__("os").system("touch {marker}"); """\n# x[0] = 1\r\\'
 
 CHILD = """
 import json, sys
 import numpy as np
 sys.path.insert(0, {folder!r})
-import generated
+import diffdrive as generated
 assert "designer" not in sys.modules, "the generated module imported designer"
 ctrl = generated.Controller()
 x = generated.start_pose()
 out = []
-for _ in range(5):
+for _ in range(3):
     u = ctrl.step(x)
-    out.append([u.tolist(), ctrl.last_value])
-    x = np.array(generated.F(x, u)[0]).ravel()
+    out.append([x.tolist(), u.tolist(), ctrl.last_value])
+    x = np.array(ctrl.F(x, u)[0]).ravel()
 print(json.dumps(out))
 """
 
 
+def _import(path, name):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _unicycle(name, states=("x", "y", "theta")):
+    th = states[2]
+    return model_from_strings(name, list(states), ["v1", "v2"], G=[[f"cos({th})", 0], [f"sin({th})", 0], [0, 1]],
+                              actuation={"D": [2, "1/2"], "inputs": ["u1", "u2"]})
+
+
 @pytest.fixture(scope="module")
-def generated(tmp_path_factory, diffdrive_model):
-    model = diffdrive_model.second_order()
-    cost = stage_cost([1, 2, 1, 1, 1], [1, 1], model.states, model.inputs)
+def designs(tmp_path_factory):
+    """Short designs (N = 20) and their generated modules: ``{key: (design or controller, path)}``."""
     folder = tmp_path_factory.mktemp("gen")
-    path = write_controller_module(
-        build_controller(model, cost, SETTINGS), folder / "generated.py", demo_duration=0.3, start={"x": -1.5, "y": 0.75}
-    )
-    return model, cost, path
+    marker = folder / "pwned"
+    hostile_model = _unicycle(HOSTILE.replace("{marker}", str(marker)), states=("_", "__class__", "θ"))
+    made = {
+        "diffdrive": design(load_model("diffdrive"), {"certify": False, "horizon": 20}),
+        # the car: phi bounded by pi/3, 12th powers; jit off (the module's JIT is tested below)
+        "car": design(load_model("car"), {"certify": False, "horizon": 20, "jit": False}),
+        "boat": design(load_model("boat"), {"certify": False, "horizon": 20, "jit": False}),
+        "hostile": design(hostile_model, {"certify": False, "horizon": 10, "input_bounds": {"u1": 1, "u2": 1}}),
+    }
+    out = {}
+    for key, d in made.items():
+        path = write_controller_module(d.controller, folder / f"{key}.py", demo_duration=0.3, start=dict(d.start))
+        out[key] = (d, path)
+    assert not marker.exists()
+    return out
 
 
-def test_generated_module_gives_the_library_inputs(generated):
-    model, cost, path = generated
-    run = subprocess.run(
-        [sys.executable, "-I", "-c", CHILD.format(folder=str(path.parent))],
-        capture_output=True, text=True, timeout=300, check=True,
-    )
-    got = json.loads(run.stdout.strip().splitlines()[-1])
-    ctrl = build_controller(model, cost, SETTINGS)
-    x = np.array([-1.5, 0.75, 0, 0, 0])
-    for u_gen, v_gen in got:
-        sol = ctrl.solve(x)
-        np.testing.assert_allclose(u_gen, sol.u, rtol=1e-9, atol=1e-12)
-        assert v_gen == pytest.approx(sol.value, rel=1e-9)
-        x = np.array(ctrl.F(x, sol.u)[0]).ravel()
+@pytest.fixture(scope="module")
+def modules(designs):
+    return {key: _import(path, f"generated_{key}") for key, (_, path) in designs.items()}
 
 
-def test_running_the_module_prints_the_final_state(generated):
-    _, _, path = generated
-    run = subprocess.run([sys.executable, "-I", str(path)], capture_output=True, text=True, timeout=300, check=True)
+def _closed_loop(module, controller, x, steps):
+    """Both controllers from the same states (the library's plan applied): their inputs and values."""
+    controller.reset()
+    ctrl = module.Controller()
+    out = []
+    for _ in range(steps):
+        u = ctrl.step(x)
+        sol = controller.solve(x)
+        assert sol.success, sol.status
+        out.append((u, sol.u, ctrl.last_value, sol.value))
+        x = np.array(controller.F(x, sol.u)[0]).ravel()
+    return out
+
+
+@pytest.mark.parametrize("key", ["diffdrive", "car", "boat", "hostile"])
+def test_generated_inputs_agree_with_the_library(designs, modules, key):
+    d, _ = designs[key]
+    x0 = np.array([dict(d.start).get(s.name, 0.0) for s in d.control_model.states])
+    if key == "hostile":
+        x0 = np.array([-0.5, 0.25, 0.1, 0.0, 0.0])
+    for u_gen, u_lib, v_gen, v_lib in _closed_loop(modules[key], d.controller, x0, 3):
+        np.testing.assert_allclose(u_gen, u_lib, rtol=0, atol=1e-6)
+        assert v_gen == pytest.approx(v_lib, rel=1e-6)
+        assert np.max(np.abs(u_lib)) > 1e-3  # a real input, not the setpoint's zero
+
+
+def test_an_active_state_bound_is_the_same_constraint(designs, modules):
+    d, _ = designs["car"]
+    # steered near the bound phi <= pi/3 (without it the plan would steer 0.7 rad past): the plan rides on it
+    x0 = np.array([0.5, 0.75, 0.0, np.pi / 3 - 0.01, 0.0, 0.0])
+    ctrl = modules["car"].Controller()
+    u = ctrl.step(x0)
+    d.controller.reset()
+    sol = d.controller.solve(x0)
+    X, _ = ctrl.last_plan
+    assert np.max(X[1:, 3]) == pytest.approx(modules["car"].X_UB[3], abs=1e-7)  # active
+    assert np.max(sol.x_pred[1:, 3]) == pytest.approx(d.controller.x_ub[3], abs=1e-7)
+    np.testing.assert_allclose(u, sol.u, rtol=0, atol=1e-6)
+
+
+def test_the_module_is_code_not_serialised_functions(designs):
+    text = designs["car"][1].read_text()
+    assert "deserialize" not in text and len(text) < 30_000
+    for line in ("DT = 0.25", "N = 20", "COST_WEIGHTS = [1e12, 1e6, 1e6, 1, 1, 1, 0.01, 0.01]",
+                 "COST_EXPONENTS = [12, 4, 6, 12, 12, 12, 12, 12]", "x[4] * ca.tan(x[3]) / P['l'],",
+                 "P['c_v'] * u[0],", "TOLERANCE = 1e-13", "U_UB = np.array([5, 2.5], dtype=float)"):
+        assert line in text, line
+    assert "# d/dt theta = v1*tan(phi)/l" in text
+    # a privileged coordinate and an odd exponent (of |y|): car-trailer-1's module was 119 KB of serialised CasADi
+    trailer = render_controller_module(design(load_model("car-trailer-1"), {"certify": False, "horizon": 2}).controller)
+    for line in ("x[4] - x[1] / P['d1'],", "ca.fabs(x[1]),", "COST_EXPONENTS = [8, 8 / 3, 8, 4, 2, 8, 8, 8, 8]"):
+        assert line in trailer, line
+    assert len(trailer) < 30_000
+    compile(text, "car.py", "exec")
+
+
+def test_a_hostile_name_never_becomes_code(designs, modules):
+    d, path = designs["hostile"]
+    text = path.read_text(encoding="utf-8")
+    tree = ast.parse(text)
+    names = {node.id for node in ast.walk(tree) if isinstance(node, ast.Name)}
+    attributes = {node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute)}
+    assert "θ" not in names and "__class__" not in attributes and "__import__" not in names | attributes
+    assert modules["hostile"].NAME == d.control_model.name
+    assert modules["hostile"].STATE_NAMES == ["_", "__class__", "θ", "v1", "v2"]
+    # the names are documented where a reader looks for them
+    assert "x[2] θ" in modules["hostile"].Controller.step.__doc__
+
+
+def test_the_generated_module_runs_alone_and_gives_the_library_inputs(designs):
+    d, path = designs["diffdrive"]
+    run = subprocess.run([sys.executable, "-I", "-c", CHILD.format(folder=str(path.parent))],
+                         capture_output=True, text=True, timeout=300, check=True)
+    d.controller.reset()
+    for x, u, value in json.loads(run.stdout.strip().splitlines()[-1]):
+        sol = d.controller.solve(x)
+        np.testing.assert_allclose(u, sol.u, rtol=0, atol=1e-6)
+        assert value == pytest.approx(sol.value, rel=1e-6)
+
+
+def test_running_the_module_prints_the_final_state(designs):
+    run = subprocess.run([sys.executable, "-I", str(designs["diffdrive"][1])], capture_output=True, text=True,
+                         timeout=300, check=True)
     assert "final state after 0.30 s" in run.stdout
     assert "theta = " in run.stdout and "value = " in run.stdout
 
 
-def test_module_documents_dynamics_and_cost(generated):
-    text = generated[2].read_text()
-    assert "d/dt x = v1*cos(theta)" in text
-    assert "theta**4 + u1**4" in text
-    compile(text, "generated.py", "exec")
+# ------------------------------------------------------------------ edited constants
+def _edited(path, tmp_path, replacements):
+    text = path.read_text()
+    for old, new in replacements:
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    target = tmp_path / "edited.py"
+    target.write_text(text)
+    return _import(target, "generated_edited")
 
 
+def test_an_edited_module_is_the_controller_of_the_edited_settings(designs, modules, tmp_path):
+    d, path = designs["diffdrive"]
+    assert "COST_WEIGHTS = [1, 1, 1, 1, 1, 1, 1]" in path.read_text()  # x, y, theta, v1, v2, u1, u2
+    edited = _edited(path, tmp_path, [("DT = 0.1 ", "DT = 0.2 "), ("N = 20 ", "N = 15 "),
+                                      ("COST_WEIGHTS = [1, 1, 1, 1, 1, 1, 1]", "COST_WEIGHTS = [1, 4, 1, 1, 1, 1, 1]")])
+    changed = design(load_model("diffdrive"), {"certify": False, "dt": 0.2, "horizon": 15,
+                                               "cost_weights": [1, 4, 1, 1, 1, 1, 1]})
+    assert changed.settings.controller == d.settings.controller.replace(dt=0.2, horizon=15)
+    x0 = np.array([-1.5, 0.75, 0.0, 0.0, 0.0])
+    for u_gen, u_lib, v_gen, v_lib in _closed_loop(edited, changed.controller, x0, 3):
+        np.testing.assert_allclose(u_gen, u_lib, rtol=0, atol=1e-6)
+        assert v_gen == pytest.approx(v_lib, rel=1e-6)
+    # the interval map follows DT: one interval of 0.2 s, not of the generated 0.1 s
+    u = np.array([0.1, -0.2])
+    np.testing.assert_allclose(np.array(edited.Controller().F(x0, u)[0]).ravel(),
+                               np.array(changed.controller.F(x0, u)[0]).ravel(), rtol=0, atol=1e-14)
+    # and the edit matters: the unedited module gives another input
+    unedited = modules["diffdrive"].Controller().step(x0)
+    assert np.max(np.abs(unedited - edited.Controller().step(x0))) > 1e-3
+
+
+def test_edited_bounds_and_tolerance_reach_the_problem(designs, tmp_path):
+    d, path = designs["car"]
+    edited = _edited(path, tmp_path, [("U_UB = np.array([5, 2.5], dtype=float)", "U_UB = np.array([1, 2.5], dtype=float)"),
+                                      ("U_LB = np.array([-5, -2.5], dtype=float)", "U_LB = np.array([-1, -2.5], dtype=float)"),
+                                      ("TOLERANCE = 1e-13 ", "TOLERANCE = 1e-9 ")])
+    changed = design(load_model("car"), {"certify": False, "horizon": 20, "jit": False, "tolerance": 1e-9,
+                                         "input_bounds": {"u1": 1, "u2": 2.5}})
+    assert edited.COLD_OPTIONS == changed.controller.solver_options(False)
+    x0 = np.array([-1.5, 0.75, 0.0, 0.0, 0.0, 0.0])
+    for u_gen, u_lib, _, _ in _closed_loop(edited, changed.controller, x0, 2):
+        np.testing.assert_allclose(u_gen, u_lib, rtol=0, atol=1e-6)
+        assert abs(u_gen[0]) <= 1 + 1e-8
+
+
+# ------------------------------------------------------------------ what the settings become
+def test_every_controller_setting_has_its_constant(designs):
+    text = designs["diffdrive"][1].read_text()
+    assert set(SETTINGS_IN_MODULE) == {f.name for f in dataclasses.fields(Settings)}
+    for where in SETTINGS_IN_MODULE.values():
+        for constant in re.findall(r"[A-Z_]{2,}", where):
+            assert re.search(rf"^{constant} = ", text, re.M), constant
+
+
+@pytest.mark.parametrize("changes", [
+    {},
+    {"solver": "fatrop", "warm_mu_init": 1e-9, "tolerance": 1e-10},
+    {"solver": "sqpmethod", "max_iterations": 40, "solver_options": {"max_iter_ls": 5}},
+    {"warm_start": "primal-dual", "warm_mu_init": 1e-6, "mu_strategy": "adaptive", "solver_options": {"print_level": 1},
+     "time_limit": 0.05},
+    {"integrator": "collocation", "steps": 2, "cost_rule": "sampled-end", "objective_scale": 1e-3},
+])
+def test_solver_options_and_the_interval_map_are_the_library_s(diffdrive_model, tmp_path, changes):
+    model = diffdrive_model.second_order()
+    cost = stage_cost([1, 2, 1, 1, 1], [1, 1], model.states, model.inputs)
+    ctrl = build_controller(model, cost, ControllerSettings(dt=0.1, horizon=6, input_bounds={"u1": 0.2}, **changes))
+    path = tmp_path / "variant.py"
+    path.write_text(render_controller_module(ctrl))
+    module = _import(path, "generated_variant")
+    assert module.COLD_OPTIONS == ctrl.solver_options(False)
+    assert module.WARM_OPTIONS == ctrl.solver_options(True)
+    x, u = np.array([0.3, -0.2, 0.4, 0.1, -0.1]), np.array([0.15, -0.3])
+    for got, want in zip(module.interval_map()(x, u), ctrl.F(x, u)):
+        np.testing.assert_allclose(np.array(got), np.array(want), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("changes", [{"expand": False}, {"integrator": "collocation", "steps": 2}])
+def test_an_mx_nlp_of_the_mapped_interval_map_is_the_library_s(diffdrive_model, tmp_path, changes):
+    model = diffdrive_model.second_order()
+    cost = stage_cost([1, 2, 1, 1, 1], [1, 1], model.states, model.inputs)
+    ctrl = build_controller(model, cost, ControllerSettings(dt=0.1, horizon=8, input_bounds={"u1": 0.2, "u2": 0.5},
+                                                            **changes))
+    path = tmp_path / "mx.py"
+    path.write_text(render_controller_module(ctrl))
+    module = _import(path, "generated_mx")
+    assert module.EXPANDED is False
+    for u_gen, u_lib, v_gen, v_lib in _closed_loop(module, ctrl, np.array([-0.5, 0.25, 0.1, 0.0, 0.0]), 2):
+        np.testing.assert_allclose(u_gen, u_lib, rtol=0, atol=1e-6)
+        assert v_gen == pytest.approx(v_lib, rel=1e-6)
+
+
+def test_a_new_setting_without_a_place_in_the_module_is_refused_once_set():
+    extended = dataclasses.make_dataclass("Extended", [("brand_new", int, 1)], bases=(Settings,), frozen=True)
+    assert codegen._module_settings(extended())["DT"] == "0.1"  # at its default: the library's controller
+    with pytest.raises(SettingsError, match="brand_new.*SETTINGS_IN_MODULE"):
+        codegen._module_settings(extended(brand_new=2))
+
+
+# ------------------------------------------------------------------ the second-order extension
+def test_kinematic_commands_integrate_the_extension(designs, modules):
+    d, _ = designs["car"]
+    car = modules["car"]
+    xs, us = ca.SX.sym("x", 6), ca.SX.sym("u", 2)
+    x = np.array([-1.5, 0.75, 0.1, 0.2, 0.3, -0.4])
+    u = car.Controller().step(x)
+    for t in (car.DT, car.DT / 3):
+        # the library's extension (5), integrated by CVODES
+        plant = ca.integrator("plant", "cvodes", {"x": xs, "p": us, "ode": d.controller.f(xs, us)}, 0.0, t,
+                              {"abstol": 1e-13, "reltol": 1e-13})
+        exact = np.array(plant(x0=x, p=u)["xf"]).ravel()
+        np.testing.assert_allclose(car.kinematic_commands(x, u, t), exact[car.NQ:], rtol=0, atol=1e-10)
+    # the velocities after DT are what the interval map predicts, and they moved
+    np.testing.assert_allclose(car.kinematic_commands(x, u), np.array(car.Controller().F(x, u)[0]).ravel()[4:],
+                               rtol=0, atol=1e-12)
+    assert np.max(np.abs(car.kinematic_commands(x, u) - x[4:])) > 1e-3
+    with pytest.raises(ValueError, match="outside the interval"):
+        car.kinematic_commands(x, u, 2 * car.DT)
+    with pytest.raises(ValueError, match="the input must be 2 finite numbers"):
+        car.kinematic_commands(x, [1.0])
+
+
+def test_step_documents_the_state_and_the_input(modules):
+    doc = modules["car"].Controller.step.__doc__
+    for line in ("x[0] x", "x[3] phi", "x[5] v2", "u[0] u1, d/dt v1 = c_v*u1", "kinematic_commands(x, u)"):
+        assert line in doc, line
+    assert modules["car"].NQ == 4
+    # a model with drift is controlled in its own inputs: no kinematic commands
+    assert not hasattr(modules["boat"], "kinematic_commands") and not hasattr(modules["boat"], "NQ")
+    assert "actuator" not in modules["boat"].Controller.step.__doc__
+
+
+# ------------------------------------------------------------------ compiled interval map
+def test_a_jit_design_gives_a_module_that_compiles_when_it_can(diffdrive_model, tmp_path):
+    model = diffdrive_model.second_order()
+    cost = stage_cost([1, 2, 1, 1, 1], [1, 1], model.states, model.inputs)
+    settings = ControllerSettings(dt=0.1, horizon=8, input_bounds={"u1": 0.2, "u2": 0.5})
+    text = render_controller_module(build_controller(model, cost, settings.replace(jit=True)), start={"x": 1.0})
+    assert "JIT = True" in text
+    # one meaning of a start: absolute values, unlisted states at the setpoint
+    assert "START = {'x': 1.0, 'y': 0.0, 'theta': 0.0, 'v1': 0.0, 'v2': 0.0}" in text
+    path = tmp_path / "jit.py"
+    path.write_text(text)
+    x0 = [-0.5, 0.25, 0.0, 0.0, 0.0]
+    reference = build_controller(model, cost, settings).solve(x0).u
+    script = f"import sys; sys.path.insert(0, {str(tmp_path)!r}); import jit; print(jit.USE_JIT, jit.Controller().step({x0}).tolist())"
+    if shutil.which("gcc"):
+        run = subprocess.run([sys.executable, "-I", "-c", script], capture_output=True, text=True, timeout=300, check=True)
+        used, u = run.stdout.strip().split(" ", 1)
+        assert used == "True"
+        np.testing.assert_allclose(json.loads(u), reference, rtol=0, atol=1e-6)
+    # without gcc: the same problem uncompiled, and a warning that says so
+    env = {k: v for k, v in os.environ.items() if k != "PATH"}
+    env["PATH"] = str(tmp_path)
+    run = subprocess.run([sys.executable, "-I", "-c", script], capture_output=True, text=True, timeout=300, check=True, env=env)
+    used, u = run.stdout.strip().split(" ", 1)
+    assert used == "False" and "not on PATH" in run.stderr
+    np.testing.assert_allclose(json.loads(u), reference, rtol=0, atol=1e-6)
+
+
+# ------------------------------------------------------------------ the printer
+X, Y, TH, L = sp.symbols("x y theta l")
+NAMES = {X: "x[0]", Y: "x[1]", TH: "x[2]", L: "P['l']"}
+
+
+def test_the_printer_has_the_whitelist_of_the_translation():
+    assert set(codegen._FUNCTIONS) == set(_casadi._UNARY)
+    with pytest.raises(ModelError, match="cannot translate gamma"):
+        python_casadi(sp.gamma(X), NAMES)
+    with pytest.raises(ModelError, match="'q', which is neither"):
+        python_casadi(X + sp.Symbol("q"), NAMES)
+    with pytest.raises(ModelError, match="not a finite real number"):
+        python_casadi(X + sp.I, NAMES)
+
+
+def _evaluate(code, values):
+    x = ca.DM(values[:3])
+    return float(eval(code, {"ca": ca, "x": x, "P": {"l": values[3]}}))  # code made by the printer, not input
+
+
+LEAVES = st.sampled_from([X, Y, TH, L, sp.Integer(2), sp.Integer(-3), sp.Rational(1, 3), sp.pi])
+
+
+def _tree(children):
+    return st.one_of(
+        st.tuples(children, children).map(lambda ab: ab[0] + ab[1]),
+        st.tuples(children, children).map(lambda ab: ab[0] - ab[1]),
+        st.tuples(children, children).map(lambda ab: ab[0] * ab[1]),
+        st.tuples(children, children).map(lambda ab: ab[0] / (1 + ab[1] ** 2)),
+        st.tuples(children, st.sampled_from([2, 3, -1, sp.Rational(1, 2), sp.Rational(8, 3)])).map(
+            lambda ab: sp.Abs(ab[0]) ** ab[1] if not sp.sympify(ab[1]).is_integer else ab[0] ** ab[1]),
+        children.map(lambda a: -a),
+        st.tuples(st.sampled_from([sp.sin, sp.cos, sp.atan, sp.tanh, sp.Abs, sp.exp]), children).map(
+            lambda fa: fa[0](fa[1] / 4)),
+        st.tuples(children, children).map(lambda ab: sp.atan2(ab[0], ab[1])),
+    )
+
+
+@hsettings(max_examples=150, deadline=None)
+@given(expr=st.recursive(LEAVES, _tree, max_leaves=8), values=st.permutations([0.31, 0.73, 1.17, 1.41]))
+def test_printed_code_computes_what_the_library_s_translation_computes(expr, values):
+    if expr.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
+        return
+    code = python_casadi(expr, NAMES)
+    symbols = ca.SX.sym("s", 4)
+    library = ca.Function("e", [symbols], [_casadi.to_casadi(expr, dict(zip([X, Y, TH, L], ca.vertsplit(symbols))))])
+    want = float(library(values))
+    if not np.isfinite(want) or abs(want) > 1e100:
+        return
+    assert _evaluate(code, values) == pytest.approx(want, rel=1e-9, abs=1e-12), code
+
+
+def test_the_printer_writes_python_precedence_correctly():
+    for expr, code in [
+        (X * sp.tan(TH) / L, "x[0] * ca.tan(x[2]) / P['l']"),
+        ((X - TH / 2) ** 2, "(x[0] - x[2] / 2)**2"),
+        ((-X) ** 3, "-x[0]**3"),
+        (X / (2 * L), "x[0] / (2 * P['l'])"),
+        (sp.Abs(Y) ** sp.Rational(10, 3), "ca.fabs(x[1])**(10 / 3)"),
+        (1 / sp.sqrt(X), "1 / ca.sqrt(x[0])"),
+        (sp.Integer(10) ** 12 * X ** 12, "1e12 * x[0]**12"),
+    ]:
+        assert python_casadi(expr, NAMES) == code
+
+
+# ------------------------------------------------------------------ what stays as it was
 def test_template_is_found():
     assert "class Controller" in load_template("controller.py.j2")
 
@@ -84,21 +409,9 @@ def test_template_is_found():
 def test_codegen_writes_a_controller_of_the_extension_only(diffdrive_model):
     # the module is written from a built controller, and none is built for kinematics
     with pytest.raises(ModelError, match=r"second_order\(\)"):
-        build_controller(diffdrive_model, sp.Symbol("x") ** 2, SETTINGS)
+        build_controller(diffdrive_model, sp.Symbol("x") ** 2, ControllerSettings())
 
 
-def test_a_compiled_design_is_written_without_a_compiler(generated):
-    model, cost, _ = generated
-    text = render_controller_module(build_controller(model, cost, SETTINGS.replace(jit=True)), start={"x": 1.0})
-    assert "EXPAND = True" in text and "'jit'" not in text
-    # one meaning of a start: absolute values, unlisted states at the setpoint
-    assert "START = {'x': 1.0, 'y': 0.0, 'theta': 0.0, 'v1': 0.0, 'v2': 0.0}" in text
-
-
-def test_start_must_name_states(generated):
-    from designer.errors import SettingsError
-
-    model, cost, _ = generated
+def test_start_must_name_states(designs):
     with pytest.raises(SettingsError, match="the start names"):
-        render_controller_module(build_controller(model, cost, SETTINGS), start={"q": 1.0})
-
+        render_controller_module(designs["diffdrive"][0].controller, start={"q": 1.0})
