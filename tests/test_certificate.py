@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import pytest
 import sympy as sp
 
-from designer import SettingsError, analyze, load_model
+from designer import SettingsError, analyze, library_models, load_model
 from designer.certificate import (
     DEFAULT_ALPHAS,
     admissible_radius,
@@ -26,7 +26,7 @@ from designer.certificate import (
     sample_violations,
 )
 from designer.cli import main
-from designer.errors import VerificationError
+from designer.errors import BudgetExceeded, VerificationError
 
 MODELS = ("diffdrive", "car", "car-trailer-1", "boat")
 N_POINTS = 10**5
@@ -300,3 +300,58 @@ def test_analyze_options(capsys):
     assert "rho = 2 is beyond the admissible radius" in capsys.readouterr().err
     assert main(["analyze", "car", "--no-certificate", "--eta", "1"]) == 2
     assert "drop them or drop --no-certificate" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- every library model, tightness
+def _sampled_supremum(analysis, cert) -> float:
+    report = sample_violations(analysis.residual, cert, n_points=2 * 10**4)
+    assert report.ok, report.examples  # soundness: nothing sampled exceeds the certified M_i
+    return max((m for m in report.max_ratio if m is not None), default=0.0)
+
+
+LIBRARY = sorted(library_models())
+# the trailers' certificates are still looser than 1.5 (docs/benchmarks.md, "Residual certificates")
+LOOSE = {"car-trailer-2", "car-trailer-3"}
+
+
+@pytest.mark.parametrize("name", LIBRARY)
+def test_every_library_certificate_is_sound_and_within_1_5_of_the_sampled_supremum(name, request):
+    if name in LOOSE:
+        request.applymarker(pytest.mark.xfail(strict=True, reason="certified M still above 1.5 x sampled"))
+    analysis = analyze(load_model(name))
+    cert = analysis_certificate(analysis)
+    sup = _sampled_supremum(analysis, cert)
+    assert sup <= cert.M
+    if cert.M > 0:
+        assert cert.M <= 1.5 * sup
+        # and the certifier's own attained value is a value, not a bound: at most the supremum
+        assert max(m for m in cert.lower if m is not None) <= cert.M
+    assert cert.seconds > 0 and cert.to_dict()["seconds"] >= 0
+
+
+def test_long_taylor_series_are_not_truncated():
+    # K = 12: the Taylor forms need more than flint's default 10 series terms; a truncated
+    # coefficient would read as 0 and give a bound below the true supremum
+    z, v = sp.symbols("z v")
+    tail = sp.exp(z) - sum(z**j / sp.factorial(j) for j in range(11))
+    residual = SimpleNamespace(states=(z,), inputs=(v,), components=(v * tail,), orders=(12,), r=(1,), s=(1,),
+                               tau=0, eta=11)
+    cert = residual_certificate(residual)
+    # |R| / a^12 = |v| (e^(a z) - T_10(a z)) / a^11 grows with a: supremum e - T_10(1) at a = z = v = 1
+    true = float(sp.E - sum(sp.Rational(1, sp.factorial(j)) for j in range(11)))
+    assert true <= cert.M <= 1.05 * true
+    # (floats cancel catastrophically in the tail at small alpha: the sampler looks at alpha >= 1/2)
+    assert sample_violations(residual, cert, n_points=2 * 10**4, alphas=[0.5, 0.75, 0.9, 1.0]).ok
+
+
+def test_the_certificate_respects_the_time_budget(certified, monkeypatch):
+    analysis, _ = certified["car-trailer-1"]
+    monkeypatch.setenv("DESIGNER_BUDGET", "0.001")
+    with pytest.raises(BudgetExceeded, match=r"'certificate'.*time budget of 0\.001 s.*--budget"):
+        analysis_certificate(analysis)
+
+
+def test_the_certificate_shows_progress(certified, capsys):
+    analysis, _ = certified["car"]
+    analysis_certificate(analysis, progress=True)
+    assert "certificate" in capsys.readouterr().err

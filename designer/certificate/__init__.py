@@ -13,8 +13,9 @@ package finds a constant ``M`` that is *proved*, not sampled (theory note, Secti
 The modules, from the bottom up (each imports only those before it): ``_format``
 (printed constants), ``_exact`` (exact numbers), ``_interval`` (ball arithmetic),
 ``_admissible`` (the admissible radius), ``_result`` (the certificate and its JSON
-object), ``_bounds`` (the bound of one component), ``_certify`` (the certificate),
-``_sampling`` (the sampled check).
+object), ``_search`` (a floating-point search for the largest values), ``_bounds`` (the
+bound of one component, by branch and bound), ``_certify`` (the certificate, with its
+progress bar and time budget), ``_sampling`` (the sampled check).
 
 Examples
 --------

@@ -1,21 +1,32 @@
-"""A certified bound of one residual component of (4) (theory note, Section 6).
+"""A certified bound of one residual component of (4) (theory note, Section 6), by branch and bound.
 
-Fix a component, write ``f(a) = R_i(Lambda_a z, Delta_a v)`` and ``K = r_i + tau + eta``.
-All Taylor coefficients of ``f`` below ``a^K`` vanish identically (``eta`` does not
-exceed the margin ``order_i - r_i - tau``), so Taylor's theorem with the integral
-remainder gives the exact identity
+Fix a component, write ``f(b, x) = R_i(b^e1 x1, ..., b^ed xd)`` (``a = b^q`` makes every
+weight an integer) and ``K = q (r_i + tau + eta)``.  All Taylor coefficients of ``f`` in
+``b`` below ``b^K`` vanish identically (``eta`` does not exceed the margin
+``order_i - r_i - tau``), so ``g = f / b^K`` is analytic on ``[0, 1] x box`` and (4) asks
+for ``M_i >= sup |g|``.  The supremum is bounded by interval branch and bound over pieces
+``[b0, b1] x X`` of ``[0, 1] x box``:
 
-    ``f(a) / a^K = int_0^1 K (1 - s)^(K-1) phi(s a) ds``,   ``phi = f^(K) / K!``.
+* the *Taylor form*: by Taylor's theorem with the Lagrange remainder,
+  ``g(b, x) = sum_{m<P} c_{K+m}(x) b^m + c_{K+P}(xi, x) b^P`` with ``xi in [0, b]``; the
+  ``c_j`` are the Taylor coefficients of ``f`` (python-flint's ``arb_series``: Taylor
+  arithmetic in ``b`` with ball coefficients), at ``b = 0`` in centred form over ``X``
+  (with their gradients) and over the ball ``[0, b1]`` for the remainder.  The cancellation
+  of the orders below ``K`` is exact here, which no evaluation of ``f / b^K`` at ``b > 0``
+  achieves;
+* the *direct form* (where ``b0 >= DIRECT_FROM``, intersected with the Taylor form): ``f / b^K``
+  in natural and in centred form in ``(b, x)`` (the mean-value form with interval gradients).
 
-The weight ``K (1 - s)^(K-1)`` puts most of the mass near ``s = 0``, so splitting
-``[0, 1]`` into cells and bounding ``|phi|`` on each cell (``a``-cell times box) gives a
-bound of ``sup |f(a)| / a^K`` close to the true one (the plain Lagrange bound
-``sup_{[0,1]} |phi|`` would be far off where ``phi`` grows, e.g. near a pole of
-``tan``).  ``phi`` is enclosed with ball arithmetic (python-flint's ``arb_series``:
-Taylor arithmetic in ``a`` with interval coefficients, ``_interval``) over the
-whitelisted functions; the box is bisected adaptively (on the widest variable that enters
-nonlinearly) until the bound is within a tolerance of point values or a bounded number
-of pieces is used.  Every rounding is outward, so the constants are rigorous.
+``sup |g| = max(sup g, sup -g)``: a piece whose enclosure of ``g`` contains zero becomes two
+one-sided pieces (for ``g`` and for ``-g``), each bounded by one end of the enclosure.  A
+one-sided piece on which ``g`` is monotone in a coordinate (its gradient enclosure has a
+sign) is replaced by the face where the maximum must sit (the monotonicity test of
+interval global optimisation), which removes that coordinate.  Otherwise the piece is
+bisected on the coordinate whose width costs the enclosure most.  Pieces whose bound is
+below a value ``|g|`` attained at a point (confirmed in ball arithmetic; a floating-point
+search, ``_search``, finds a good one first) cannot raise the supremum and are set aside.
+The certified bound is the largest bound over all pieces, those set aside included, so it
+is rigorous whatever the search found.  Every rounding is outward.
 """
 
 from __future__ import annotations
@@ -24,386 +35,348 @@ import heapq
 import itertools
 import math
 from fractions import Fraction
-from typing import Any, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import sympy as sp
 
 from ..errors import VerificationError
-from ._interval import _ball, _finite, _flint, _low, _Ops, _point, _Program, _up
+from ._interval import _ball, _finite, _flint, _low, _Ops, _point, _Program, _series_length
 
 
-def _nonlinear_variables(expr: sp.Expr, variables: Sequence[sp.Symbol]) -> list[int]:
-    """Indices of the variables that enter ``expr`` nonlinearly (worth bisecting)."""
-    return [i for i, v in enumerate(variables) if v in sp.diff(expr, v).free_symbols]
+TAYLOR_UPTO = Fraction(1)
+"""Pieces ``[b0, b1]`` with ``b1`` up to this use the Taylor form at ``b = 0``."""
+
+DIRECT_FROM = Fraction(1, 4)
+"""Pieces ``[b0, b1]`` with ``b0`` from this on use the direct form (where both apply, the two intersected)."""
 
 
-class _Cells:
-    """Pieces of the box per cell: a heap of splittable ones and those too small to split."""
+def _lo(x) -> float:
+    """A float ``<=`` every point of the arb ``x`` (``-inf`` for a non-finite ball)."""
+    return math.nextafter(float(x.lower()), -math.inf) if _finite(x) else -math.inf
 
-    def __init__(self, n: int):
-        self.heaps: list[list] = [[] for _ in range(n)]
-        self.frozen: list[list] = [[] for _ in range(n)]
-        self.counter = itertools.count()
 
-    def push(self, k: int, key: float, box, data) -> None:
-        heapq.heappush(self.heaps[k], (-key, next(self.counter), box, data))
+def _hi(x) -> float:
+    """A float ``>=`` every point of the arb ``x`` (``inf`` for a non-finite ball)."""
+    return math.nextafter(float(x.upper()), math.inf) if _finite(x) else math.inf
 
-    def pop(self, k: int):
-        return heapq.heappop(self.heaps[k])
 
-    def freeze(self, k: int, entry) -> None:
-        self.frozen[k].append(entry)
+def _meet(a, b):
+    """The intersection of two enclosures of the same value (either alone if the other is not finite)."""
+    if not _finite(a):
+        return b
+    if not _finite(b) or not a.overlaps(b):
+        return a
+    return a.intersection(b)
 
-    def entries(self, k: int):
-        return self.heaps[k] + self.frozen[k]
 
-    def splittable(self, k: int) -> bool:
-        return bool(self.heaps[k])
+def _horner(coeffs, x):
+    acc = coeffs[-1]
+    for c in reversed(coeffs[:-1]):
+        acc = acc * x + c
+    return acc
+
+
+class _Piece:
+    """``[b0, b1] x box`` with the sign bounded (``+1``: ``sup g``, ``-1``: ``sup -g``, ``0``: ``sup |g|``)."""
+
+    __slots__ = ("b0", "b1", "box", "sign", "lo", "hi", "grads", "smear")
+
+    def __init__(self, b0, b1, box, sign, lo, hi, grads, smear):
+        self.b0, self.b1, self.box, self.sign = b0, b1, box, sign
+        self.lo, self.hi, self.grads, self.smear = lo, hi, grads, smear
+
+    @property
+    def bound(self) -> float:
+        if self.sign > 0:
+            return self.hi
+        if self.sign < 0:
+            return -self.lo
+        return max(-self.lo, self.hi)
 
 
 class _ComponentBound:
-    """A certified upper bound of ``sup_{b in (0,1], x in box} |f(b, x)| / b^K``.
+    """A certified upper bound of ``sup_{b in [0, 1], x in roots} |f(b, x)| / b^K`` (module docstring).
 
-    ``f(b, x) = E(b^e1 x1, ..., b^ed xd)`` with all Taylor coefficients of ``f`` in ``b``
-    below ``b^K`` zero.  ``(0, 1]`` is cut into ``N`` cells ``B_j = [j/N, (j+1)/N]``; on
-    each, the smaller of two bounds is used:
-
-    * *Taylor* (any ``j``).  With ``phi = f^(K)/K!`` and the integral remainder,
-      ``f(b)/b^K = int_0^1 K (1-s)^(K-1) phi(s b) ds``; for ``b <= beta = (j+1)/N``,
-      ``s b <= s beta``, so ``|f(b)|/b^K <= int_0^1 K (1-s)^(K-1) Phi(s beta) ds`` with
-      ``Phi(xi) = sup_{xi' <= xi, x} |phi(xi', x)|``.  ``Phi`` is bounded on ``N S``
-      sub-cells: on a cell ``[xi0, xi0 + 1/N]`` and a box piece, ``phi`` is enclosed by
-      a Taylor model ``sum_{m<P} C(K+m, m) c_{K+m}(xi0) t^m + C(K+P, P) c_{K+P}(cell) t^P``
-      (``c_j`` the Taylor coefficients of ``f`` from ``arb_series``; those at ``xi0`` in
-      centred form over the box, with symbolic gradients).  The integral becomes a
-      finite sum with exact weights.
-    * *direct* (``j >= 1``): ``|f(b, x)|/b^K`` enclosed over ``B_j`` times a box piece,
-      in centred form in ``(b, x)``.
-
-    Box pieces are bisected (on the widest variable entering nonlinearly) where the
-    bound is most wasteful, until the bound is within ``1 + rtol`` of a value ``|f|/b^K``
-    attained at a point, or the budget is spent.
+    ``roots`` are boxes (per variable a pair ``(lo, hi)`` of fractions; a pair with
+    ``lo == hi`` fixes that variable, as the vertices of an affine input do).  ``grads`` of
+    the free variables come from one program with ``f`` (common subexpressions computed
+    once).  :meth:`refine` spends evaluations, :meth:`certified` is the rigorous bound at
+    any time, :attr:`lower` the largest ``|g|`` confirmed at a point.
     """
 
-    P = 4  # order of the Taylor model in xi
-    S = 8  # sub-cells per cell
+    P = 6  # order of the Taylor form in b
 
-    def __init__(self, expr: sp.Expr, variables, exponents, K: int, rho: Fraction, cells: int):
+    def __init__(self, expr: sp.Expr, variables, exponents, K: int, rho: Fraction, roots: Sequence,
+                 cells: int = 8, tick: Callable[[int], None] | None = None):
+        self.cuts = [Fraction(k, cells) for k in range(cells + 1)]
         self.flint = _flint()
         self.variables = tuple(variables)
         self.exponents = tuple(int(e) for e in exponents)
         self.K = int(K)
         self.rho = rho
-        self.N = cells
-        self.L = self.K + self.P + 1  # series length of the Taylor models
+        self.roots = [tuple(r) for r in roots]
+        d = len(self.variables)
+        self.free = [k for k in range(d) if any(r[k][0] != r[k][1] for r in self.roots)]
         self.prog = _Program(expr, self.variables)
-        self.grads = [_Program(sp.diff(expr, v), self.variables) for v in self.variables]
+        self.both = _Program([expr, *(sp.diff(expr, self.variables[k]) for k in self.free)], self.variables)
         self.sops = _Ops(series=True)
         self.pops = _Ops(series=False)
-        self.split_vars = _nonlinear_variables(expr, self.variables) or list(range(len(self.variables)))
+        self.zero = _point(Fraction(0))
         self.evaluations = 0
-        N, S = cells, self.S
-        self.cells = [(Fraction(k, N), Fraction(k + 1, N)) for k in range(N)]
-        self.cell_balls = [_ball(lo, hi) for lo, hi in self.cells]
-        self.cell_points = [_point(lo) for lo, _ in self.cells]
-        self.taus = [_ball(Fraction(s, N * S), Fraction(s + 1, N * S)) for s in range(S)]
-        # where the estimates of sup |phi| on a sub-cell look: its two ends and its middle (the
-        # ends matter: phi often grows across a sub-cell, and an estimate from the middle alone
-        # would leave a gap that no bisection of the box can close)
-        self.tau_points = [(s / (N * S), (2 * s + 1) / (2 * N * S), (s + 1) / (N * S)) for s in range(S)]
-        self.binom = [self.flint.arb(math.comb(self.K + m, m)) for m in range(self.P + 1)]
-        # W[j][q]: weight of sub-cell q in the Taylor bound of b-cell j (exact and float)
-        self.W = []
-        for j in range(N):
-            n = (j + 1) * S
-            self.W.append([(1 - Fraction(q, n)) ** self.K - (1 - Fraction(q + 1, n)) ** self.K for q in range(n)])
-        self.Wf = [np.array([float(w) for w in row]) for row in self.W]
-        self.xi = _Cells(N)  # pieces for Phi, data (ups[S], lows[S])
-        self.direct = _Cells(N)  # pieces for the direct bound, data (up, low)
-        self.direct_ready = [False] * N
         self.lower = 0.0
+        self.point: tuple | None = None
+        self.tick = tick or (lambda n: None)
+        self.tiny = rho / 2**30
+        self.heap: list = []
+        self.counter = itertools.count()
+        self.aside = 0.0  # the largest bound of a piece set aside (below the attained value)
+        self.frozen: list[_Piece] = []  # pieces too small to split
+        self.odd = all(all(r[k][0] == -r[k][1] for k in self.free) for r in self.roots) and _is_odd(
+            expr, [self.variables[k] for k in self.free])
 
-    # -- Taylor models of phi ---------------------------------------------------------------
-    def _series(self, prog: _Program, centre, values_of, extra_power: int = 0, length: int | None = None):
-        """Taylor coefficients of ``b^extra prog(b^e x)`` about ``centre`` (a list)."""
+    # -- ball arithmetic ----------------------------------------------------------------------
+    def _jets(self, prog: _Program, t0, xs, length: int, extra: int = 0) -> list[list]:
+        """Taylor coefficients in ``b`` about ``t0`` of ``b^extra f`` (and of ``df/dx_k``)."""
         flint = self.flint
-        L = self.L if length is None else length
-        t = flint.arb_series([centre, 1], prec=L)
-        powers: dict[int, Any] = {0: flint.arb_series([1], prec=L)}
+        t = flint.arb_series([t0, 1], prec=length)
+        powers: dict[int, object] = {}
 
-        def power(e):
+        def power(e: int):
             if e not in powers:
-                powers[e] = self.sops.powi(t, e) if e > 0 else self.sops.powi(t, e)
+                powers[e] = self.sops.powi(t, e)
             return powers[e]
 
         self.evaluations += 1
-        values = [power(e) * x for x, e in zip(values_of, self.exponents)]
-        out = prog.run(values, self.sops)
-        if extra_power:
-            out = out * power(extra_power)
-        if not isinstance(out, flint.arb_series):
-            out = flint.arb_series([out], prec=L)
-        c = list(out.coeffs())
-        return c + [flint.arb(0)] * (L - len(c))
+        with _series_length(length):
+            values = [power(e) * x for x, e in zip(xs, self.exponents)]
+            outs = prog.run(values, self.sops)
+            outs = outs if prog.many else [outs]
+            series = []
+            for i, o in enumerate(outs):
+                e = extra + (self.exponents[self.free[i - 1]] if i else 0)
+                if e:
+                    o = o * power(e)
+                if not isinstance(o, flint.arb_series):
+                    o = flint.arb_series([o], prec=length)
+                series.append(o)
+        res = []
+        for o in series:
+            if o.prec < length:  # pragma: no cover - guarded by _series_length
+                raise VerificationError(f"a Taylor series was truncated to {o.prec} < {length} terms.")
+            c = list(o.coeffs())
+            res.append(c + [flint.arb(0)] * (length - len(c)))
+        return res
 
-    def _phi_model(self, k: int, box):
-        """Upper bounds of ``|phi|`` on the sub-cells of xi-cell ``k`` over ``box``, and estimates."""
-        K, P = self.K, self.P
-        balls = [_ball(lo, hi) for lo, hi in box]
-        cpts = [_point((lo + hi) / 2) for lo, hi in box]
-        half = [_ball(-(hi - lo) / 2, (hi - lo) / 2) for lo, hi in box]
-        x0 = self.cell_points[k]
-        nat = self._series(self.prog, x0, balls)
-        at_c = self._series(self.prog, x0, cpts)
-        cen = list(at_c)
-        smear = []
-        for v, (g, e) in enumerate(zip(self.grads, self.exponents)):
-            dv = self._series(g, x0, balls, extra_power=e)
-            cen = [a + d * half[v] for a, d in zip(cen, dv)]
-            smear.append(sum(_up(d * half[v]) for d in dv[K : K + P]))
-        coeff = []
-        for m in range(P):
-            a, b = nat[K + m], cen[K + m]
-            if not (_finite(a) or _finite(b)):
-                return [math.inf] * self.S, [0.0] * self.S, smear
-            c = b if not _finite(a) else a if not _finite(b) else (a.intersection(b) if a.overlaps(b) else a)
-            coeff.append(self.binom[m] * c)
-        ball = self._series(self.prog, self.cell_balls[k], balls)
-        if not _finite(ball[K + P]):
-            return [math.inf] * self.S, [0.0] * self.S, smear
-        coeff.append(self.binom[P] * ball[K + P])
-        cap = _up(ball[K])  # the plain enclosure of phi on the whole cell, also valid
-        far = [hi if abs(hi) >= abs(lo) else lo for lo, hi in box]
-        self.lower = max(self.lower, self._g_point(Fraction(1), far))
-        corner = [_point(x) for x in far]
-        at_corner = self._series(self.prog, x0, corner)
-        est = [
-            [float(self.binom[m].mid()) * float(s[K + m].mid()) for m in range(P)] for s in (at_c, at_corner)
-        ]
-        ups, lows = [], []
-        for tau, points in zip(self.taus, self.tau_points):
-            acc = coeff[-1]
-            for c in reversed(coeff[:-1]):
-                acc = acc * tau + c
-            ups.append(min(cap, _up(acc)))
-            lows.append(max(abs(sum(c * t**m for m, c in enumerate(e))) for e in est for t in points))
-        return ups, lows, smear
-
-    # -- the direct bound ---------------------------------------------------------------------
-    def _g_point(self, b: Fraction, point) -> float:
-        """``|f(b, x)| / b^K`` at one point (a lower bound of the supremum)."""
-        if b == 0:
-            return 0.0
+    def _value(self, b: Fraction, x) -> object:
+        """``g(b, x)`` at a point (``b > 0``), as a ball."""
         self.evaluations += 1
         bb = _point(b)
-        values = [_point(x) * bb**e for x, e in zip(point, self.exponents)]
-        val = _point(Fraction(0)) + self.prog.run(values, self.pops)
-        return _low(val / bb**self.K)
+        values = [_point(v) * bb**e for v, e in zip(x, self.exponents)]
+        return (self.zero + self.prog.run(values, self.pops)) / bb**self.K
 
-    def _direct_model(self, j: int, box) -> tuple[float, float, list[float]]:
-        """Upper bound of ``|f|/b^K`` over ``box`` (its last coordinate is ``b``, ``b > 0``).
+    def _confirm(self, b: Fraction, x) -> None:
+        if b > 0:
+            low = _low(self._value(b, x))
+            if low > self.lower:
+                self.lower, self.point = low, (b, tuple(x))
 
-        Returns the bound, a value attained at a point, and the smear of each coordinate
-        (how much of the enclosure's width it causes; the widest is split next).
-        """
+    def _taylor(self, b0, b1, box):
+        K, P, L = self.K, self.P, self.K + self.P + 1
+        X = [_ball(lo, hi) for lo, hi in box]
+        xc = [(lo + hi) / 2 for lo, hi in box]
+        half = [_ball(-(box[k][1] - box[k][0]) / 2, (box[k][1] - box[k][0]) / 2) for k in self.free]
+        nat = self._jets(self.both, self.zero, X, L)
+        cpt = self._jets(self.prog, self.zero, [_point(v) for v in xc], L)[0]
+        coef = []
+        for m in range(P):
+            j = K + m
+            cen = cpt[j]
+            for i in range(len(self.free)):
+                cen = cen + nat[1 + i][j] * half[i]
+            coef.append(_meet(nat[0][j], cen))
+        if b1 > 0:
+            far = self._jets(self.both, _ball(Fraction(0), b1), X, L)
+            rem = [f[K + P] for f in far]
+        else:
+            rem = [self.flint.arb(0)] * (1 + len(self.free))
+        B = _ball(b0, b1)
+        g = _horner(coef + [rem[0]], B)
+        grads = [_horner([nat[1 + i][K + m] for m in range(P)] + [rem[1 + i]], B) for i in range(len(self.free))]
+        smear = [_hi(abs(gr * h)) for gr, h in zip(grads, half)]
+        smear.append(_hi(abs(B * _horner(coef[1:] + [rem[0]], B))) if b1 > b0 else 0.0)
+        self._confirm(b1, xc)
+        return g, grads, None, smear
+
+    def _direct(self, b0, b1, box):
         K = self.K
-        *xbox, (blo, bhi) = box
-        B = _ball(blo, bhi)
-        bc = (blo + bhi) / 2
-        balls = [_ball(lo, hi) for lo, hi in xbox]
-        centre = [(lo + hi) / 2 for lo, hi in xbox]
-        half = [_ball(-(hi - lo) / 2, (hi - lo) / 2) for lo, hi in xbox]
-        zero = _point(Fraction(0))
-        # natural form
+        B = _ball(b0, b1)
+        X = [_ball(lo, hi) for lo, hi in box]
+        xc = [(lo + hi) / 2 for lo, hi in box]
+        bc = (b0 + b1) / 2
+        half = [_ball(-(box[k][1] - box[k][0]) / 2, (box[k][1] - box[k][0]) / 2) for k in self.free]
+        Be = {e: self.pops.powi(B, e) for e in set(self.exponents) | {K}}
         self.evaluations += 1
-        scaled = [x * B**e for x, e in zip(balls, self.exponents)]
-        nat = (zero + self.prog.run(scaled, self.pops)) / B**K
-        # centred form in (x, b): q(c) + sum_k dq/dx_k (X_k - c_k) + dq/db (B - b_c)
-        self.evaluations += 1
-        bcp = _point(bc)
-        q0 = (zero + self.prog.run([_point(x) * bcp**e for x, e in zip(centre, self.exponents)], self.pops)) / bcp**K
-        acc = q0
-        smear = []
-        for v, (g, e) in enumerate(zip(self.grads, self.exponents)):
-            self.evaluations += 1
-            dv = (zero + g.run(scaled, self.pops)) * B**e / B**K
-            term = dv * half[v]
-            smear.append(_up(term))
-            acc = acc + term
-        db = self._series(self.prog, B, balls, extra_power=-K, length=2)[1]
-        term = db * _ball(blo - bc, bhi - bc)
-        smear.append(_up(term))
-        acc = acc + term
-        up = min(_up(nat), _up(acc))
-        corner = [hi if abs(hi) >= abs(lo) else lo for lo, hi in xbox]
-        low = max(self._g_point(bhi, corner), self._g_point(bhi, centre))
-        self.lower = max(self.lower, low)
-        return up, low, smear
+        outs = self.both.run([x * Be[e] for x, e in zip(X, self.exponents)], self.pops)
+        nat = (self.zero + outs[0]) / Be[K]
+        grads = [(self.zero + o) * Be[self.exponents[k]] / Be[K] for o, k in zip(outs[1:], self.free)]
+        gc = self._value(bc, xc)
+        low = _low(gc)
+        if low > self.lower:
+            self.lower, self.point = low, (bc, tuple(xc))
+        if b1 > b0:
+            db = self._jets(self.prog, B, X, 2, extra=-K)[0][1]
+            hb = _ball(b0 - bc, b1 - bc)
+        else:
+            db, hb = self.flint.arb(0), self.flint.arb(0)
+        cen = gc + db * hb
+        for gr, h in zip(grads, half):
+            cen = cen + gr * h
+        smear = [_hi(abs(gr * h)) for gr, h in zip(grads, half)] + [_hi(abs(db * hb))]
+        return _meet(nat, cen), grads, db, smear
 
-    # -- bookkeeping --------------------------------------------------------------------------
-    def _refresh(self, k: int) -> None:
-        entries = self.xi.entries(k)
-        self.phi_cells[k] = np.max(np.array([p[3][0] for p in entries]), axis=0)
-        self.low_cells[k] = np.max(np.array([p[3][1] for p in entries]), axis=0)
-
-    def _phi(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.concatenate(self.phi_cells), np.concatenate(self.low_cells)
-
-    def _direct(self, j: int) -> tuple[float, float]:
-        if not self.direct_ready[j]:
-            return math.inf, 0.0
-        entries = self.direct.entries(j)
-        return max(p[3][0] for p in entries), max(p[3][1] for p in entries)
-
-    def _add_xi(self, k: int, box, parent_ups=None) -> None:
-        ups, lows, smear = self._phi_model(k, box)
-        if parent_ups is not None:
-            ups = [min(a, b) for a, b in zip(ups, parent_ups)]  # a piece is bounded by its box's bound
-        key = sum(ups) if all(math.isfinite(u) for u in ups) else math.inf
-        self.xi.push(k, key, box, (ups, lows, smear))
-
-    def _add_direct(self, j: int, box, parent_up=None) -> None:
-        up, low, smear = self._direct_model(j, box)
-        if parent_up is not None:
-            up = min(up, parent_up)
-        self.direct.push(j, up, box, (up, low, smear))
-
-    def _split(self, cells: _Cells, k: int, add) -> bool:
-        """Bisect the worst splittable piece of cell ``k``; ``False`` if there is none."""
-        while cells.splittable(k):
-            entry = cells.pop(k)
-            box, data = entry[2], entry[3]
-            smear = data[2]
-            candidates = [i for i in range(len(box)) if box[i][1] - box[i][0] > self.tiny]
-            if not candidates:
-                cells.freeze(k, entry)
-                continue
-            if all(math.isfinite(x) for x in smear) and max(smear) > 0:
-                idx = max(candidates, key=lambda i: smear[i])
+    def _evaluate(self, b0, b1, box, sign: int, cap: float = math.inf) -> _Piece:
+        forms = []
+        if b1 <= TAYLOR_UPTO or b0 < DIRECT_FROM:
+            forms.append(self._taylor(b0, b1, box))
+        if b0 >= DIRECT_FROM:
+            forms.append(self._direct(b0, b1, box))
+        g, grads, db, smear = forms[0]
+        for g2, grads2, db2, smear2 in forms[1:]:
+            # both forms enclose the same values: keep the intersection
+            g = _meet(g, g2)
+            grads = [_meet(a, b) for a, b in zip(grads, grads2)]
+            db = db2
+            smear = [min(a, b) for a, b in zip(smear, smear2)]
+        glist = [(_lo(x), _hi(x)) for x in grads] + [(_lo(db), _hi(db)) if db is not None else (-math.inf, math.inf)]
+        piece = _Piece(b0, b1, box, sign, _lo(g), _hi(g), glist, smear)
+        if piece.bound > cap:  # a piece is bounded by the bound of the piece it came from
+            if sign > 0:
+                piece.hi = cap
+            elif sign < 0:
+                piece.lo = -cap
             else:
-                pool = [i for i in candidates if i in self.split_vars] or candidates
-                idx = max(pool, key=lambda i: box[i][1] - box[i][0])
-            lo, hi = box[idx]
-            mid = (lo + hi) / 2
-            parent = data[0]
-            for part in ((lo, mid), (mid, hi)):
-                child = box[:idx] + (part,) + box[idx + 1 :]
-                add(k, child, parent)
-            return True
-        return False
+                piece.lo, piece.hi = max(piece.lo, -cap), min(piece.hi, cap)
+        return piece
 
-    def _taylor(self, j: int, run: np.ndarray) -> float:
-        w = self.Wf[j]
-        return float(np.dot(w, run[: len(w)]))
+    def _push(self, piece: _Piece) -> None:
+        u = piece.bound
+        if u <= self.lower:
+            self.aside = max(self.aside, u)
+        else:
+            heapq.heappush(self.heap, (-u, next(self.counter), piece))
 
-    def start(self) -> "_ComponentBound":
-        full = tuple((-self.rho, self.rho) for _ in self.variables)
-        self.full = full
-        self.tiny = self.rho / 2**20
-        self.phi_cells: list[np.ndarray] = [None] * self.N  # type: ignore[list-item]
-        self.low_cells: list[np.ndarray] = [None] * self.N  # type: ignore[list-item]
-        for k in range(self.N):
-            self._add_xi(k, full)
-            self._refresh(k)
-        corner = [hi for _, hi in full]
-        centre = [Fraction(0)] * len(full)
-        self.lower = max(self._g_point(Fraction(1), corner), self._g_point(Fraction(1), centre),
-                         self._g_point(Fraction(1, self.N), corner))
-        self.exhausted = False
-        # bisections of a cell that lowered nothing in a row: after ``patience`` of them the
-        # cell's remaining slack is not the box's (the alpha-discretisation), so stop there
-        self.patience = 4 * len(self.variables) + 4
-        self.xi_stall = np.zeros(self.N, dtype=int)
-        self.direct_stall = np.zeros(self.N, dtype=int)
+    # -- branch and bound ---------------------------------------------------------------------
+    def start(self, hint: tuple[float, Sequence[float]] | None = None) -> "_ComponentBound":
+        """Evaluate the first pieces; ``hint = (b, x)`` is a point where ``|g|`` is large (from ``_search``)."""
+        if hint is not None:
+            b, x = hint
+            self._confirm(Fraction(b).limit_denominator(2**20) or Fraction(1, 2**20),
+                          [Fraction(v).limit_denominator(2**20) for v in x])
+        for root in self.roots:
+            self._confirm(Fraction(1), [hi for _, hi in root])
+            for b0, b1 in zip(self.cuts, self.cuts[1:]):
+                self._push(self._evaluate(b0, b1, root, 0))
         return self
 
-    def estimate(self) -> float:
-        """The current bound (floating point; :meth:`certified` gives the rigorous one)."""
-        phi, _ = self._phi()
-        run = np.maximum.accumulate(phi)
-        return max(min(self._taylor(j, run), self._direct(j)[0]) for j in range(self.N))
-
-    def refine(self, steps: int, rtol: float, target: float = 0.0) -> int:
-        """Bisect up to ``steps`` times; stop early once the bound is within ``1 + rtol`` of
-        the attained value or below ``target``.  Returns the steps spent."""
-        spent = 0
-        while spent < steps and not self.exhausted:
-            phi, lows = self._phi()
-            run, lowrun = np.maximum.accumulate(phi), np.maximum.accumulate(lows)
-            T = [self._taylor(j, run) for j in range(self.N)]
-            D = [self._direct(j) for j in range(self.N)]
-            bounds = [min(t, d[0]) for t, d in zip(T, D)]
-            j = int(np.argmax(bounds))
-            if math.isfinite(bounds[j]) and (bounds[j] <= self.lower * (1 + rtol) or bounds[j] <= target):
-                break
-            spent += 1
-            if j >= 1 and not self.direct_ready[j]:
-                self.direct_ready[j] = True
-                self._add_direct(j, self.full + (self.cells[j],))
+    def _collapse(self, p: _Piece) -> _Piece | None:
+        """The face of a one-sided piece where its maximum sits, for the coordinates of constant
+        monotonicity; ``None`` if there is none."""
+        box, b0, b1 = list(p.box), p.b0, p.b1
+        changed = False
+        for i, k in enumerate(self.free):
+            lo, hi = box[k]
+            if lo == hi:
                 continue
-            # refine the bound that decides (the smaller one) while it can still come down
-            # (its floor: what it tends to with the attained values), else the other one
-            t_floor = self._taylor(j, np.minimum(run, lowrun))
-            d_floor = D[j][1] if j >= 1 else math.inf
-            t_room = T[j] > t_floor * (1 + rtol / 2)
-            d_room = j >= 1 and D[j][0] > d_floor * (1 + rtol / 2)
-            if j == 0:
-                prefer_taylor = True
-            elif T[j] <= D[j][0]:
-                prefer_taylor = t_room or not d_room
-            else:
-                prefer_taylor = not d_room and t_room
-            done = False
-            for use_taylor in (prefer_taylor, not prefer_taylor):
-                if use_taylor:
-                    w = self.Wf[j]
-                    slack = w * (run[: len(w)] - np.minimum(run, lowrun)[: len(w)])
-                    # the running maximum at sub-cell q comes from sub-cell src[q] <= q: credit that one
-                    idx = np.arange(len(phi))
-                    src = np.maximum.accumulate(np.where(phi >= run, idx, 0))[: len(w)]
-                    gain = np.zeros(self.N)
-                    np.add.at(gain, src // self.S, slack)
-                    if not np.all(np.isfinite(phi)):
-                        gain = np.where(np.isfinite(phi.reshape(self.N, self.S)).all(axis=1), 1.0, 0.0)
-                        gain = 1.0 - gain
-                    gain[self.xi_stall >= self.patience] = 0.0
-                    for k in np.argsort(-gain):
-                        k = int(k)
-                        if gain[k] > 0 and self._split(self.xi, k, self._add_xi):
-                            before = float(np.sum(self.phi_cells[k]))
-                            self._refresh(k)
-                            after = float(np.sum(self.phi_cells[k]))
-                            self.xi_stall[k] = 0 if after < before * (1 - 1e-4) else self.xi_stall[k] + 1
-                            done = True
-                            break
-                elif j >= 1 and self.direct_stall[j] < self.patience:
-                    before = D[j][0]
-                    done = self._split(self.direct, j, self._add_direct)
-                    after = self._direct(j)[0]
-                    self.direct_stall[j] = 0 if after < before * (1 - 1e-4) else self.direct_stall[j] + 1
-                if done:
-                    break
-            if not done:
-                self.exhausted = True
+            glo, ghi = p.grads[i]
+            # non-strict: g non-decreasing (gradient >= 0) already has its maximum on the upper face
+            if glo >= 0 or ghi <= 0:
+                increasing = glo >= 0
+                box[k] = (hi, hi) if increasing == (p.sign > 0) else (lo, lo)
+                changed = True
+        glo, ghi = p.grads[-1]
+        if b1 > b0 and (glo >= 0 or ghi <= 0):
+            increasing = glo >= 0
+            b0, b1 = (b1, b1) if increasing == (p.sign > 0) else (b0, b0)
+            changed = True
+        return _Piece(b0, b1, tuple(box), p.sign, p.lo, p.hi, p.grads, p.smear) if changed else None
+
+    def _split(self, p: _Piece) -> list[tuple] | None:
+        """The two halves of ``p`` along the coordinate that costs its enclosure most."""
+        options = [(p.smear[i], i) for i, k in enumerate(self.free) if p.box[k][1] - p.box[k][0] > self.tiny]
+        if p.b1 - p.b0 > self.tiny:
+            options.append((p.smear[-1], -1))
+        if not options:
+            return None
+        if not all(math.isfinite(s) for s, _ in options) or max(s for s, _ in options) <= 0:
+            # no usable estimate (a ball reached a singularity): the widest coordinate
+            widths = [(p.box[self.free[i]][1] - p.box[self.free[i]][0] if i >= 0 else (p.b1 - p.b0) * self.rho, i)
+                      for _, i in options]
+            _, idx = max(widths)
+        else:
+            _, idx = max(options)
+        if idx < 0:
+            mid = (p.b0 + p.b1) / 2
+            return [(p.b0, mid, p.box), (mid, p.b1, p.box)]
+        k = self.free[idx]
+        lo, hi = p.box[k]
+        mid = (lo + hi) / 2
+        return [(p.b0, p.b1, p.box[:k] + ((lo, mid),) + p.box[k + 1:]),
+                (p.b0, p.b1, p.box[:k] + ((mid, hi),) + p.box[k + 1:])]
+
+    def estimate(self) -> float:
+        """The current bound (a float; :meth:`certified` gives it as an exact rational)."""
+        top = -self.heap[0][0] if self.heap else 0.0
+        return max([top, self.aside, self.lower, *(p.bound for p in self.frozen)])
+
+    def refine(self, steps: int, rtol: float, target: float = 0.0, check: Callable[[], None] | None = None) -> int:
+        """Spend up to ``steps`` evaluations; stop early once the bound is within ``1 + rtol``
+        of the attained value or below ``target``.  Returns the evaluations spent."""
+        spent = 0
+        while self.heap and spent < steps:
+            if check is not None:
+                check()
+            u = -self.heap[0][0]
+            if u <= max(self.lower * (1 + rtol), target):
+                break
+            _, _, p = heapq.heappop(self.heap)
+            if u <= self.lower:
+                self.aside = max(self.aside, u)
+                continue
+            if p.sign == 0:
+                if p.lo >= 0 or p.hi <= 0:
+                    p.sign = 1 if p.lo >= 0 else -1
+                    self._push(p)
+                else:
+                    # an odd g on a box symmetric in the free coordinates: sup -g = sup g there
+                    for s in (1,) if self.odd else (1, -1):
+                        self._push(_Piece(p.b0, p.b1, p.box, s, p.lo, p.hi, p.grads, p.smear))
+                continue
+            face = self._collapse(p)
+            if face is not None:
+                self._push(self._evaluate(face.b0, face.b1, face.box, p.sign, cap=u))
+                spent += 1
+                self.tick(1)
+                continue
+            halves = self._split(p)
+            if halves is None:
+                self.frozen.append(p)
+                continue
+            for b0, b1, box in halves:
+                self._push(self._evaluate(b0, b1, box, p.sign, cap=u))
+                spent += 1
+                self.tick(1)
         return spent
 
     def certified(self) -> Fraction:
-        """The rigorous bound from the current pieces (exact rational arithmetic)."""
-        phi, _ = self._phi()
-        if not np.all(np.isfinite(phi)):
+        """The rigorous bound from the current pieces (an exact rational)."""
+        bound = self.estimate()
+        if not math.isfinite(bound):
             raise VerificationError(
                 "could not bound the residual on the box (a ball reached a singularity); choose a smaller rho "
                 "or raise subdivisions."
             )
-        run = [Fraction(float(p)) for p in np.maximum.accumulate(phi)]
-        best = Fraction(0)
-        for j in range(self.N):
-            taylor = sum((w * p for w, p in zip(self.W[j], run)), Fraction(0))
-            up = self._direct(j)[0]
-            bound = min(taylor, Fraction(up)) if math.isfinite(up) else taylor
-            best = max(best, bound)
-        return best
+        return Fraction(bound)
 
 
 def _check_lower_coefficients(expr, variables, exponents, K: int, seed: int = 7) -> None:
@@ -422,8 +395,9 @@ def _check_lower_coefficients(expr, variables, exponents, K: int, seed: int = 7)
     t = flint.arb_series([0, 1], prec=L)
     for _ in range(3):
         pt = [Fraction(int(rng.integers(-97, 98)), 97) for _ in variables]
-        values = [ops.powi(t, int(e)) * _point(x) if e > 0 else _point(x) for x, e in zip(pt, exponents)]
-        series = prog.run(values, ops)
+        with _series_length(L):
+            values = [ops.powi(t, int(e)) * _point(x) if e > 0 else _point(x) for x, e in zip(pt, exponents)]
+            series = prog.run(values, ops)
         if not isinstance(series, flint.arb_series):
             series = flint.arb_series([series], prec=L)
         for j, c in enumerate(series.coeffs()[:L]):
@@ -433,3 +407,61 @@ def _check_lower_coefficients(expr, variables, exponents, K: int, seed: int = 7)
                     f"{dict(zip(map(str, variables), map(str, pt)))}; its order in alpha is lower than the residual "
                     "claims, so eta is too large."
                 )
+
+
+def _is_odd(expr: sp.Expr, variables: Sequence[sp.Symbol]) -> bool:
+    """Whether ``expr(-x) = -expr(x)`` in ``variables`` (the others held), proved symbolically.
+
+    A numerical test at a few points first; ``False`` whenever the symbolic check does not
+    reduce to zero, which only costs speed.
+    """
+    if not variables:
+        return False
+    rng = np.random.default_rng(3)
+    others = sorted(expr.free_symbols - set(variables), key=str)
+    fn = sp.lambdify([*variables, *others], expr, modules="numpy")
+    for _ in range(3):
+        x = rng.uniform(-1, 1, len(variables))
+        y = rng.uniform(-1, 1, len(others))
+        with np.errstate(all="ignore"):
+            if not np.isclose(fn(*x, *y), -fn(*(-x), *y), rtol=1e-9, atol=1e-12):
+                return False
+    flipped = expr.xreplace({v: -v for v in variables})
+    return sp.expand(flipped + expr) == 0
+
+
+MAX_VERTICES = 16
+"""At most this many vertex boxes per component (``2^m`` for ``m`` affine variables)."""
+
+
+def _vertex_roots(expr: sp.Expr, variables: Sequence[sp.Symbol], rho: Fraction, prefer: Sequence[int] = ()) -> list:
+    """The root boxes of a component: the variables it is jointly affine in fixed at the vertices.
+
+    ``|C(x') + sum_l v_l g_l(x')|`` is convex in ``v``, so its supremum over ``|v_l| <= rho`` sits
+    at a vertex ``v_l = +-rho`` (the scaling ``v_l -> b^e_l v_l`` keeps the form affine).  For the
+    driftless residual ``R = G v - h``, linear in the inputs, ``C = 0`` and a vertex and its
+    negative give the same ``|R|``: ``2^(m-1)`` boxes.  The variables in ``prefer`` are tried first.
+    """
+    order = list(prefer) + [k for k in range(len(variables)) if k not in prefer]
+    chosen: list[int] = []
+    for k in order:
+        v = variables[k]
+        first = sp.diff(expr, v)
+        if v in first.free_symbols or any(sp.diff(first, variables[j]) != 0 for j in chosen):
+            continue
+        if 2 ** len(chosen) >= MAX_VERTICES:
+            break
+        chosen.append(k)
+    full = [(-rho, rho)] * len(variables)
+    if not chosen:
+        return [tuple(full)]
+    linear = expr.xreplace({variables[k]: 0 for k in chosen}) == 0
+    roots = []
+    for signs in itertools.product((1, -1), repeat=len(chosen)):
+        if linear and signs[0] < 0:
+            continue
+        box = list(full)
+        for s, k in zip(signs, chosen):
+            box[k] = (s * rho, s * rho)
+        roots.append(tuple(box))
+    return roots

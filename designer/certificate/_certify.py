@@ -12,26 +12,29 @@ anything) stronger than (4) requires.
 from __future__ import annotations
 
 import math
+import time
 from typing import Mapping
 
 import sympy as sp
 
 from ..errors import SettingsError
 from ._admissible import admissible_radius
-from ._bounds import _check_lower_coefficients, _ComponentBound
+from ..symbolic._budget import check_budget, time_budget
+from ._bounds import _check_lower_coefficients, _ComponentBound, _vertex_roots
 from ._exact import _exact, _fraction_above, _positive
 from ._format import SIGNIFICANT_DIGITS, _round_up
 from ._result import ResidualCertificate
+from ._search import ratio_function, search_maximum
 
 
-DEFAULT_CELLS = 16
-"""Number of ``a``-cells ``[k/N, (k+1)/N]`` (and of ``s``-pieces of the remainder integral)."""
+DEFAULT_CELLS = 8
+"""Number of first pieces ``[k/N, (k+1)/N]`` of ``b in [0, 1]`` (``a = b^q``) of the branch and bound."""
 
 DEFAULT_SUBDIVISIONS = 1000
-"""Default budget: box pieces evaluated per residual component (beyond the first pass)."""
+"""Default budget: pieces evaluated per residual component (beyond the first ones)."""
 
 DEFAULT_RTOL = 0.01
-"""Refinement stops once the certified bound is within this factor of a point value."""
+"""Refinement stops once the certified bound is within ``1 + DEFAULT_RTOL`` of a value attained at a point."""
 
 SAFE_FRACTION = sp.Rational(3, 4)
 """Default ``rho = min(1, SAFE_FRACTION * admissible bound)``."""
@@ -51,6 +54,7 @@ def residual_certificate(
     subdivisions: int = DEFAULT_SUBDIVISIONS,
     cells: int = DEFAULT_CELLS,
     rtol: float = DEFAULT_RTOL,
+    progress: bool | None = None,
 ) -> ResidualCertificate:
     """Certified ``rho, M, eta`` for the residual bound (4).
 
@@ -70,12 +74,20 @@ def residual_certificate(
         Numeric values of the model's parameters (``analysis.model.parameter_values``);
         needed when the components contain parameters.
     subdivisions:
-        Budget of box pieces evaluated per component while refining (>= 0).
+        Budget of pieces evaluated per component while refining (>= 0).  Spent or not,
+        the bound is rigorous; a larger budget makes it tighter.
     cells:
-        Number of ``a``-cells of ``[0, 1]`` (and pieces of the remainder integral), >= 1.
+        Number of first pieces of ``alpha``'s range ``[0, 1]`` (1 to 256).
     rtol:
         Refinement of a component stops once its bound is within ``1 + rtol`` of a
-        value actually attained.
+        value actually attained (or below the largest value attained by any component,
+        which ``M = max_i M_i`` cannot go below).
+    progress:
+        Show a tqdm bar (pieces evaluated, the component refined, its bound and the value
+        attained) on stderr; ``None``: only on a terminal.
+
+    The stage runs within the time budget of :mod:`designer.symbolic._budget` (stage
+    ``"certificate"``, ``DESIGNER_BUDGET`` or ``--budget``), and Ctrl-C stops it.
 
     Returns
     -------
@@ -85,9 +97,12 @@ def residual_certificate(
     ------
     SettingsError
         For an invalid ``rho``, ``eta`` or budget, or missing parameter values.
+    BudgetExceeded
+        If the certificate runs past its time budget.
     VerificationError
         If a lower Taylor coefficient is not zero or the box cannot be bounded.
     """
+    started = time.perf_counter()
     if not (isinstance(subdivisions, int) and subdivisions >= 0):
         raise SettingsError(f"subdivisions must be a non-negative integer, got {subdivisions!r}.")
     if not (isinstance(cells, int) and 1 <= cells <= 256):
@@ -148,7 +163,7 @@ def residual_certificate(
     M_list: list[float | None] = [None] * len(comps)
     K_list: list[sp.Rational | None] = [None] * len(comps)
     low_list: list[float | None] = [None] * len(comps)
-    workers: dict[int, _ComponentBound] = {}
+    jobs = []
     for i, (c, order) in enumerate(zip(comps, residual.orders)):
         if order is None or sp.expand(c) == 0:
             continue
@@ -158,26 +173,57 @@ def residual_certificate(
         Kb = int(q * K)
         _check_lower_coefficients(c, vs, ex, Kb)
         K_list[i] = K
-        workers[i] = _ComponentBound(c, vs, ex, Kb, rho_f, cells).start()
-    # a short pass over every component, then the budget where it lowers M = max_i M_i:
-    # a component far below the largest attained value is not refined further
-    first = min(subdivisions, max(8, subdivisions // 8))
-    for w in workers.values():
-        w.refine(first, rtol)
-    target = max((w.lower for w in workers.values()), default=0.0)
-    for w in workers.values():
-        w.refine(subdivisions - first, rtol, target=target)
+        jobs.append((i, c, vs, ex, Kb, K))
+    if not jobs:
+        return _result(rho_q, eta_q, 0.0, M_list, K_list, low_list, cells, subdivisions, adm, subs, 0, residual,
+                       time.perf_counter() - started)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(jobs) * subdivisions, desc="certificate", unit="box", leave=False,
+               disable=None if progress is None else not progress)
+    try:
+        with time_budget("certificate"):
+            workers = {}
+            for i, c, vs, ex, Kb, K in jobs:
+                check_budget()
+                bar.set_postfix_str(f"R{i + 1}: start")
+                fn = sp.lambdify(vs, c, modules="numpy")
+                w_float = [float(weights[variables.index(v)]) for v in vs]
+                _, x, a = search_maximum(ratio_function(fn, w_float, float(K)), len(vs), float(rho_f), seed=i)
+                prefer = [k for k, v in enumerate(vs) if v in inputs]
+                roots = _vertex_roots(c, vs, rho_f, prefer)
+                w = _ComponentBound(c, vs, ex, Kb, rho_f, roots, cells=cells, tick=bar.update)
+                workers[i] = w.start(hint=(a ** (1 / q), x))
+            # a short pass over every component, then the budget where it lowers M = max_i M_i:
+            # a component below the largest value attained anywhere is not refined further
+            first = min(subdivisions, max(8, subdivisions // 8))
+            spent = dict.fromkeys(workers, 0)
+            for i, w in workers.items():
+                bar.set_postfix_str(f"R{i + 1}: M_i <= {w.estimate():.4g}, attained {w.lower:.4g}")
+                spent[i] += w.refine(first, rtol, check=check_budget)
+            target = max(w.lower for w in workers.values())
+            for i, w in workers.items():
+                bar.set_postfix_str(f"R{i + 1}: M_i <= {w.estimate():.4g}, attained {w.lower:.4g}")
+                spent[i] += w.refine(subdivisions - spent[i], rtol, target=target, check=check_budget)
+                bar.update(subdivisions - spent[i])
+    finally:
+        bar.close()
     evaluations = 0
     for i, w in workers.items():
         M_list[i] = _round_up(w.certified())
         low_list[i] = w.lower
         evaluations += w.evaluations
-    nonzero = [m for m in M_list if m is not None]
-    M = max(nonzero) if nonzero else 0.0
+    M = max(m for m in M_list if m is not None)
+    return _result(rho_q, eta_q, M, M_list, K_list, low_list, cells, subdivisions, adm, subs, evaluations, residual,
+                   time.perf_counter() - started)
+
+
+def _result(rho_q, eta_q, M, M_list, K_list, low_list, cells, subdivisions, adm, subs, evaluations, residual,
+            seconds) -> ResidualCertificate:
     method = (
-        f"Taylor's theorem in alpha (integral remainder) with python-flint arb ball arithmetic over "
-        f"alpha in [0, 1] ({cells} cells) and the box |z_k|, |v_l| <= {rho_q}, bisected adaptively "
-        f"(at most {subdivisions} pieces per component); rounded up to {SIGNIFICANT_DIGITS} digits"
+        f"Taylor's theorem in alpha (Lagrange remainder) and centred forms with python-flint arb ball "
+        f"arithmetic over alpha in [0, 1] and the box |z_k|, |v_l| <= {rho_q}, by branch and bound (monotonicity "
+        f"tests, at most {subdivisions} pieces per component); rounded up to {SIGNIFICANT_DIGITS} digits"
     )
     return ResidualCertificate(
         rho=rho_q,
@@ -187,11 +233,12 @@ def residual_certificate(
         exponents=tuple(K_list),
         lower=tuple(low_list),
         method=method,
-        box=tuple((v.name, -rho_q, rho_q) for v in variables),
+        box=tuple((v.name, -rho_q, rho_q) for v in (*residual.states, *residual.inputs)),
         admissible=adm,
         parameter_values=tuple(subs.items()),
         evaluations=evaluations,
         residual=residual,
+        seconds=seconds,
     )
 
 

@@ -10,6 +10,7 @@ use (:func:`_flint`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 from fractions import Fraction
 from typing import Any, Sequence
@@ -29,11 +30,29 @@ def _flint():
     return flint
 
 
+@contextlib.contextmanager
+def _series_length(length: int):
+    """Let flint's series arithmetic keep ``length`` terms (``flint.ctx.cap``, 10 by default,
+    silently truncates every series operation; a truncated coefficient would read as zero)."""
+    flint = _flint()
+    old = flint.ctx.cap
+    flint.ctx.cap = max(old, int(length))
+    try:
+        yield
+    finally:
+        flint.ctx.cap = old
+
+
 _UNARY = ("sin", "cos", "tan", "exp", "log", "atan", "sinh", "cosh", "tanh")
 
 
 class _Program:
-    """A SymPy expression compiled to straight-line code over arb or arb_series values.
+    """A SymPy expression (or a list of them) compiled to straight-line code over arb or
+    arb_series values.
+
+    A list of expressions (a function and its partial derivatives) shares its common
+    subexpressions: each distinct subexpression is computed once per run, and :meth:`run`
+    returns the list of values.
 
     Only the whitelist of the model parser is accepted: ``+ * **`` (integer and
     rational exponents), rationals, ``pi``, ``E``, ``sin cos tan exp log sqrt atan atan2
@@ -42,7 +61,7 @@ class _Program:
     non-finite balls, which the callers treat as "unbounded".
     """
 
-    def __init__(self, expr: sp.Expr, variables: Sequence[sp.Symbol]):
+    def __init__(self, expr, variables: Sequence[sp.Symbol]):
         self.expr = expr
         self.variables = tuple(variables)
         self.code: list[tuple[str, Any, tuple[int, ...]]] = []
@@ -100,7 +119,9 @@ class _Program:
             index[e] = len(self.code) - 1
             return index[e]
 
-        self.result = visit(sp.sympify(expr))
+        self.many = isinstance(expr, (list, tuple))
+        self.results = [visit(sp.sympify(e)) for e in (expr if self.many else [expr])]
+        self.result = self.results[0]
 
     def run(self, values: Sequence[Any], ops: "_Ops") -> Any:
         regs: list[Any] = []
@@ -131,6 +152,8 @@ class _Program:
                 regs.append(ops.atan2(regs[args[0]], regs[args[1]]))
             else:
                 regs.append(getattr(ops, op)(regs[args[0]]))
+        if self.many:
+            return [regs[i] for i in self.results]
         return regs[self.result]
 
 
@@ -178,9 +201,14 @@ class _Ops:
                 return self._nan_like(x)
             inv = (1 / x) if not self.series or not isinstance(x, self.flint.arb_series) else x.inv()
             return self.powi(inv, -n)
-        if not (self.series and isinstance(x, self.flint.arb_series)) and n % 2 == 0 and x.contains(0):
-            # the exact range of an even power of a ball around zero
-            return arb(0).union(x.abs_upper() ** n)
+        if not (self.series and isinstance(x, self.flint.arb_series)):
+            if n % 2 == 0 and x.contains(0):
+                # the exact range of an even power of a ball around zero
+                return arb(0).union(x.abs_upper() ** n)
+            if n > 1 and x.is_finite():
+                # x^n is monotone on each side of zero: the powers of the ends (repeated ball
+                # products would widen a wide ball, [1/2, 3/4]^5 would reach below zero)
+                return (x.lower() ** n).union(x.upper() ** n)
         result = None
         base = x
         while n:

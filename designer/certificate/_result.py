@@ -34,6 +34,7 @@ class ResidualCertificate:
     parameter_values: the numeric parameter values used, as ``(symbol, value)`` pairs.
     evaluations: ball-arithmetic evaluations spent.
     residual: the residual certified (not compared, not printed).
+    seconds: wall time of the certificate (not compared).
     """
 
     rho: sp.Expr
@@ -48,6 +49,7 @@ class ResidualCertificate:
     parameter_values: tuple[tuple[sp.Symbol, sp.Expr], ...] = ()
     evaluations: int = 0
     residual: Any = field(default=None, compare=False, repr=False)
+    seconds: float = field(default=0.0, compare=False, repr=False)
 
     def bound(self, i: int) -> float | None:
         """The constant that bounds component ``i`` (0-based): ``M_i``."""
@@ -80,7 +82,7 @@ def certificate_to_dict(cert: ResidualCertificate) -> dict:
     (``K_i = r_i + tau + eta``, ``null`` where ``R_i = 0``), ``attained`` (the largest
     ``|R_i| / alpha^K_i`` met, a lower bound on the best possible ``M_i``) and
     ``admissible_radius`` (``null`` when no singularity limits ``rho``) with its
-    ``admissible_reason``.
+    ``admissible_reason``, and ``seconds`` (the certificate's wall time).
 
     Examples
     --------
@@ -103,4 +105,5 @@ def certificate_to_dict(cert: ResidualCertificate) -> dict:
         "attained": list(cert.lower),
         "admissible_radius": float(adm.bound) if adm.is_finite else None,
         "admissible_reason": adm.reason,
+        "seconds": round(cert.seconds, 3),
     }

@@ -15,6 +15,7 @@ import sympy as sp
 from ..errors import SettingsError
 from ._exact import _exact
 from ._result import ResidualCertificate
+from ._search import ascend, ratio_function
 
 
 DEFAULT_ALPHAS = tuple(sorted(set(np.round(np.geomspace(1e-3, 1.0, 28), 12)) | set(np.round(np.linspace(0.05, 1.0, 20), 12))))
@@ -58,7 +59,8 @@ def sample_violations(
 
     Points are drawn uniformly from the box ``|z_k|, |v_l| <= rho`` (a tenth of them
     with coordinates pushed to the faces, where maxima usually sit) and each is
-    tried at every ``alpha`` of the grid; the components are evaluated with NumPy
+    tried at every ``alpha`` of the grid; then a coordinate search (in the box and in
+    ``alpha``) starts from the eight largest; the components are evaluated with NumPy
     (``sympy.lambdify``).  The bound checked for component ``i`` is
     ``min(M, M_i)`` times ``(1 + rtol)`` (floating-point slack).
 
@@ -104,6 +106,7 @@ def sample_violations(
         expr = _exact(sp.sympify(comp).xreplace(subs))
         fn = sp.lambdify(variables, expr, modules="numpy")
         worst = 0.0
+        best, best_alpha = np.zeros(n_points), np.ones(n_points)
         for a in grid:
             scaled = [X[:, k] * a ** weights[k] for k in range(len(variables))]
             with np.errstate(all="ignore"):
@@ -112,10 +115,23 @@ def sample_violations(
             ratio = np.abs(val) / a ** float(K)
             ratio = np.where(np.isfinite(ratio), ratio, np.inf)  # a pole inside the box violates (4)
             worst = max(worst, float(np.max(ratio)))
+            finite = np.where(np.isfinite(ratio), ratio, 0.0)
+            best_alpha = np.where(finite > best, a, best_alpha)
+            best = np.maximum(best, finite)
             over = np.flatnonzero(ratio > bound)
             violations += over.size
             for p in over[: max(0, 10 - len(examples))]:
                 examples.append((i, float(a), {v.name: float(X[p, k]) for k, v in enumerate(variables)}, float(ratio[p]), bound))
+        # then a local search from the largest values seen (maxima sit on faces, between grid values of alpha)
+        g = ratio_function(fn, weights, float(K))
+        starts = np.argsort(-best)[:8]
+        with np.errstate(all="ignore"):
+            Y, b, val = ascend(g, X[starts], best_alpha[starts], rho)
+        for p in np.flatnonzero(np.isfinite(val) & (val > bound)):
+            violations += 1
+            if len(examples) < 10:
+                examples.append((i, float(b[p]), {v.name: float(Y[p, k]) for k, v in enumerate(variables)}, float(val[p]), bound))
+        worst = max(worst, float(np.max(np.where(np.isfinite(val), val, 0.0))))
         max_ratio.append(worst)
     return SampleReport(
         n_points=n_points,
