@@ -130,6 +130,19 @@ def test_compiled_interval_map_gives_the_same_optimum():
     assert sol.u[0] == pytest.approx(-K, abs=1e-9) and sol.value == pytest.approx(P, rel=1e-9)
 
 
+def test_without_a_c_compiler_jit_falls_back_to_the_same_problem_uncompiled(monkeypatch):
+    import shutil
+
+    real = shutil.which
+    monkeypatch.setattr(shutil, "which", lambda name, *a, **k: None if name == "gcc" else real(name, *a, **k))
+    with pytest.warns(UserWarning, match="gcc, which is not on PATH: the controller runs uncompiled"):
+        ctrl = build_controller(integrator_model(), x**2 + u**2, ControllerSettings(dt=0.1, horizon=10, jit=True))
+    assert not ctrl.jit
+    K, P = riccati(0.1, 10)
+    sol = ctrl.solve([1.0])
+    assert sol.u[0] == pytest.approx(-K, abs=1e-9) and sol.value == pytest.approx(P, rel=1e-9)
+
+
 def test_measured_state_may_cross_a_bound_by_the_solver_tolerance():
     ctrl = build_controller(integrator_model(), x**2 + u**2, ControllerSettings(state_bounds={"x": 2}))
     assert ctrl.solve([2.0 + 1e-9]).success

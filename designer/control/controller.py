@@ -28,10 +28,12 @@ Transcription (theory note, Sections 10 and 11):
 from __future__ import annotations
 
 import math
+import shutil
 import signal
 import sys
 import threading
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
@@ -199,8 +201,21 @@ class MPCController:
             self.F = ca.Function("F", [xs, us], [xf, settings.dt * self.l(at, us)], ["x", "u"], ["xf", "qf"])
         # Ipopt takes the derivatives of the NLP from outside: with jit they are assembled from
         # compiled stage functions (_stages); fatrop and sqpmethod call the compiled F instead
-        self._structured = settings.jit and settings.solver == "ipopt"
-        self._F_nlp = compiled(self.F) if settings.jit and not self._structured else self.F
+        # A model file asks for jit where a C compiler makes the controller real-time; without
+        # one the same problem is solved uncompiled (SX, slower) rather than not at all.
+        self.jit = settings.jit and shutil.which("gcc") is not None
+        if settings.jit and not self.jit:
+            warnings.warn(
+                "jit=True compiles the controller with gcc, which is not on PATH: the controller runs "
+                "uncompiled (the same problem, several times slower per step); install gcc "
+                "(e.g. apt-get install gcc) to compile it, or set jit=False to silence this.",
+                stacklevel=3,
+            )
+        self._expanded = settings.expanded if self.jit or not settings.jit else settings.expand is not False
+        # Ipopt takes the derivatives of the NLP from outside: with jit they are assembled from
+        # compiled stage functions (_stages); fatrop and sqpmethod call the compiled F instead
+        self._structured = self.jit and settings.solver == "ipopt"
+        self._F_nlp = compiled(self.F) if self.jit and not self._structured else self.F
 
         self.u_lb, self.u_ub = self._box(model.inputs, settings.input_bounds_dict, "input")
         merged = {}
@@ -262,7 +277,7 @@ class MPCController:
     def _symbolic_nlp(self) -> tuple[dict, ca.Function]:
         """The NLP as one CasADi expression graph, differentiated by CasADi."""
         n, m, N, s = self.n, self.m, self.N, self.settings
-        sym = ca.SX if s.expanded else ca.MX
+        sym = ca.SX if self._expanded else ca.MX
         p = sym.sym("x_init", n)
         scale = sym.sym("objective_scale")
         g = []
@@ -270,7 +285,7 @@ class MPCController:
         X = [sym.sym(f"x{k}", n) for k in range(N + 1)]
         U = [sym.sym(f"u{k}", m) for k in range(N)]
         w = ca.vertcat(*[v for k in range(N) for v in (X[k], U[k])], X[N])
-        if s.expanded:
+        if self._expanded:
             for k in range(N):
                 xf, qf = self._F_nlp(X[k], U[k])
                 J = J + qf
@@ -297,7 +312,7 @@ class MPCController:
         """The options given to ``nlpsol`` for the first (cold) or the warm-started solves."""
         s = self.settings
         tol = s.tolerance
-        opts: dict = {"expand": s.expanded}
+        opts: dict = {"expand": self._expanded}
         extra = dict(s.solver_options)
         if s.solver == "ipopt":
             ip = {
