@@ -264,7 +264,8 @@ def design(
 
         if progress:
             progress("certificate")
-        certificate = analysis_certificate(analysis, progress=progress is not None, **settings.certificate.options())
+        certificate = analysis_certificate(analysis, progress=getattr(progress, "enabled", progress is not None),
+                                           **settings.certificate.options())
     control = analysis.control_model
     start = settings.closed_loop.start
     start = _start_pairs(control, default_start(control) if start is None else start)

@@ -30,6 +30,7 @@ def stage_progress(disable: bool = False, stages=STAGES) -> Iterator[Callable[[s
         seen.append(name)
         bar.set_postfix_str(name)
 
+    step.enabled = not disable  # stages with bars of their own (the certificate) follow it
     try:
         yield step
         bar.update(bar.total - bar.n)

@@ -355,3 +355,26 @@ def test_the_certificate_shows_progress(certified, capsys):
     analysis, _ = certified["car"]
     analysis_certificate(analysis, progress=True)
     assert "certificate" in capsys.readouterr().err
+
+
+def test_a_tau_with_a_huge_denominator_is_a_settings_error_not_an_overflow():
+    from designer import analyze, load_model
+    from designer.certificate import analysis_certificate
+    from designer.errors import SettingsError
+
+    from designer.symbolic.settings import AnalysisSettings
+
+    a = analyze(load_model("car"), AnalysisSettings(tau=sp.Rational(1, 10**30)))
+    with pytest.raises(SettingsError, match=r"denominator of 10{30} .*small denominators") as info:
+        analysis_certificate(a, progress=False)
+    assert info.value.field == "tau"
+
+
+def test_a_tiny_cost_weight_stays_exact():
+    import sympy as sp
+
+    from designer.symbolic.stage_cost import stage_cost
+
+    x, y = sp.symbols("x y")
+    cost = stage_cost([1, 1], [], [x, y], [], cost_weights=[1e-100, 1])
+    assert cost.cost_weights[0] == sp.Rational(1, 10**100)

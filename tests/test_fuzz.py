@@ -176,7 +176,27 @@ def unicycle_models(draw) -> str:
     text = UNICYCLE.format(a=toml_value(a), b=toml_value(b))
     extra = draw(st.sampled_from(["", "[setpoint]\ntheta = 0.5\n", '[bounds]\ntheta = ["-pi", "pi"]\n',
                                   '[setpoint]\n"θ" = 1\n', "[pose]\nheading = \"theta\"\n"]))
-    return text + extra
+    return text + extra + draw(settings_sections())
+
+
+SETTING_KEYS = ["start", "input_bounds", "state_bounds", "state_tolerances", "horizon", "ｈｏｒｉｚｏｎ", "dt", "ｄｔ",
+                "duration", "cost_weights", "solver_options", "origin", "why"]
+
+
+@st.composite
+def settings_sections(draw) -> str:
+    """``[cost]``, ``[controller]`` or ``[closed_loop]`` with look-alike keys, also inside their tables
+    (``start = { "ｘ" = 1, x = 2 }``): read in NFKC form or refused, never a traceback."""
+    lines = []
+    for section in draw(st.lists(st.sampled_from(["cost", "controller", "closed_loop"]), max_size=2, unique=True)):
+        lines.append(f"[{section}]")
+        keys = draw(st.lists(st.one_of(st.sampled_from(SETTING_KEYS), names), max_size=3, unique=True))
+        for key in keys:
+            value = draw(st.one_of(entries, st.dictionaries(st.one_of(st.sampled_from(["x", "ｘ", "θ", "theta", "u1", "ｕ1",
+                                                                                       "x²"]), names),
+                                                            entries, max_size=3)))
+            lines.append(f"{toml_value(key)} = {toml_value(value)}")
+    return "\n".join(lines) + ("\n" if lines else "")
 
 
 model_files = st.one_of(unicycle_models(), random_models())

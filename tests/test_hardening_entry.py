@@ -34,7 +34,7 @@ from designer.symbolic import _budget
 from designer.symbolic._budget import check_budget, default_budget, remaining, symbolic_stage, time_budget
 from designer.symbolic._jets import JetSpace, _derivatives_at
 from designer.symbolic.lie_algebra import lie_algebra
-from designer.symbolic.privileged import _domain_element, privileged_coordinates
+from designer.symbolic.privileged import privileged_coordinates
 
 x, y, theta, phi, l = sp.symbols("x y theta phi l")
 NAMES = {"x": x, "y": y, "theta": theta, "phi": phi, "l": l}
@@ -395,6 +395,9 @@ def test_representation_failures_of_a_stage_become_domain_errors() -> None:
     with pytest.raises(DomainError, match=r"the symbolic stage 'demo stage' cannot work exactly .*exp\(1 \+ E\)") as info:
         failing()
     assert info.value.field == "setpoint"
+    # imported here: the jets' coefficient domains are being reworked (designer/symbolic/_domains.py)
+    from designer.symbolic.privileged import _domain_element
+
     space, _ = JetSpace.for_fields([[sp.Integer(1)]], [x], [0], 2)
     with pytest.raises(DomainError, match=r"privileged coordinates: the value sqrt\(2\) at the setpoint cannot be "
                                           r"written with the other values"):
@@ -440,3 +443,129 @@ def test_a_parameter_beyond_floating_point_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "parameter 'l' = 1.0e-300 is outside the range" in err or "parameter 'l'" in err, err
     assert "Traceback" not in err and "CasADi" not in err
+
+
+# -- numbers beyond floating point, and numpy's warnings ------------------------------------------------
+@pytest.mark.parametrize(
+    ("entry", "match"),
+    [
+        ("1e300*1e300*cos(theta)", r"the number 1e\+600 is outside the range 1e-100 to 1e\+100 \(in magnitude\)"),
+        ("sin(1e300*theta)", r"the number 1e\+300 is outside the range"),
+        ("cos(theta)/10**200", r"the number 1e-200 is outside the range"),
+        ("exp(-300)*cos(theta)", r"the number 'exp\(-300\)' is outside the range"),
+        ("2**-400*cos(theta)", r"the number 3.87e-121 is outside the range"),
+    ],
+)
+def test_numbers_beyond_floating_point_are_refused_at_parse_time(entry, match) -> None:
+    # before: 1e600 got through the exact analysis and ended in an OverflowError traceback of the
+    # certificate; sin(1e300*theta) in numpy's overflow warnings
+    with pytest.raises(ParseError, match=r"G\[1\]\[1\]: " + match + r".*choose other units") as info:
+        model_from_toml(unicycle(entry))
+    assert (info.value.field, info.value.entry) == ("G", "row 1, column 1")
+
+
+def test_numbers_in_range_and_exact_cancellations_are_accepted() -> None:
+    from designer.model._model import PARAMETER_RANGE
+    from designer.model._parsing import NUMBER_RANGE
+
+    assert NUMBER_RANGE == PARAMETER_RANGE  # an entry's numbers and the parameters share one range
+    assert parse_expression("1e100*x + 1e-100*y", NAMES, where="f") == 10**100 * x + y / 10**100
+    assert parse_expression("10**400/10**399*x", NAMES, where="f") == 10 * x  # only the result's numbers count
+    assert parse_expression("0*x + exp(-2)*x", NAMES, where="f") == sp.exp(-2) * x
+    # numbers alone (parameters, settings) keep their own checks
+    assert parse_number("1e-300", where="rho") == sp.Rational(1, 10**300)
+    with pytest.raises(ParseError, match=r"G\[1\]\[2\]: the number 1e\+300 is outside the range"):
+        model_from_toml(UNICYCLE.replace('["ENTRY", 0]', '["cos(theta)", 1e300]'))
+
+
+def test_a_coefficient_beyond_floating_point_is_one_line_from_the_command_line(tmp_path) -> None:
+    path = tmp_path / "huge.toml"
+    path.write_text(CAR.replace('["cos(theta)", 0]', '["1e300*1e300*cos(theta)", 0]'), encoding="utf-8")
+    code, _, err = run_cli("analyze", str(path), "--no-progress")
+    assert_one_line_error(code, err, r"G\[1\]\[1\]: the number 1e\+600 is outside the range")
+
+
+HOSTILE_BUT_VALID = [
+    # in range, but their Taylor coefficients (1e50^k, 1000^k) leave floating point in the certificate
+    pytest.param('["sin(1e50*theta)", 0]', id="sin(1e50 theta)"),
+    pytest.param('["sin(theta)*exp(1e3*theta)", 0]', id="exp(1000 theta)"),
+    # huge and tiny parameters and coefficients together: certified, M ~ 1e98
+    pytest.param('["1e99*sin(theta)", 0]', id="1e99 sin(theta)"),
+]
+
+
+@pytest.mark.parametrize("row", HOSTILE_BUT_VALID)
+def test_analyze_prints_no_raw_runtime_warning(row, tmp_path) -> None:
+    import warnings
+
+    path = tmp_path / "hostile.toml"
+    path.write_text(CAR.replace("l = 1.0", "l = 1e-99").replace('["sin(theta)", 0]', row), encoding="utf-8")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code, out, err = run_cli("analyze", str(path), "--no-progress")
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], [str(w.message) for w in caught]
+    assert "Traceback" not in err and "RuntimeWarning" not in err
+    if code == 2:  # one line that names the overflow, not only a singularity (there is none)
+        assert err.count("\n") == 1 and "beyond floating point" in err, err
+    else:
+        assert code == 0 and "certified" in out
+
+
+# -- the drift stages under the time budget ----------------------------------------------------------
+def test_every_drift_stage_runs_within_its_budget(monkeypatch: pytest.MonkeyPatch) -> None:
+    from designer.drift import (
+        accessibility_rank,
+        analyze_drift,
+        check_equilibrium,
+        drift_residual,
+        fixed_point_weights,
+        propose_homogeneity,
+        taylor_monomials,
+    )
+
+    boat = load_model("boat")
+    hp = analyze_drift(boat).homogeneity  # with the default budget: the boat takes a second
+    monkeypatch.setenv("DESIGNER_BUDGET", "1e-9")
+    stages = [
+        (lambda: analyze_drift(boat), "Taylor monomials"),  # its first stage, the equilibrium check
+        (lambda: check_equilibrium(boat), "equilibrium check"),
+        (lambda: taylor_monomials(boat, 5), "Taylor monomials"),
+        (lambda: fixed_point_weights(boat, s=(1, 1)), "homogeneity parameters"),
+        (lambda: propose_homogeneity(boat), "homogeneity parameters"),
+        (lambda: accessibility_rank(hp.h, boat), "accessibility"),
+        (lambda: drift_residual(boat, hp), "residual"),
+    ]
+    for run, stage in stages:
+        with pytest.raises(BudgetExceeded, match=rf"the symbolic stage '{stage}'.* time budget of 1e-09 s.*--budget") as info:
+            run()
+        assert info.value.stage == stage
+
+
+def test_the_drift_search_looks_at_the_clock_itself() -> None:
+    """In a thread no timer interrupts the stage: only the search's own checks can stop it (the
+    search below runs for half a minute without a budget)."""
+    from designer.drift import propose_homogeneity, taylor_monomials
+
+    hovercraft = load_model("hovercraft")
+    taylor_monomials(hovercraft, 8 * 3)  # cached: the budget below is the search's alone
+    outcome: list[BaseException | object] = []
+
+    def search() -> None:
+        try:
+            with time_budget("homogeneity parameters", 0.3):
+                outcome.append(propose_homogeneity(hovercraft, max_weight=8, rational=True, denominator=3,
+                                                   max_nodes=10**9, max_checks=10**6))
+        except BudgetExceeded as exc:
+            outcome.append(exc)
+
+    worker = threading.Thread(target=search)
+    worker.start()
+    worker.join(120)
+    assert not worker.is_alive() and len(outcome) == 1
+    assert isinstance(outcome[0], BudgetExceeded) and outcome[0].stage == "homogeneity parameters", outcome
+
+
+def test_a_drift_stage_past_its_budget_is_one_line(monkeypatch: pytest.MonkeyPatch) -> None:
+    code, _, err = run_cli("analyze", "boat", "--budget", "1e-9", "--no-progress")
+    assert_one_line_error(code, err, r"the symbolic stage 'Taylor monomials' \(in its equilibrium check\) ran past its "
+                                     r"time budget of 1e-09 s; .*--budget SECONDS")

@@ -7,6 +7,8 @@
 * Every file is renamed into place whole: nothing half-written, no temporary file left.
 * Ctrl-C stops a closed loop (also inside an Ipopt solve), saves the partial run and exits
   130 with one line; a second Ctrl-C exits at once.
+* Ctrl-C during the C compile of ``jit`` stops the compiler and the command (130), also when
+  the signal reaches the designer process alone.
 """
 
 from __future__ import annotations
@@ -386,3 +388,143 @@ def test_the_cli_maps_interrupts_only(monkeypatch, capsys):
     monkeypatch.setattr(models, "run", raising(RuntimeError("a real bug")))
     with pytest.raises(RuntimeError, match="a real bug"):
         main(["models"])
+
+
+# -- Ctrl-C during the C compile of jit -------------------------------------------------------------
+def _descendants(pid: int) -> list[int]:
+    """The processes below ``pid`` (Linux ``/proc``)."""
+    found, todo = [], [pid]
+    while todo:
+        for task in Path(f"/proc/{todo.pop()}/task").glob("*"):
+            try:
+                children = [int(c) for c in (task / "children").read_text().split()]
+            except OSError:
+                continue
+            found += children
+            todo += children
+    return found
+
+
+def _running(pid: int) -> bool:
+    """Alive and not a zombie waiting to be reaped."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _name(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return ""
+
+
+COMPILER = ("gcc", "cc1", "as", "ld", "collect2")
+needs_gcc_and_proc = pytest.mark.skipif(
+    not (Path("/proc/self/task").is_dir() and __import__("shutil").which("gcc")), reason="needs gcc and Linux /proc"
+)
+
+
+@needs_gcc_and_proc
+def test_ctrl_c_stops_the_compile_at_once():
+    """The compiler is a child designer waits for in Python: a SIGINT raises at once, and the
+    compiler with everything it started (gcc's cc1, as, ld) is stopped. (CasADi's own JIT runs
+    it under ``system()``, which ignores SIGINT in the process: the signal was lost.)"""
+    import threading
+
+    from designer.control._transcription import _compile
+
+    started: list[int] = []
+
+    def interrupt() -> None:  # once the "compiler" and its own children run, as a kernel's interrupt
+        for _ in range(4000):
+            started[:] = [p for p in _descendants(os.getpid()) if _name(p) == "sleep"]
+            if len(started) == 2:
+                break
+            time.sleep(0.005)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    timer = threading.Thread(target=interrupt)
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            _compile(["sh", "-c", "sleep 30 & sleep 31; wait"])  # a driver with two children
+    finally:
+        timer.join()
+    assert len(started) == 2, started
+    time.sleep(0.1)
+    assert not [p for p in started if _running(p)]
+
+
+@needs_gcc_and_proc
+def test_compiled_interval_map_and_its_derivatives_match_and_leave_no_files(tmp_path, monkeypatch):
+    import casadi as ca
+    import numpy as np
+
+    from designer.control._transcription import compiled
+
+    monkeypatch.setenv("TMPDIR", str(tmp_path))
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", None)  # read TMPDIR again
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    F = ca.Function("F", [x, u], [ca.vertcat(x[0] + ca.sin(x[1]) * u, x[1] + u**3), x[0] ** 4 + u**2], ["x", "u"],
+                    ["xf", "qf"])
+    G = compiled(F)
+    assert list(tmp_path.iterdir()) == []  # the C file and the library are gone, the library stays loaded
+    point = (np.array([0.3, -0.7]), 0.4)
+    for a, b in zip(G(*point), F(*point)):
+        assert np.allclose(np.array(a), np.array(b), rtol=1e-15, atol=1e-15)
+    # the derivatives the NLP takes: Jacobian, gradient (reverse) and Hessian (Jacobian of the reverse)
+    for derivative in (lambda f: f.jacobian(), lambda f: f.reverse(1), lambda f: f.reverse(1).jacobian()):
+        dG, dF = derivative(G), derivative(F)
+        args = [np.ones(dF.size_in(i)) * (0.1 * (i + 1)) for i in range(dF.n_in())]
+        for a, b in zip(dG(*args), dF(*args)):
+            assert np.allclose(np.array(a), np.array(b), rtol=1e-14, atol=1e-14)
+
+
+def test_a_failing_compile_is_one_settings_error(monkeypatch):
+    import casadi as ca
+
+    from designer.control import _transcription
+    from designer.errors import SettingsError
+
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    F = ca.Function("F", [x, u], [x + u, x * x], ["x", "u"], ["xf", "qf"])
+    monkeypatch.setattr("shutil.which", lambda name: "/bin/false" if name == "gcc" else None)
+    with pytest.raises(SettingsError, match=r"jit=True: the C compile of the interval map failed \(exit code 1\); use "
+                                            r"jit=False \(--no-jit\)") as info:
+        _transcription.compiled(F)
+    assert info.value.field == "jit"
+
+
+@needs_gcc_and_proc
+def test_ctrl_c_during_the_compile_of_simulate_exits_130(tmp_path):
+    """``designer simulate car`` (jit = true in the car's file), SIGINT to the process alone
+    while gcc runs: one line, 130, within seconds, no compiler left running."""
+    code = "import sys; from designer.cli import main; sys.exit(main())"
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, "simulate", "car", "--duration", "1", "--no-progress", "--out", str(tmp_path / "run")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )
+    compiler: list[int] = []
+    deadline = time.monotonic() + 300
+    while not compiler and proc.poll() is None and time.monotonic() < deadline:
+        compiler = [p for p in _descendants(proc.pid) if _name(p) in COMPILER]
+        time.sleep(0.02)
+    assert compiler, "the compile never started"
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, err = proc.communicate(timeout=30)  # before: the closed loop went on for minutes
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError("simulate went on after the SIGINT: " + err[-500:]) from None
+    assert proc.returncode == 130, err
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("note:")]
+    assert lines == ["designer: interrupted"], err
+    time.sleep(0.2)
+    assert not [p for p in compiler if _running(p)]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith("designer-jit-")]

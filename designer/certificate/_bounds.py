@@ -373,8 +373,10 @@ class _ComponentBound:
         bound = self.estimate()
         if not math.isfinite(bound):
             raise VerificationError(
-                "could not bound the residual on the box (a ball reached a singularity); choose a smaller rho "
-                "or raise subdivisions."
+                "could not bound the residual on the box: the bound is beyond floating point (a large factor inside "
+                "a function, as in sin(1e50*x) or exp(1000*x), makes the Taylor coefficients overflow) or a ball "
+                "reached a singularity; rescale the model (other units), choose a smaller rho (--rho) or raise "
+                "subdivisions."
             )
         return Fraction(bound)
 

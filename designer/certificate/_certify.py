@@ -40,6 +40,11 @@ SAFE_FRACTION = sp.Rational(3, 4)
 """Default ``rho = min(1, SAFE_FRACTION * admissible bound)``."""
 
 
+MAX_SCALING_DENOMINATOR = 1000
+"""Largest common denominator ``q`` of the weights, ``tau`` and ``eta`` (``a = b^q``): the
+Taylor series in ``b`` grow with ``q``."""
+
+
 def _parameter_substitution(residual, parameter_values) -> dict:
     params = {} if parameter_values is None else dict(parameter_values)
     return {sp.Symbol(str(k)) if isinstance(k, str) else k: _exact(v) for k, v in params.items()}
@@ -160,6 +165,13 @@ def residual_certificate(
     q = 1
     for d in dens:
         q = q * int(d) // math.gcd(q, int(d))
+    if q > MAX_SCALING_DENOMINATOR:
+        raise SettingsError(
+            f"the certificate writes a = b^{q} to make the weights, tau and eta integers; a denominator of {q} "
+            f"(from tau = {tau}, eta = {eta_q}, weights {list(weights)}) would need Taylor series of that length. "
+            f"Choose tau and eta with small denominators (e.g. --tau 0 or 1/2), at most {MAX_SCALING_DENOMINATOR}.",
+            field="tau",
+        )
     M_list: list[float | None] = [None] * len(comps)
     K_list: list[sp.Rational | None] = [None] * len(comps)
     low_list: list[float | None] = [None] * len(comps)

@@ -25,10 +25,10 @@ def ratio_function(fn: Callable, weights: Sequence[float], K: float) -> Callable
 
     def g(X: np.ndarray, a: np.ndarray) -> np.ndarray:
         scaled = X * a[:, None] ** w[None, :]
-        with np.errstate(all="ignore"):
+        with np.errstate(all="ignore"):  # overflows become inf, handled below
             val = np.asarray(fn(*scaled.T), dtype=float)
-        val = np.broadcast_to(val, a.shape)
-        r = np.abs(val) / a**K
+            val = np.broadcast_to(val, a.shape)
+            r = np.abs(val) / a**K
         return np.where(np.isfinite(r), r, np.inf)
 
     return g

@@ -3,6 +3,8 @@ interval map ``F(x, u) -> (x_next, cost)`` and its compiled form."""
 
 from __future__ import annotations
 
+import contextlib
+
 import casadi as ca
 
 from ..errors import SettingsError
@@ -59,21 +61,81 @@ def interval_map(
 
 
 def compiled(F: ca.Function) -> ca.Function:
-    """``F`` (an SX function) compiled to C by CasADi's JIT, its derivatives compiled too.
+    """``F`` (an SX function) compiled to C, with the derivatives the NLP (6) asks for.
 
-    The C sources and libraries are written to the temporary folder and removed by
-    CasADi (``jit_cleanup``).
+    The C code of ``F`` and of its derivatives (:func:`_derivatives`, named as CasADi looks
+    them up in a library) is written to a temporary folder, compiled there by ``gcc`` in a
+    child process and loaded with ``casadi.external``; the folder is removed once the
+    library is loaded.
+
+    The compiler runs under Python's control, not CasADi's: CasADi's own JIT runs it with
+    ``system()``, which ignores SIGINT in this process for as long as the compiler runs, so a
+    Ctrl-C sent to the process (a kernel's interrupt, ``kill -INT``) would be lost. Here it
+    raises ``KeyboardInterrupt`` at once and the compiler is stopped.
+
+    Raises
+    ------
+    SettingsError
+        If ``gcc`` is not on ``PATH``, or the compile fails (``jit=False`` avoids both).
+    KeyboardInterrupt
+        On Ctrl-C during the compile (the compiler is stopped, nothing is left behind).
     """
     import shutil
     import tempfile
+    from pathlib import Path
 
-    if shutil.which("gcc") is None:
+    gcc = shutil.which("gcc")
+    if gcc is None:
         raise SettingsError(
             "jit=True compiles the interval map with gcc, which is not on PATH; install it "
-            "(e.g. apt-get install gcc) or use jit=False."
+            "(e.g. apt-get install gcc) or use jit=False.",
+            field="jit",
         )
-    folder = tempfile.gettempdir()
-    jit = {"jit": True, "compiler": "shell", "jit_cleanup": True,
-           "jit_options": {"flags": ["-O2"], "directory": folder + "/", "cleanup": True, "verbose": False}}
     x, u = ca.SX.sym("x", F.size1_in(0)), ca.SX.sym("u", F.size1_in(1))
-    return ca.Function(f"{F.name()}_jit", [x, u], F(x, u), F.name_in(), F.name_out(), {**jit, "der_options": jit})
+    name = f"{F.name()}_jit"
+    G = ca.Function(name, [x, u], F(x, u), F.name_in(), F.name_out())
+    with tempfile.TemporaryDirectory(prefix="designer-jit-") as folder:
+        generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for function in (G, *_derivatives(G)):
+            generator.add(function)
+        generator.generate(str(Path(folder)) + "/")
+        library = Path(folder) / f"{name}.so"
+        _compile([gcc, "-O2", "-fPIC", "-shared", str(Path(folder) / f"{name}.c"), "-o", str(library), "-lm"])
+        # loaded (dlopen) before the folder goes: the library stays mapped without its file
+        return ca.external(name, str(library))
+
+
+def _derivatives(G: ca.Function) -> tuple[ca.Function, ...]:
+    """The derivatives of ``G`` an NLP of calls (or a map) of ``G`` needs, under the names a
+    library must give them: ``jac_G`` (the constraints' Jacobian), ``fwd1_G`` and ``adj1_G``
+    (directional derivatives, the objective's gradient) and ``jac_adj1_G`` (the Hessian of the
+    Lagrangian, as the Jacobian of the reverse derivative)."""
+    adjoint = G.reverse(1)
+    return G.jacobian(), G.forward(1), adjoint, adjoint.jacobian()
+
+
+def _compile(command: list[str]) -> None:
+    """Run the compiler; ``KeyboardInterrupt`` on Ctrl-C, ``SettingsError`` if it fails."""
+    import os
+    import signal
+    import subprocess
+
+    # its own process group: on an interrupt the driver and its cc1, as and ld stop together
+    child = subprocess.Popen(
+        command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )
+    try:
+        out, err = child.communicate()
+    except BaseException:  # KeyboardInterrupt (or the time budget's alarm): stop it, then go on
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(child.pid, signal.SIGKILL)
+        child.wait()
+        raise
+    if child.returncode != 0:
+        lines = [line for line in (err or out).splitlines() if line.strip()]
+        detail = lines[0].strip() if lines else f"exit code {child.returncode}"
+        raise SettingsError(
+            f"jit=True: the C compile of the interval map failed ({detail}); use jit=False (--no-jit).",
+            field="jit",
+        )

@@ -16,6 +16,7 @@ from ..model._model import Model
 from ..symbolic.homogeneity import HomogeneityParameters
 from ..symbolic.residual import Residual
 from ..symbolic.settings import AnalysisSettings
+from ..symbolic._budget import time_budget
 from ..symbolic.stage_cost import StageCost, json_number
 from ._candidates import Candidate, HomogeneityProposal
 from ._equilibrium import _require_drift, check_equilibrium
@@ -103,6 +104,11 @@ def analyze_drift(model: Model, settings=None, progress: Callable[[str], None] |
         ``weights``, ``sizes``, ``max_length`` are used).
     progress: optional callable ``progress(stage_name)`` called before each stage.
 
+    Raises
+    ------
+    BudgetExceeded: when a stage runs past its time budget (``DESIGNER_BUDGET``, ``--budget``),
+        naming the stage.
+
     Examples
     --------
     >>> from designer.model._loading import load_model
@@ -115,21 +121,27 @@ def analyze_drift(model: Model, settings=None, progress: Callable[[str], None] |
     settings = settings if settings is not None else AnalysisSettings()
     step = progress or (lambda name: None)
     _require_drift(model)
+    # each stage within its own time budget (designer.symbolic._budget), named as the progress
+    # shows it; the stage functions' own names appear as its steps
     step(DRIFT_STAGES[0])
-    check_equilibrium(model)
+    with time_budget(DRIFT_STAGES[0]):
+        check_equilibrium(model)
     step(DRIFT_STAGES[1])
-    proposal = propose_homogeneity(
-        model, tau=settings.tau, d_rule=settings.d_rule, max_length=settings.max_length
-    )
-    c = proposal.chosen
-    hp = HomogeneityParameters(
-        states=tuple(model.states), inputs=tuple(model.inputs), h=c.h, r=c.r, s=c.s, tau=c.tau
-    ).check()
+    with time_budget(DRIFT_STAGES[1]):
+        proposal = propose_homogeneity(
+            model, tau=settings.tau, d_rule=settings.d_rule, max_length=settings.max_length
+        )
+        c = proposal.chosen
+        hp = HomogeneityParameters(
+            states=tuple(model.states), inputs=tuple(model.inputs), h=c.h, r=c.r, s=c.s, tau=c.tau
+        ).check()
     step(DRIFT_STAGES[2])
-    res = drift_residual(model, hp)
+    with time_budget(DRIFT_STAGES[2]):
+        res = drift_residual(model, hp)
     step(DRIFT_STAGES[3])
-    shift = {x: x - p for x, p in zip(model.states, model.setpoint) if p != 0}
-    cost = settings.stage_cost(hp.r, hp.s, model.states, model.inputs, substitution=shift or None)
+    with time_budget(DRIFT_STAGES[3]):
+        shift = {x: x - p for x, p in zip(model.states, model.setpoint) if p != 0}
+        cost = settings.stage_cost(hp.r, hp.s, model.states, model.inputs, substitution=shift or None)
     return DriftAnalysis(
         model=model, settings=settings, proposal=proposal, homogeneity=hp, residual=res, stage_cost=cost
     )

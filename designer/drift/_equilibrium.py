@@ -11,6 +11,7 @@ import sympy as sp
 
 from ..errors import ModelError
 from ..model._model import Model
+from ..symbolic._budget import check_budget, symbolic_stage
 from ..symbolic._zero import is_zero
 
 __all__ = ["check_equilibrium"]
@@ -32,6 +33,7 @@ def _require_drift(model: Model) -> None:
         )
 
 
+@symbolic_stage("equilibrium check")
 def check_equilibrium(model: Model) -> None:
     """Raise :class:`ModelError` unless ``f(p, 0) = 0`` (the design's standing assumption).
 
@@ -56,7 +58,10 @@ def check_equilibrium(model: Model) -> None:
     """
     at = dict(zip(model.states, model.setpoint))
     at.update({u: sp.Integer(0) for u in model.inputs})
-    values = [sp.simplify(sp.sympify(e).xreplace(at)) for e in model.f]
+    values = []
+    for e in model.f:
+        check_budget()  # one simplify per component
+        values.append(sp.simplify(sp.sympify(e).xreplace(at)))
     if any(not is_zero(_numeric(v, model)) for v in values):
         shown = ", ".join(str(v) for v in values)
         nums = [sp.nsimplify(_numeric(v, model)) for v in values]

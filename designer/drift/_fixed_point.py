@@ -21,6 +21,7 @@ import sympy as sp
 
 from ..errors import NoHomogeneityFound, SettingsError
 from ..model._model import Model
+from ..symbolic._budget import check_budget, symbolic_stage
 from ._equilibrium import _require_drift
 from ._numbers import _fraction, _lcm, _rational
 from ._taylor import Exponents, taylor_monomials
@@ -33,6 +34,8 @@ class _OutOfWork(Exception):
 
 
 class _Budget:
+    """The node budget of the search; each node also looks at the stage's clock."""
+
     def __init__(self, limit: int) -> None:
         self.limit = limit
         self.used = 0
@@ -41,6 +44,7 @@ class _Budget:
         self.used += 1
         if self.used > self.limit:
             raise _OutOfWork
+        check_budget()  # BudgetExceeded past the time budget, however many nodes are left
 
 
 def _terms(exps: Iterable[Exponents], n: int, s: Sequence[int], tau: int) -> list[tuple[Exponents, int]]:
@@ -175,6 +179,7 @@ def _search_order(W: Fraction, taus: Sequence[Fraction], q: int) -> int:
     return max(1, floor((W + max(max(taus), Fraction(0))) * q))
 
 
+@symbolic_stage("homogeneity parameters")
 def fixed_point_weights(
     model: Model,
     s: Sequence[object],
@@ -205,6 +210,7 @@ def fixed_point_weights(
     Raises
     ------
     NoHomogeneityFound: when the search needs more than ``max_nodes`` nodes.
+    BudgetExceeded: past the time budget of the stage (:mod:`designer.symbolic._budget`).
     SettingsError: for a wrong number of input weights or an invalid grid.
 
     Examples

@@ -18,6 +18,7 @@ import sympy as sp
 
 from ..errors import NoHomogeneityFound, SettingsError
 from ..model._model import Model
+from ..symbolic._budget import check_budget, symbolic_stage
 from ..symbolic._zero import is_zero
 from ..symbolic.stage_cost import cost_degree
 from ._accessibility import accessibility_rank
@@ -61,6 +62,7 @@ def _greatest_fixed_point(monos, n: int, s, tau: Fraction, W: Fraction):
     r = [W] * n
     T: list = [None] * n
     for _ in range(10 * n * int(W + 1) + 10):
+        check_budget()
         T = [min((_degree(e, r, s) - tau for e in monos[i]), default=None) for i in range(n)]
         new = [W if t is None else min(W, max(t, Fraction(0))) for t in T]
         if new == r:
@@ -126,6 +128,7 @@ def _explain_none(model, monos, order, W, q, taus, found_any, rejected, complete
     return f"{head} Why: {'; '.join(why)}."
 
 
+@symbolic_stage("homogeneity parameters")
 def propose_homogeneity(
     model: Model,
     *,
@@ -164,6 +167,8 @@ def propose_homogeneity(
     Raises
     ------
     NoHomogeneityFound: with the reason, when no accessible candidate lies in the bounds.
+    BudgetExceeded: past the time budget of the stage (:mod:`designer.symbolic._budget`);
+        ``max_nodes`` and ``max_checks`` bound the work, the budget its time.
 
     Examples
     --------
@@ -187,6 +192,7 @@ def propose_homogeneity(
     try:
         for t in taus:
             for s in _s_vectors(grid, model.m):
+                check_budget()  # len(grid)^m vectors s, each a search
                 for r in _fixed_points(exps, model.n, s, t, q, W, budget):
                     key = _direction(r, s, t)
                     if -min(r) < t and key not in raw:
@@ -200,6 +206,7 @@ def propose_homogeneity(
     rejected: list[Candidate] = []
     ranks: dict[tuple, int] = {}
     for _, r, s, t in sorted(raw.values(), key=lambda item: item[0]):
+        check_budget()  # a candidate's h, then its accessibility: brackets of polynomials
         c = _build_candidate(model, monos, r, s, t, d_rule)
         key = tuple(sp.expand(e) for e in c.h)
         if key in ranks:

@@ -12,6 +12,7 @@ import sympy as sp
 
 from ..errors import VerificationError
 from ..model._model import Model
+from ..symbolic._budget import check_budget, symbolic_stage
 from ..symbolic._zero import is_zero
 from ..symbolic.homogeneity import HomogeneityParameters
 from ..symbolic.residual import Residual
@@ -32,6 +33,7 @@ def _shifted_f(model: Model) -> list[sp.Expr]:
     return out
 
 
+@symbolic_stage("residual")
 def drift_residual(model: Model, hp: HomogeneityParameters, *, max_order: int = 40) -> Residual:
     """``R = f(p + x, u) - h(x, u)`` with the orders of (4), from Taylor monomials.
 
@@ -54,6 +56,7 @@ def drift_residual(model: Model, hp: HomogeneityParameters, *, max_order: int = 
     ------
     VerificationError: if ``eta <= 0`` (``h`` is no approximation in the sense of (4)), or
         a nonzero component has no Taylor monomial up to ``max_order``.
+    BudgetExceeded: past the time budget of the stage (:mod:`designer.symbolic._budget`).
 
     Examples
     --------
@@ -83,6 +86,7 @@ def drift_residual(model: Model, hp: HomogeneityParameters, *, max_order: int = 
             continue
         order = max(1, floor((r[i] + tau) / w_min) + 1)
         while True:
+            check_budget()  # the Taylor order doubles: the expansions grow fast
             dropped = [
                 _degree(e, r, s)
                 for e, _ in _component_monomials(model, i, order)

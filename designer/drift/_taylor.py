@@ -17,6 +17,7 @@ import sympy as sp
 
 from ..errors import DomainError, ModelError, SettingsError
 from ..model._model import Model
+from ..symbolic._budget import check_budget, symbolic_stage
 from ..symbolic._jets import JetSpace
 from ..symbolic._zero import is_zero
 from ._equilibrium import _numeric, _require_drift, _state_name, check_equilibrium
@@ -41,6 +42,7 @@ def _analytic_form(expr: sp.Expr, model: Model, i: int) -> sp.Expr:
         )
 
     while True:
+        check_budget()
         nodes = [a for a in expr.atoms(*_NONANALYTIC) if not any(b.atoms(*_NONANALYTIC) for b in a.args)]
         if not nodes:
             return expr
@@ -95,6 +97,7 @@ def _obstruction(expr: sp.Expr, model: Model, order: int | None) -> _NotAnalytic
         for ks in itertools.product(range(order + 1), repeat=len(args)):
             if sum(ks) > order:
                 continue
+            check_budget()  # (order + 1)^len(args) derivatives, each simplified
             deriv = g
             for zk, kk in zip(z, ks):
                 if kk:
@@ -104,6 +107,7 @@ def _obstruction(expr: sp.Expr, model: Model, order: int | None) -> _NotAnalytic
                 raise _NotAnalytic(node, f"has a derivative of order {sum(ks)} that is not finite at the setpoint")
 
     def walk(e: sp.Expr) -> None:
+        check_budget()
         if e in at or not e.has(*variables):
             return
         if e.is_Add or e.is_Mul:
@@ -157,6 +161,7 @@ def _component_monomials(model: Model, i: int, order: int) -> tuple[tuple[Expone
         )
     out: dict[Exponents, sp.Expr] = {}
     for e, c in jet.components[0].poly.items():
+        check_budget()  # one coefficient per monomial up to the order: many for many variables
         coeff = space.to_expr(c)
         coeff = sp.nsimplify(coeff) if coeff.is_Float else coeff
         coeff = sp.factor_terms(sp.expand(coeff))
@@ -166,6 +171,7 @@ def _component_monomials(model: Model, i: int, order: int) -> tuple[tuple[Expone
     return tuple(sorted(out.items()))
 
 
+@symbolic_stage("Taylor monomials")
 def taylor_monomials(model: Model, order: int) -> tuple[dict[Exponents, sp.Expr], ...]:
     """The Taylor monomials ``x^a u^b`` of each ``f_i`` at the setpoint.
 
@@ -185,6 +191,7 @@ def taylor_monomials(model: Model, order: int) -> tuple[dict[Exponents, sp.Expr]
     Raises
     ------
     ModelError: if ``f(p, 0) != 0``, or a component is not analytic at the setpoint.
+    BudgetExceeded: past the time budget of the stage (:mod:`designer.symbolic._budget`).
 
     Examples
     --------

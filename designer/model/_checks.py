@@ -78,7 +78,12 @@ def _pose(pose: Pose | Mapping[str, Any] | None, states: tuple[sp.Symbol, ...]) 
 
 
 def _settings_sections(settings: Mapping[str, Mapping[str, Any]] | None) -> tuple:
-    """``{section: {key: value}}`` as sorted pairs (the values are checked where they are used)."""
+    """``{section: {key: value}}`` as sorted pairs (the values are checked where they are used).
+
+    The keys, and the keys of tables inside (``start = {x = -1}``, ``input_bounds = {u1 = 1}``),
+    are brought to NFKC form as the parser reads names, so that ``ｈｏｒｉｚｏｎ`` is ``horizon``
+    and ``ℓ`` names the state ``l`` here as it does in ``[setpoint]`` and ``[bounds]``.
+    """
     if not settings:
         return ()
     out = []
@@ -89,8 +94,41 @@ def _settings_sections(settings: Mapping[str, Mapping[str, Any]] | None) -> tupl
             continue
         if not isinstance(table, Mapping):
             raise ModelError(f"[{section}] must be a section of key = value lines, got {table!r}.")
-        out.append((section, tuple(sorted(table.items()))))
+        out.append((section, tuple(sorted(_normalized_keys(table, f"[{section}]", section).items()))))
     return tuple(sorted(out))
+
+
+def _normalized_keys(table: Mapping[Any, Any], where: str, section: str) -> dict[str, Any]:
+    """``table`` with its keys, and those of the tables among its values, in NFKC form.
+
+    Refuses keys that are not strings, keys with superscript or subscript characters (NFKC
+    would silently turn ``x²`` into ``x2``, as :func:`_check_identifier` refuses them in names),
+    and two keys that read alike (``x`` and ``ｘ``).
+    """
+    out: dict[str, Any] = {}
+    written: dict[str, str] = {}
+    for key, value in table.items():
+        if not isinstance(key, str):
+            raise ModelError(f"{where}: keys must be names (strings), got {key!r}.", field=section, entry=str(key))
+        scripts = script_characters(key)
+        if scripts:
+            raise ModelError(
+                f"{where}: the key {key!r} contains the superscript or subscript {scripts[0]!r}, which would read as "
+                f"{normalized(scripts[0])!r}; use plain letters, digits and underscores.",
+                field=section,
+                entry=key,
+            )
+        plain = normalized(key)
+        if plain in written:
+            raise ModelError(
+                f"{where}: the keys {written[plain]!r} and {key!r} are the same name after Unicode normalization (NFKC, "
+                f"as Python reads names: both read as {plain!r}); keep one.",
+                field=section,
+                entry=key,
+            )
+        written[plain] = key
+        out[plain] = _normalized_keys(value, f"{where} {plain}", section) if isinstance(value, Mapping) else value
+    return out
 
 
 def _check_keys(
@@ -111,9 +149,14 @@ def _check_keys(
     if unknown:
         plain = [key for key in allowed if key not in sections]
         listed = ", ".join(plain) + ("".join(f", [{s}]" for s in sections) if sections else "")
+        first = str(unknown[0])
+        hint = (
+            f" (it reads as {normalized(first)!r} only after Unicode normalization; write the key in plain letters)"
+            if normalized(first) in allowed
+            else did_you_mean(first, allowed)
+        )
         raise ModelError(
-            f"{what}: unknown key(s) {', '.join(map(repr, unknown))}{did_you_mean(unknown[0], allowed)}; "
-            f"allowed are {listed}.",
+            f"{what}: unknown key(s) {', '.join(map(repr, unknown))}{hint}; allowed are {listed}.",
             field=section or None,
             entry=str(unknown[0]),
         )

@@ -15,7 +15,8 @@ Accepted
     * declared names (states, inputs, parameters) and the constant ``pi``;
     * ``+ - * / **``, unary ``+``/``-`` and parentheses;
     * calls of the functions in :data:`FUNCTIONS` with positional arguments;
-    * real, finite values only (``sqrt(-1)`` and ``exp(exp(1000))`` are refused), and
+    * real, finite values only (``sqrt(-1)`` and ``exp(exp(1000))`` are refused), numbers
+      of a size floating point can work with (:data:`NUMBER_RANGE`, as for parameters), and
       expressions of a size the exact analysis can handle (:data:`MAX_DEGREE`,
       :data:`MAX_TERMS`, :data:`MAX_FUNCTION_DEPTH`).
 
@@ -45,6 +46,7 @@ from ..errors import ParseError
 __all__ = [
     "CONSTANTS",
     "FUNCTIONS",
+    "NUMBER_RANGE",
     "RESERVED_NAMES",
     "did_you_mean",
     "exact_number",
@@ -106,6 +108,12 @@ estimated without expanding it."""
 MAX_FUNCTION_DEPTH = 3
 """Deepest nesting of functions (other than ``Abs``) and roots, e.g. ``cos(psi + atan(tan(delta)/2))``
 is 3 deep."""
+
+NUMBER_RANGE = (1e-100, 1e100)
+"""Magnitudes a nonzero number in a model entry may have, as for a parameter
+(:data:`designer.model._model.PARAMETER_RANGE`): exact here, but the certificate and the
+controller compute in doubles, where ``1e300 * x`` overflows once squared and ``x / 1e200``
+underflows to zero."""
 
 _LIMIT_HINT = (
     "; the exact analysis expands every entry in Taylor series, so its cost grows steeply with the "
@@ -359,8 +367,43 @@ def parse_value(
     if isinstance(value, str):
         return parse_expression(value, names, where=where, field=field, entry=entry)
     if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return _exact_or_fail(value, where, field, entry)
+        number = _exact_or_fail(value, where, field, entry)
+        magnitude = _magnitude(number)
+        if magnitude != 0 and not NUMBER_RANGE[0] <= magnitude <= NUMBER_RANGE[1]:
+            raise ParseError(
+                f"{where}: the number {value!r} is outside the range {NUMBER_RANGE[0]:g} to {NUMBER_RANGE[1]:g} (in "
+                "magnitude) that floating point can work with; choose other units.",
+                field=field,
+                entry=entry,
+            )
+        return number
     raise ParseError(f"{where}: expected a number or an expression string, got {value!r}.", field=field, entry=entry)
+
+
+def _shown(number: sp.Expr) -> str:
+    """A number for a message: as written when short, else its size (``about 1e+600``)."""
+    text = sp.sstr(number)
+    if len(text) <= 24:
+        return repr(text)
+    if number.is_Rational:
+        exponent = math.log10(abs(number.p)) - math.log10(number.q)
+        return f"{'-' if number < 0 else ''}{10 ** (exponent % 1):.3g}e{math.floor(exponent):+d}"
+    return f"{_short(text, 40)} (about {_magnitude(number):.3g} in magnitude)"
+
+
+def _magnitude(number: sp.Expr) -> float:
+    """``|number|`` as a float: ``inf`` beyond floating point, ``0.0`` below it, only for zero exactly."""
+    if number.is_Rational:
+        if number.p == 0:
+            return 0.0
+        # from the exact digits: float(10**400) overflows, float(10**-400) would read as zero
+        exponent = math.log10(abs(number.p)) - math.log10(number.q)
+        return math.inf if exponent > 308 else (math.nextafter(0.0, 1.0) if exponent < -307 else abs(float(number)))
+    try:
+        value = abs(complex(sp.N(number, 15)))
+    except (ArithmeticError, ValueError, TypeError, MemoryError, RecursionError):
+        return math.inf
+    return value if value != 0 or number.is_zero else math.nextafter(0.0, 1.0)
 
 
 def _exact_or_fail(value: int | float, where: str, field: str | None, entry: str | None) -> sp.Rational:
@@ -438,7 +481,29 @@ class _Translator:
             raise self._error(f"expression nested more than {MAX_DEPTH} levels deep; simplify or split it")
         result = self._visit(tree.body)
         self._check_size(result)
+        if not self.numeric_only:  # numeric values (parameters, settings) have their own ranges
+            self._check_magnitudes(result)
         return result
+
+    def _check_magnitudes(self, expr: sp.Expr) -> None:
+        """Refuse a number of the expression outside :data:`NUMBER_RANGE` in magnitude.
+
+        The numbers are the largest numeric parts of the tree (``exp(-300)`` as a whole, the
+        ``10**300`` of ``sin(10**300*x)``); exponents count too, as in ``x**(10**-200)``.
+        """
+        stack = [expr]
+        while stack:
+            node = stack.pop()
+            if not node.is_number:
+                stack.extend(node.args)
+                continue
+            magnitude = _magnitude(node)
+            if magnitude != 0 and not NUMBER_RANGE[0] <= magnitude <= NUMBER_RANGE[1]:
+                raise self._error(
+                    f"the number {_shown(node)} is outside the range {NUMBER_RANGE[0]:g} to {NUMBER_RANGE[1]:g} (in "
+                    "magnitude) that floating point can work with",
+                    "; choose other units (rescale the states or parameters) so that the numbers lie in that range",
+                )
 
     def _check_size(self, expr: sp.Expr) -> None:
         """Refuse expressions beyond :data:`MAX_DEGREE`, :data:`MAX_TERMS`, :data:`MAX_FUNCTION_DEPTH`."""

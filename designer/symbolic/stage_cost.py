@@ -8,6 +8,7 @@ integer the absolute values drop and the cost is a polynomial.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import reduce
 from math import gcd
@@ -99,6 +100,18 @@ def cost_degree(r: Sequence[object], rule: str = "lcm") -> sp.Rational:
 
 
 @symbolic_stage("stage cost")
+
+def _exact(value: object) -> sp.Expr:
+    """A weight or size as an exact number: a float by its decimal digits (``1e-100`` is
+    ``10**-100``; ``nsimplify`` alone rounds it to 0), anything else as SymPy reads it."""
+    if isinstance(value, float):
+        return sp.Rational(repr(value)) if math.isfinite(value) else sp.nan
+    if isinstance(value, str):  # through the whitelist parser, never sympify
+        from ..model import parse_number
+
+        return parse_number(value, where="cost weight")
+    return sp.nsimplify(value, rational=True) if isinstance(value, sp.Float) else sp.sympify(value)
+
 def stage_cost(
     r: Sequence[object],
     s: Sequence[object],
@@ -150,7 +163,7 @@ def stage_cost(
             raise SettingsError(f"{len(cost_weights)} cost weights for {len(variables)} cost variables {list(map(str, variables))}.")
         cs = []
         for w, v in zip(cost_weights, variables):
-            w = sp.nsimplify(w)
+            w = _exact(w)
             if not (w.is_number and w > 0):
                 raise SettingsError(f"the cost weight of {v} must be positive, got {w}.")
             cs.append(w)
@@ -159,7 +172,7 @@ def stage_cost(
             raise SettingsError(f"{len(sizes)} sizes for {len(variables)} cost variables {list(map(str, variables))}.")
         cs = []
         for eps, e, v in zip(sizes, exps, variables):
-            eps = sp.nsimplify(eps)
+            eps = _exact(eps)
             if not (eps.is_number and eps > 0):
                 raise SettingsError(f"the characteristic size of {v} must be positive, got {eps}.")
             cs.append(sp.nsimplify(eps ** (-e)))
