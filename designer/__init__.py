@@ -20,7 +20,7 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
-from ._design import Design, default_start, design, write_design
+from ._design import Design, DesignFiles, default_start, design, write_design
 from .analysis import Analysis, AnalysisSettings, analyze
 from .symbolic.approximation import HomogeneousApproximation, homogeneous_approximation
 from .errors import (
@@ -35,7 +35,7 @@ from .errors import (
 from .symbolic.homogeneity import HomogeneityParameters, homogeneity_parameters, second_order_extension
 from .symbolic.lie_algebra import LieAlgebra, lie_algebra
 from .model._loading import library_models, load_model, model_from_strings, model_from_sympy, model_from_toml
-from .model._model import Actuation, Model
+from .model._model import Actuation, Model, Pose
 from .settings import DesignSettings, design_settings
 from .symbolic.privileged import PrivilegedCoordinates, privileged_coordinates
 from .symbolic.residual import Residual, residual
@@ -58,6 +58,7 @@ _LAZY = {
 
 __all__ = [
     "Design",
+    "DesignFiles",
     "DesignSettings",
     "design",
     "design_settings",
@@ -75,6 +76,7 @@ __all__ = [
     "ModelError",
     "NotBracketGenerating",
     "ParseError",
+    "Pose",
     "PrivilegedCoordinates",
     "Residual",
     "SettingsError",

@@ -1,15 +1,19 @@
 """What the form of :mod:`designer.widgets` reads and shows, without ipywidgets: its entries
-split and checked (raising :class:`~designer.errors.FieldError` for the field at fault) and the
-analysis of a design as HTML lines with LaTeX."""
+split and checked (raising :class:`~designer.errors.FieldError` for the field at fault), the
+analysis of a design as HTML lines with LaTeX, a figure as an ``Output`` widget's image, and
+whether the kernel is handling a click in the browser or a cell's code."""
 
 from __future__ import annotations
 
+import base64
 import html
+import re
+from pathlib import Path
 from typing import Any, Mapping
 
 import sympy as sp
 
-from .errors import DesignerError, FieldError
+from .errors import DesignerError, DomainError, FieldError, NotBracketGenerating
 
 #: The form's fields: key -> (label, placeholder, multi-line).
 FIELDS: Mapping[str, tuple[str, str, bool]] = {
@@ -123,6 +127,61 @@ def _tuple(items) -> str:
     return "(" + ", ".join(sp.latex(sp.sympify(x)) for x in items) + ")"
 
 
+def dot(state) -> str:
+    r"""A state's time derivative in LaTeX, the dot over the letter and not over its index.
+
+    >>> dot(sp.Symbol("theta0")), dot(sp.Symbol("x"))
+    ('\\dot{\\theta}_{0}', '\\dot{x}')
+    """
+    text = sp.latex(state)
+    match = re.fullmatch(r"(.+?)_\{(.+)\}", text)
+    return f"\\dot{{{match[1]}}}_{{{match[2]}}}" if match else f"\\dot{{{text}}}"
+
+
+def dotted(states) -> str:
+    """The column of the states' time derivatives, one dot over each state (a dot over the
+    whole vector would sit on its bracket)."""
+    return "\\left[\\begin{matrix}" + " \\\\ ".join(dot(x) for x in states) + "\\end{matrix}\\right]"
+
+
+#: The model-file fields (an error's ``field``) that the form names differently; the
+#: others (``"G"``, ``"states"``, ``"setpoint"``, ``"actuation_D"``, ...) are the same.
+_FORM_FIELDS: Mapping[str, str] = {"kinematics": "G", "dynamics": "f", "actuation": "actuation_D"}
+
+
+def form_field(exc: DesignerError, kind: str) -> str | None:
+    """The field of the form that ``exc`` concerns (``kind``: the form's model kind), or ``None``."""
+    field = _FORM_FIELDS.get(exc.field, exc.field)
+    if field is None:
+        # Both fail at the setpoint without a wrong entry: the rank condition is a
+        # property of the dynamics, a point outside the domain one of the setpoint.
+        if isinstance(exc, NotBracketGenerating):
+            field = "G"
+        elif isinstance(exc, DomainError):
+            field = "setpoint"
+    if field == "G" and kind == "drift":
+        field = "f"  # a drift model's form has no G; its f plays G's part
+    return field if field in FIELDS else None
+
+
+def accuracy_text(result) -> str:
+    t = result.first_accuracy_time
+    return "accuracy not reached" if t is None else f"first sub-mm, sub-degree accuracy at t = {t:.2f} s"
+
+
+def slug(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "-", name).strip("-").lower() or "model"
+
+
+def download_link(path: Path) -> str:
+    """An HTML download link carrying the file's content (works without a file server), and its path."""
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    mime = "text/x-python" if path.suffix == ".py" else "application/x-tex"
+    return (f'<a download="{html.escape(path.name)}" href="data:{mime};base64,{data}" target="_blank" '
+            f'style="color:#0b57d0; text-decoration:underline; cursor:pointer">'
+            f"{html.escape(path.name)}</a> <small>({html.escape(str(path))})</small>")
+
+
 
 def analysis_lines(d) -> list[str]:
     """The analysis of a design as lines of HTML with inline (``$...$``) and display LaTeX."""
@@ -133,8 +192,7 @@ def analysis_lines(d) -> list[str]:
              f"${_tuple(model.setpoint)}$ in ${_tuple(model.states)}$"]
     if model.kind == "driftless":
         la = a.lie_algebra
-        q = sp.Matrix(model.states)
-        lines.append(f"$$\\dot{{{sp.latex(q)}}} = {sp.latex(model.G)} {sp.latex(sp.Matrix(model.inputs))}$$")
+        lines.append(f"$${dotted(model.states)} = {sp.latex(model.G)} {sp.latex(sp.Matrix(model.inputs))}$$")
         lines.append(f"growth vector $(n_1, \\dots, n_r) = {_tuple(la.growth_vector)}$, degree of nonholonomy "
                      f"$r = {la.degree_of_nonholonomy}$" + ("" if la.regular else " (the setpoint is singular)"))
         lines.append(f"adapted frame ${', '.join(html.escape(label) for label in la.frame_labels)}$")
@@ -150,7 +208,7 @@ def analysis_lines(d) -> list[str]:
     hp = a.homogeneity
     lines.append(f"homogeneity $r = {_tuple(hp.r)}$, $s = {_tuple(hp.s)}$, $\\tau = {sp.latex(hp.tau)}$")
     if model.kind == "drift":
-        rows = " \\\\ ".join(f"\\dot {sp.latex(x)} &= {sp.latex(e)}" for x, e in zip(hp.states, hp.h))
+        rows = " \\\\ ".join(f"{dot(x)} &= {sp.latex(e)}" for x, e in zip(hp.states, hp.h))
         lines.append(f"homogeneous approximation $$\\begin{{aligned}}{rows}\\end{{aligned}}$$")
     ext = getattr(a, "extension", None)
     if ext is not None:
@@ -180,3 +238,29 @@ def analysis_lines(d) -> list[str]:
     lines.append(f"controller (6): $\\Delta t = {s.dt:g}$ s ({origin['dt']}), $N = {s.horizon}$ ({origin['horizon']}), "
                  f"solver {s.solver}; closed loop of {d.duration:g} s ({origin['duration']})")
     return lines
+
+
+def from_front_end() -> bool:
+    """Whether the kernel is handling a widget's message from the browser (a click there),
+    rather than a cell's code (``form.simulate_button.click()`` in a cell)."""
+    try:
+        from IPython import get_ipython
+    except ImportError:  # pragma: no cover
+        return False
+    kernel = getattr(get_ipython(), "kernel", None)
+    get_parent = getattr(kernel, "get_parent", None)
+    if get_parent is None:
+        return False
+    return (get_parent() or {}).get("header", {}).get("msg_type") == "comm_msg"
+
+
+def figure_output(fig) -> dict:
+    """A figure as an output of an ``Output`` widget (a PNG image, as the inline backend shows it)."""
+    import io
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", bbox_inches="tight")
+    width, height = fig.get_size_inches() * fig.dpi
+    return {"output_type": "display_data", "metadata": {},
+            "data": {"image/png": base64.b64encode(buffer.getvalue()).decode("ascii"),
+                     "text/plain": f"<Figure size {width:.0f}x{height:.0f}>"}}

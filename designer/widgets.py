@@ -12,7 +12,8 @@ A drop-down fills the form from a library model.  Three buttons run the design:
   value, then plots of the path and of the value; **Stop** ends a running closed loop
   after the current step and keeps (and plots) what ran;
 * **Export**: the standalone controller module and the proof sketch (``.tex``) as
-  files in a folder, with download links.
+  files in a folder, with download links.  A folder holding files designer did not
+  write is refused (:mod:`designer.products._files`) unless **overwrite** is ticked.
 
 A mistake in an entry is shown beside the field it concerns (a red label), never as
 a traceback.  Everything is reachable from Python, so the form can be driven without
@@ -27,21 +28,27 @@ a browser (this is what the tests do)::
 
 In a notebook, ``ModelDesigner()`` as the last line of a cell shows the form.
 
-Stopping a run in Jupyter: the kernel handles a button's click only between two
-messages, and a running simulation (started by Simulate, or by ``form.simulate()`` in a
-cell) is one message; the click on Stop waits behind it.  Pumping the kernel's messages
-from inside the run is neither cheap nor safe with ipykernel 7 (its message loop is
-asynchronous and would run other cells inside this one), so the form does not try:
-inside a running cell use **Kernel > Interrupt** (or the stop square of the toolbar).
-The simulation turns that ``KeyboardInterrupt`` into a partial result, which the form
-keeps and plots exactly as after Stop.  ``stop_button`` (or :meth:`ModelDesigner.stop`)
-acts at once whenever the click reaches the form during a run (from Python, from a
-thread, or a front end that delivers it).
+Where a closed loop runs, and how it stops
+------------------------------------------
+The kernel handles one message at a time, and a button's click is a message.  So:
+
+* **Simulate clicked in the browser** runs the closed loop in a worker thread
+  (:meth:`ModelDesigner.start_simulation`) and returns at once: the kernel stays free,
+  **Stop** (or **Kernel > Interrupt** while no cell runs) ends the run after its current
+  step, and the progress bar and the live plot are in the form.  Everything the form
+  shows is updated from the kernel's own thread (the worker hands each step to the
+  kernel's event loop), so while another cell runs the form's progress waits for it.
+* **From code** (``form.simulate()``, or ``form.simulate_button.click()`` in a cell) the
+  closed loop runs in the call, which returns its result; its progress bar is the cell's.
+  A click on Stop cannot reach the kernel then (it waits behind the cell): use
+  **Kernel > Interrupt** (the stop square of the toolbar).  The simulation turns that
+  ``KeyboardInterrupt`` into a partial result, which the form keeps and plots as after Stop.
 
 The outputs below the buttons always belong together: Analyze, and choosing a library
 model, clear the analysis, the plots, the live plot and the export links before
 showing anything new; Simulate analyzes again when the entries changed since the
-analysis shown.
+analysis shown.  The plots are set as the outputs of the form's ``Output`` areas (PNG
+images), never printed, so nothing lands in JupyterLab's log console.
 
 Entry syntax
 ------------
@@ -57,13 +64,15 @@ Expressions use the whitelist of :mod:`designer.model._parsing` (``sin``, ``cos`
 
 from __future__ import annotations
 
-import base64
+import asyncio
+import contextlib
 import html
-import re
+import signal
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable
 
 import numpy as np
 import sympy as sp
@@ -76,10 +85,16 @@ from ._form import (
     _number,
     _rows,
     _strings,
+    accuracy_text,
     analysis_lines,
+    download_link,
+    figure_output as _figure_output,
+    form_field,
+    from_front_end as _from_front_end,
+    slug,
     split_top_level,
 )
-from .errors import DesignerError, DomainError, FieldError, NotBracketGenerating
+from .errors import DesignerError, FieldError, OutputError
 from .model._loading import library_models, load_model, model_from_strings
 from .model._model import Model
 
@@ -107,9 +122,8 @@ STOPPED = "stopped"
 
 _KINDS = (("driftless: qdot = G(q) v", "driftless"), ("with drift: xdot = f(x, u)", "drift"))
 
-#: The model-file fields (an error's ``field``) that the form names differently; the
-#: others (``"G"``, ``"states"``, ``"setpoint"``, ``"actuation_D"``, ...) are the same.
-_FORM_FIELDS: Mapping[str, str] = {"kinematics": "G", "dynamics": "f", "actuation": "actuation_D"}
+#: The names of the files Export writes (``fnmatch`` patterns, for the folder's check).
+_EXPORTS = ("controller.py", "proof-*.tex")
 
 
 @dataclass(frozen=True)
@@ -136,15 +150,19 @@ class ModelDesigner:
 
     Attributes
     ----------
+    out_dir: the folder of the exports (``Path``).
     library: drop-down of library models; choosing one fills the form.
     fields: ``{key: widget}`` for the keys of ``FIELDS`` (the form's fields).
     errors: ``{key: HTML label}`` beside each field; empty when the entry is fine.
     status: an HTML line for messages that concern no single field.
     analyze_button, simulate_button, export_button: the buttons.
     stop_button: ends a running simulation after its current step (disabled unless one
-        runs); see the module docstring for Jupyter's Kernel > Interrupt.
+        runs); see the module docstring for where a run can be stopped from.
+    overwrite: check box beside Export: write into a folder that holds files designer did
+        not write (files of the same names are replaced).
     analysis_view: ``HTMLMath`` with the analysis in LaTeX (MathJax renders it).
-    plot_output: ``Output`` area of the simulation: progress bar, summary and plots.
+    progress: the progress bar of a run started in the browser (hidden otherwise).
+    plot_output: ``Output`` area of the simulation: its summary and plots.
     live_output: ``Output`` area of the live plot of ``V(t)`` while a simulation runs;
         ``live_trace`` holds its data ``(times, values)``.
     export_output: ``HTML`` with download links of the exported files.
@@ -164,7 +182,9 @@ class ModelDesigner:
         self.exported: dict[str, Path] = {}
         self._design_key: tuple | None = None
         self._shown = None  # the design whose analysis analysis_view shows
-        self._stop_requested = False
+        self._stop_requested = threading.Event()  # set by Stop; read by the run's thread
+        self._worker: threading.Thread | None = None  # the background run, until its result is shown
+        self._sigint: tuple[Callable, Any] | None = None  # (our handler, the one it replaced)
 
         models = library_models()
         self.library = W.Dropdown(
@@ -198,14 +218,22 @@ class ModelDesigner:
         self.simulate_button = W.Button(description="Simulate", button_style="success", icon="play")
         self.export_button = W.Button(description="Export", button_style="info", icon="download")
         self.stop_button = W.Button(description="Stop", button_style="danger", icon="stop", disabled=True,
-                                    tooltip="end the running closed loop after this step (inside a running "
-                                            "cell: Kernel > Interrupt)")
+                                    tooltip="end the running closed loop after this step, keeping what ran "
+                                            "(a run started from a cell: Kernel > Interrupt)")
+        self.overwrite = W.Checkbox(value=False, description="overwrite", indent=False,
+                                    tooltip="Export into a folder holding files designer did not write "
+                                            "(files of the same names are replaced)",
+                                    layout=W.Layout(width="110px"))
         self.stop_button.on_click(lambda _: self.stop())
-        self.analyze_button.on_click(lambda _: self.analyze())
-        self.simulate_button.on_click(lambda _: self.simulate())
-        self.export_button.on_click(lambda _: self.export())
+        self.analyze_button.on_click(lambda _: self._clicked(self.analyze))
+        self.simulate_button.on_click(lambda _: self._clicked(self.start_simulation, self.simulate))
+        self.export_button.on_click(lambda _: self._clicked(self.export))
 
         self.analysis_view = W.HTMLMath(value="")
+        self.progress = W.IntProgress(value=0, min=0, max=1, description="",
+                                      layout=W.Layout(width="420px", display="none"))
+        self.progress_text = W.HTML(value="")
+        self.work_output = W.Output()  # what a click's work prints while it runs (the certificate's bar)
         self.plot_output = W.Output()
         self.live_output = W.Output()
         self.live_trace: tuple[list[float], list[float]] = ([], [])
@@ -228,8 +256,10 @@ class ModelDesigner:
             model_box,
             W.HTML("<b>Controller and closed loop</b>"),
             control_box,
-            W.HBox([self.analyze_button, self.simulate_button, self.stop_button, self.export_button]),
+            W.HBox([self.analyze_button, self.simulate_button, self.stop_button, self.export_button, self.overwrite]),
             self.status,
+            W.HBox([self.progress, self.progress_text]),
+            self.work_output,
             self.analysis_view,
             self.plot_output,
             self.live_output,
@@ -247,11 +277,6 @@ class ModelDesigner:
             self._rows[key].layout.display = "none" if hidden else None
 
     # -- filling the form -------------------------------------------------------------------
-    def _on_library(self, change: Mapping[str, Any]) -> None:
-        if change["new"]:
-            self._clear_outputs()
-            self.fill(change["new"])
-
     def fill(self, model: Model | str) -> None:
         """Fill the form from a model (or a library name), with the settings of its design
         (the ones its file states, e.g. the paper's for the paper's vehicles)."""
@@ -401,6 +426,8 @@ class ModelDesigner:
     # -- the buttons ---------------------------------------------------------------------------
     def analyze(self) -> bool:
         """Analyze the form's model; the results go to :attr:`analysis_view`.  ``True`` on success."""
+        if self._busy():
+            return False
         self._clear_outputs()
         d = self._design()
         if d is None:
@@ -411,125 +438,131 @@ class ModelDesigner:
     def stop(self) -> None:
         """Ask the running simulation to stop after its current step (what Stop does)."""
         if not self.stop_button.disabled:
-            self._stop_requested = True
+            self._stop_requested.set()
+
+    @property
+    def running(self) -> bool:
+        """Whether a closed loop started by :meth:`start_simulation` runs (or its result is
+        not shown yet)."""
+        return self._worker is not None
 
     def simulate(self) -> bool:
-        """Simulate the closed loop (progress bar, then plots).  ``True`` on success."""
-        d = self._design()
+        """Simulate the closed loop in this call (its progress bar is the caller's), then show
+        the plots.  ``True`` on success; a run ended by Stop or Kernel > Interrupt counts,
+        and what ran is kept and plotted."""
+        d = self._prepare_run()
         if d is None:
-            self._clear_outputs()
             return False
-        if d is not self._shown:  # the entries changed since the analysis shown: all of it is stale
-            self._clear_outputs()
-            self._show_analysis(d)
-        else:
-            self._clear_results()
-        self.live_trace = ([], [])
-        self._stop_requested = False
-        clock = {"last": time.perf_counter(), "interval": LIVE_INTERVAL}
 
         def on_step(step: int, t: float, x, value: float) -> None:
-            self.live_trace[0].append(t)
-            self.live_trace[1].append(value)
-            if self._stop_requested:
+            self._tick(t, value)
+            if self._stop_requested.is_set():
                 raise KeyboardInterrupt  # the simulation returns the partial run (interrupted)
-            now = time.perf_counter()
-            if now - clock["last"] >= clock["interval"]:
-                self._draw_live()
-                clock["last"] = time.perf_counter()
-                clock["interval"] = max(LIVE_INTERVAL, 10 * (clock["last"] - now))
 
-        self.stop_button.disabled = False
+        self._begin_run()
         try:
-            with self.plot_output:
-                result = d.simulate(progress=True, on_step=on_step)
-        except KeyboardInterrupt:  # Kernel > Interrupt outside a step (e.g. while it starts)
-            self._set_status(f"{STOPPED} before the first step; nothing to show.")
-            return False
-        except DesignerError as exc:
-            self._report(exc)
-            return False
-        except Exception as exc:  # a solver failure is no reason for a traceback in the form
-            self._set_status(f"the simulation failed unexpectedly ({type(exc).__name__}: {exc}); please report it.")
-            return False
-        finally:
-            self.stop_button.disabled = True
-            self._stop_requested = False
-        self.result = result
-        self.figures = [result.plot_path(), result.plot_value()]
-        self.plot_output.clear_output()
-        self.live_output.clear_output()
-        if _in_kernel():
-            from IPython.display import display
+            outcome: Any = d.simulate(progress=True, on_step=on_step)
+        except (KeyboardInterrupt, Exception) as exc:  # Interrupt before the first step, a failure
+            outcome = exc
+        return self._finish(outcome)
 
-            with self.plot_output:
-                print(result)
-                for fig in self.figures:
-                    display(fig)
-        import matplotlib.pyplot as plt  # the plots above chose the backend
+    def start_simulation(self) -> bool:
+        """Start the closed loop in a worker thread and return at once (what Simulate does when
+        clicked in the browser): Stop, and Kernel > Interrupt while no cell runs, end it after
+        its current step.  ``True`` when it started; :attr:`running` says when it is over.
 
-        for fig in self.figures:
-            plt.close(fig)  # shown once, in the Output area, not again at the end of the cell
-        if result.interrupted:
-            steps = int(result.u.shape[0])
-            self._set_status(f"{STOPPED} at t = {float(result.t[-1]):.2f} s after {steps} step"
-                             f"{'s' if steps != 1 else ''} (kept and plotted); closed loop so far: "
-                             f"{_accuracy_text(result)}", ok=True)
-        else:
-            self._set_status(f"closed loop: {_accuracy_text(result)}", ok=True)
+        The worker only computes: it hands every step to the event loop of the calling
+        thread (the kernel's), where the progress bar, the live plot and at the end the
+        plots are updated.  Without a running event loop it runs here, as :meth:`simulate`.
+        """
+        try:
+            loop = asyncio.get_running_loop()
+        except RuntimeError:
+            return self.simulate()
+        d = self._prepare_run()
+        if d is None:
+            return False
+        stop = self._stop_requested
+
+        def later(function: Callable, *args: Any) -> None:
+            with contextlib.suppress(RuntimeError):  # the loop is closed: the kernel shuts down
+                loop.call_soon_threadsafe(function, *args)
+
+        def on_step(step: int, t: float, x, value: float) -> None:
+            later(self._tick, t, value)
+            if stop.is_set():
+                raise KeyboardInterrupt  # the simulation returns the partial run (interrupted)
+
+        def work() -> None:
+            try:
+                d.controller  # built here, not in the kernel's thread; Stop meanwhile ends the run before it starts
+                if stop.is_set():
+                    raise KeyboardInterrupt
+                outcome: Any = d.simulate(progress=False, on_step=on_step)
+            except (KeyboardInterrupt, Exception) as exc:
+                outcome = exc
+            later(self._finish, outcome)
+
+        self._begin_run(steps=max(1, int(round(d.duration / d.settings.controller.dt))))
+        self._worker = threading.Thread(target=work, name=f"designer closed loop of {d.model.name}", daemon=True)
+        self._worker.start()
+        loop.call_soon(self._catch_interrupt, loop)
         return True
 
-    def _draw_live(self) -> None:
-        """Redraw the value function so far (the live plot of a running simulation)."""
-        if not _in_kernel():
-            return
-        import matplotlib.pyplot as plt
-        from IPython.display import clear_output, display
-
-        ts, values = self.live_trace
-        fig, ax = plt.subplots(figsize=(6, 2.4))
-        ax.semilogy(ts, np.maximum(values, np.finfo(float).tiny))
-        ax.set_xlabel("time t in s")
-        ax.set_ylabel("value V")
-        ax.set_title("running ...")
-        ax.grid(True, alpha=0.3)
-        with self.live_output:
-            clear_output(wait=True)
-            display(fig)
-        plt.close(fig)
-
     def export(self) -> bool:
-        """Write ``controller.py`` and ``proof-<model>.tex`` to :attr:`out_dir`; show links."""
+        """Write ``controller.py`` and ``proof-<model>.tex`` to :attr:`out_dir`; show links.
+
+        The model's folder must be new, empty or written by designer before; one holding other
+        files is refused with their names, unless :attr:`overwrite` is ticked."""
+        from .products._files import OutputFolder
+
+        if self._busy():
+            return False
         d = self._design()
         if d is None:
             return False
         if d is not self._shown:  # exporting another design than the one shown: start afresh
             self._clear_outputs()
             self._show_analysis(d)
-        self.export_output.value = ""
-        folder = self.out_dir / _slug(d.model.name)
-        files: dict[str, Path] = {}
+        self.export_output.value, self.exported = "", {}
+        name = slug(d.model.name)
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-            files["controller"] = folder / "controller.py"
-            files["controller"].write_text(d.controller_source(), encoding="utf-8")
-            files["proof"] = folder / f"proof-{_slug(d.model.name)}.tex"
-            files["proof"].write_text(d.proof_tex(), encoding="utf-8")
+            folder = OutputFolder(self.out_dir / name, force=self.overwrite.value, writes=_EXPORTS,
+                                  option="the export folder")
+            files = {"controller": folder.write_text("controller.py", d.controller_source()),
+                     "proof": folder.write_text(f"proof-{name}.tex", d.proof_tex())}
+        except OutputError as exc:
+            self._set_status(str(exc).replace("pass --force (in Python: force=True)", "tick 'overwrite' beside Export"))
+            return False
         except DesignerError as exc:
             self._report(exc)
             return False
         except OSError as exc:
-            self._set_status(f"cannot write to {folder}: {exc.strerror}.")
+            self._set_status(f"cannot write to {self.out_dir / name}: {exc.strerror}.")
             return False
         except Exception as exc:  # never a traceback in the form
             self._set_status(f"the export failed unexpectedly ({type(exc).__name__}: {exc}); please report it.")
             return False
         self.exported = files
-        links = [_download_link(path) for path in files.values()]
+        links = [download_link(path) for path in files.values()]
         note = "".join(f"<br><i>{html.escape(n)}</i>" for n in d.notes)
         self.export_output.value = "Exported: " + " &nbsp; ".join(links) + note
         self._set_status(f"wrote {', '.join(str(p) for p in files.values())}", ok=True)
         return True
+
+    def _clicked(self, action: Callable[[], bool], from_code: Callable[[], bool] | None = None) -> None:
+        """A button's click.  From the browser the work's own output (the certificate's progress
+        bar) goes to :attr:`work_output`, shown while it runs and cleared after: it belongs to
+        no cell, and JupyterLab would put it into its log console.  From a cell's code
+        (``button.click()``), ``from_code`` (default ``action``) runs and prints to the cell."""
+        if not _from_front_end():
+            (from_code or action)()
+            return
+        try:
+            with self.work_output:
+                action()
+        finally:
+            self.work_output.clear_output()
 
     # -- rendering --------------------------------------------------------------------------------
     @staticmethod
@@ -537,7 +570,157 @@ class ModelDesigner:
         """The analysis of a :class:`~designer.Design` as HTML with LaTeX (for ``HTMLMath``)."""
         return "".join(f"<p>{line}</p>" for line in analysis_lines(d))
 
+    # -- a run ----------------------------------------------------------------------------------------
+    def _prepare_run(self):
+        """The design to simulate, with the outputs made to belong to it; ``None`` if there is none."""
+        if self._busy():
+            return None
+        d = self._design()
+        if d is None:
+            self._clear_outputs()
+            return None
+        if d is not self._shown:  # the entries changed since the analysis shown: all of it is stale
+            self._clear_outputs()
+            self._show_analysis(d)
+        else:
+            self._clear_results()
+        return d
+
+    def _begin_run(self, steps: int | None = None) -> None:
+        """Enable Stop; for a run in the background (``steps`` of it) also show the progress bar
+        and keep the other buttons from starting anything until it ends."""
+        self._stop_requested.clear()
+        self._clock = {"last": time.perf_counter(), "interval": LIVE_INTERVAL, "start": time.perf_counter()}
+        self.stop_button.disabled = False
+        if steps is not None:
+            for control in (self.analyze_button, self.simulate_button, self.export_button, self.library):
+                control.disabled = True
+            self.progress.max, self.progress.value = steps, 0
+            self.progress.layout.display = None
+            self.progress_text.value = ""
+            self._set_status(f"running {steps} steps; Stop keeps what ran", ok=True)
+
+    def _tick(self, t: float, value: float) -> None:
+        """One step done (in the kernel's thread): the live trace, the progress, the live plot."""
+        self.live_trace[0].append(t)
+        self.live_trace[1].append(value)
+        clock = self._clock
+        now = time.perf_counter()
+        if self.progress.layout.display != "none":
+            from tqdm import tqdm
+
+            self.progress.value += 1
+            self.progress_text.value = html.escape(tqdm.format_meter(
+                self.progress.value, self.progress.max, now - clock["start"], unit="step",
+                bar_format="{n_fmt}/{total_fmt} steps [{elapsed}<{remaining}, {rate_fmt}]"))
+        if now - clock["last"] >= clock["interval"]:
+            self._draw_live()
+            clock["last"] = time.perf_counter()
+            clock["interval"] = max(LIVE_INTERVAL, 10 * (clock["last"] - now))
+
+    def _draw_live(self) -> None:
+        """Redraw the value function so far (the live plot of a running simulation).  A bare
+        ``Figure``, not pyplot's: no backend keeps it, so an interrupt while it is drawn
+        leaves no figure that the inline backend would show after the cell."""
+        from matplotlib.figure import Figure
+
+        ts, values = self.live_trace
+        fig = Figure(figsize=(6, 2.4))
+        ax = fig.subplots()
+        ax.semilogy(ts, np.maximum(values, np.finfo(float).tiny))
+        ax.set_xlabel("time t in s")
+        ax.set_ylabel("value V")
+        ax.set_title("running ...")
+        ax.grid(True, alpha=0.3)
+        self.live_output.outputs = (_figure_output(fig),)
+
+    def _finish(self, outcome: Any) -> bool:
+        """A run ended (in the kernel's thread): show its result, or why there is none."""
+        self._end_run()
+        if isinstance(outcome, KeyboardInterrupt) or (  # Stop or Kernel > Interrupt before the first step
+                not isinstance(outcome, BaseException) and outcome.u.shape[0] == 0):
+            self._set_status(f"{STOPPED} before the first step; nothing to show.")
+            return False
+        if isinstance(outcome, DesignerError):
+            self._report(outcome)
+            return False
+        if isinstance(outcome, Exception):  # a solver failure is no reason for a traceback in the form
+            self._set_status(f"the simulation failed unexpectedly ({type(outcome).__name__}: {outcome}); "
+                             "please report it.")
+            return False
+        import matplotlib.pyplot as plt
+
+        result = self.result = outcome
+        try:
+            self.figures = [result.plot_path()]
+            self.figures.append(result.plot_value())
+            self.live_output.outputs = ()
+            self.plot_output.outputs = ({"output_type": "stream", "name": "stdout", "text": f"{result}\n"},
+                                        *(_figure_output(fig) for fig in self.figures))
+        finally:
+            for fig in self.figures:
+                plt.close(fig)  # shown once, in the Output area, never by the inline backend after a cell
+        if result.interrupted:
+            steps = int(result.u.shape[0])
+            self._set_status(f"{STOPPED} at t = {float(result.t[-1]):.2f} s after {steps} step"
+                             f"{'s' if steps != 1 else ''} (kept and plotted); closed loop so far: "
+                             f"{accuracy_text(result)}", ok=True)
+        else:
+            self._set_status(f"closed loop: {accuracy_text(result)}", ok=True)
+        return True
+
+    def _end_run(self) -> None:
+        self._stop_requested.clear()
+        self.stop_button.disabled = True
+        for control in (self.analyze_button, self.simulate_button, self.export_button, self.library):
+            control.disabled = False
+        self.progress.layout.display = "none"
+        self.progress_text.value = ""
+        self._worker = None
+        self._release_interrupt()
+
+    def _busy(self) -> bool:
+        if self._worker is None:
+            return False
+        self._set_status("a closed loop is running: press Stop first (it keeps what ran).")
+        return True
+
+    # -- Kernel > Interrupt for a run in the background ------------------------------------------------
+    def _catch_interrupt(self, loop, tries: int = 50) -> None:
+        """While a background run goes on, let SIGINT (Kernel > Interrupt between cells) press Stop.
+
+        Between messages ipykernel ignores SIGINT; while it handles one (a cell, a click) it
+        sets Python's default handler and puts back afterwards whatever it found.  So the
+        handler is installed from the event loop, between messages, and a cell run meanwhile
+        still gets its own ``KeyboardInterrupt``."""
+        if self._worker is None or self._sigint is not None or threading.current_thread() is not threading.main_thread():
+            return
+        current = signal.getsignal(signal.SIGINT)
+        if current is signal.default_int_handler:  # inside a message's handler: after it
+            if tries:
+                loop.call_later(0.05, self._catch_interrupt, loop, tries - 1)
+            return
+
+        def handler(signum, frame) -> None:
+            self.stop()
+
+        signal.signal(signal.SIGINT, handler)
+        self._sigint = (handler, current)
+
+    def _release_interrupt(self) -> None:
+        if self._sigint is None:
+            return
+        handler, previous = self._sigint
+        self._sigint = None
+        if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is handler:
+            signal.signal(signal.SIGINT, previous)
+
     # -- internals ----------------------------------------------------------------------------------
+    def _on_library(self, change) -> None:
+        if change["new"]:
+            self._clear_outputs()
+            self.fill(change["new"])
+
     def _show_analysis(self, d) -> None:
         self.analysis_view.value = self.analysis_html(d)
         self._shown = d
@@ -548,8 +731,8 @@ class ModelDesigner:
         self.figures = []
         self.exported = {}
         self.live_trace = ([], [])
-        self.plot_output.clear_output()
-        self.live_output.clear_output()
+        self.plot_output.outputs = ()
+        self.live_output.outputs = ()
         self.export_output.value = ""
 
     def _clear_outputs(self) -> None:
@@ -583,7 +766,7 @@ class ModelDesigner:
         return d
 
     def _report(self, exc: DesignerError) -> None:
-        field = _form_field(exc, self.fields["kind"].value)
+        field = form_field(exc, self.fields["kind"].value)
         if field is not None:
             self._set_error(field, str(exc))
             self._set_status(f"please correct the entry {FIELDS[field][0]!r}.")
@@ -602,47 +785,3 @@ class ModelDesigner:
         for label in self.errors.values():
             label.value = ""
         self.status.value = ""
-
-
-
-def _form_field(exc: DesignerError, kind: str) -> str | None:
-    """The field of the form that ``exc`` concerns (``kind``: the form's model kind), or ``None``."""
-    field = _FORM_FIELDS.get(exc.field, exc.field)
-    if field is None:
-        # Both fail at the setpoint without a wrong entry: the rank condition is a
-        # property of the dynamics, a point outside the domain one of the setpoint.
-        if isinstance(exc, NotBracketGenerating):
-            field = "G"
-        elif isinstance(exc, DomainError):
-            field = "setpoint"
-    if field == "G" and kind == "drift":
-        field = "f"  # a drift model's form has no G; its f plays G's part
-    return field if field in FIELDS else None
-
-
-def _in_kernel() -> bool:
-    """Whether we run inside a Jupyter kernel (where ``Output`` widgets capture display)."""
-    try:
-        from IPython import get_ipython
-    except ImportError:  # pragma: no cover
-        return False
-    shell = get_ipython()
-    return shell is not None and hasattr(shell, "kernel")
-
-
-def _accuracy_text(result) -> str:
-    t = result.first_accuracy_time
-    return "accuracy not reached" if t is None else f"first sub-mm, sub-degree accuracy at t = {t:.2f} s"
-
-
-def _slug(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9]+", "-", name).strip("-").lower() or "model"
-
-
-def _download_link(path: Path) -> str:
-    """An HTML download link carrying the file's content (works without a file server), and its path."""
-    data = base64.b64encode(path.read_bytes()).decode("ascii")
-    mime = "text/x-python" if path.suffix == ".py" else "application/x-tex"
-    return (f'<a download="{html.escape(path.name)}" href="data:{mime};base64,{data}" target="_blank" '
-            f'style="color:#0b57d0; text-decoration:underline; cursor:pointer">'
-            f"{html.escape(path.name)}</a> <small>({html.escape(str(path))})</small>")

@@ -7,7 +7,9 @@ Build it (with the ``docs`` extra installed) from the repository root with::
 The guide pages are the Markdown files of ``docs/`` (myst-parser), the notebooks of
 ``notebooks/`` are copied into ``docs/_notebooks/`` and executed in quick mode
 (``DESIGNER_NOTEBOOK_QUICK=1``) by myst-nb, and ``docs/api/`` is the API reference
-(autodoc + napoleon).
+(autodoc + napoleon).  MathJax 3 comes with the ``sphinx-mathjax-offline`` package of the
+``docs`` extra and is copied into the site's ``_static/mathjax/``: the pages render their
+formulas without a network (``sphinx.ext.mathjax`` alone would load MathJax from a CDN).
 """
 
 from __future__ import annotations
@@ -44,6 +46,9 @@ extensions = [
     "sphinx.ext.autosummary",
     "sphinx.ext.napoleon",
     "sphinx.ext.mathjax",
+    # MathJax from the pip package (docs extra), copied into _static/mathjax and loaded from there:
+    # the site renders its formulas offline, without the CDN sphinx.ext.mathjax loads by default
+    "sphinx-mathjax-offline",
     "sphinx.ext.viewcode",
 ]
 
@@ -130,11 +135,7 @@ nitpick_ignore_regex = [
     # reached through _public_target below.  Other references to them stay plain text.
     ("py:.*", r"(designer(\.\w+)*\.)?_\w+(\.\w+)*"),
 ]
-nitpick_ignore = [
-    # ModelDesigner.export links :attr:`out_dir`, an attribute its Attributes section does not
-    # list (designer/widgets.py); the reference shows it as text until the docstring lists it.
-    ("py:attr", "out_dir"),
-]
+nitpick_ignore: list[tuple[str, str]] = []
 
 napoleon_google_docstring = False
 napoleon_numpy_docstring = True
@@ -361,8 +362,12 @@ def _public_target(app, env, node, contnode):
     if wanted is None:
         # ``Model.angle_states`` seen from another module: the one documented name ending so
         suffixed = [name for name in candidates if name.endswith("." + target)]
-        if len(suffixed) == 1:
-            return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"], suffixed[0], node, contnode)
+        # one object documented under two names (``designer.Pose``, its canonical
+        # ``designer.model._model.Pose``) is one target: the public name
+        objects = {id(_import_dotted(name)) for name in suffixed}
+        if len(objects) == 1 and suffixed and _import_dotted(suffixed[0]) is not None:
+            public = min(suffixed, key=lambda name: ("._" in name, len(name)))
+            return domain.resolve_xref(env, node["refdoc"], app.builder, node["reftype"], public, node, contnode)
         return None
     for name in candidates:
         if _import_dotted(name) is wanted:

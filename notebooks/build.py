@@ -53,8 +53,7 @@ from dataclasses import replace
 import sympy as sp
 from IPython.display import Math, display
 
-from designer import analyze, load_model
-from designer._design import design
+from designer import analyze, design, load_model
 
 {switch(number, full)}"""
 
@@ -125,7 +124,8 @@ coordinates, but only two independent directions of motion. That is what *non-ho
 model = load_model("diffdrive")
 print(model.description)
 q, v = sp.Matrix(model.states), sp.Matrix(model.inputs)
-display(Math(r"\\dot{" + sp.latex(q) + "} = " + sp.latex(model.G) + sp.latex(v)))
+qdot = sp.Matrix([sp.Symbol(rf"\\dot{{{sp.latex(s)}}}") for s in q])  # a dot over each state, not over the vector
+display(Math(sp.latex(qdot) + " = " + sp.latex(model.G) + sp.latex(v)))
 '''),
     md("""
 ## Lie brackets: the missing direction
@@ -288,7 +288,8 @@ bracket is needed, and the stage cost shows why a single quadratic cost cannot w
 model = load_model("car")
 print(model.description)
 q, v = sp.Matrix(model.states), sp.Matrix(model.inputs)
-display(Math(r"\\dot{" + sp.latex(q) + "} = " + sp.latex(model.G) + sp.latex(v)))
+qdot = sp.Matrix([sp.Symbol(rf"\\dot{{{sp.latex(s)}}}") for s in q])  # a dot over each state, not over the vector
+display(Math(sp.latex(qdot) + " = " + sp.latex(model.G) + sp.latex(v)))
 '''),
     md("""
 ## Brackets
@@ -397,7 +398,8 @@ from the Taylor expansion of $f$.
 model = load_model("boat")
 print(model.description)
 x, u = sp.Matrix(model.states), sp.Matrix(model.inputs)
-display(Math(r"\\dot{" + sp.latex(x) + "} = " + sp.latex(model.f)))
+xdot = sp.Matrix([sp.Symbol(rf"\\dot{{{sp.latex(s)}}}") for s in x])  # a dot over each state, not over the vector
+display(Math(sp.latex(xdot) + " = " + sp.latex(model.f)))
 '''),
     md("""
 ## Homogeneity parameters by search
@@ -647,8 +649,12 @@ for label, cost in costs.items():
 '''),
     code('''
 fig_values = plot_values(results)
-fig_quadratic = results["quadratic"].plot_path()
-fig_designed = results["designed (7)"].plot_path()
+fig_values.axes[0].set_title(f"optimal value over {duration:g} s: the quadratic cost stalls")
+for label, run in results.items():
+    ax = run.plot_path().axes[0]
+    ax.set_title(f"{label} cost: path after {duration:g} s")
+    ax.get_lines()[0].set_label(f"path, {label} cost")
+    ax.legend()
 '''),
     md("""
 With the quadratic cost $x$, $\\theta$ and the velocities go to zero but $y$ stays: the robot parks beside

@@ -1,17 +1,23 @@
 """Notebook 04 in JupyterLab in headless Chromium, used as a user would.
 
-The test starts JupyterLab on 127.0.0.1 (a free port, a random token, a temporary copy of
-``notebooks/`` as its root, its own settings: no announcements, no update check), opens
-``04_new_vehicle.ipynb`` in headless Chromium through Selenium, runs the cell that imports
-the form and the last cell (an empty ``ModelDesigner()``), types a unicycle into the form,
-clicks **Analyze** and checks the growth vector that MathJax rendered; then it types
-``cos(theta, 0`` into ``G(q)`` and checks the red message beside that field.  Finally it saves
-the notebook from JupyterLab, outputs and all, and checks that it still strips to what
-``notebooks/build.py`` writes.
+The tests start JupyterLab on 127.0.0.1 (a free port, a random token, a temporary copy of
+``notebooks/`` as its root, its own settings: no announcements, no update check) and open
+``04_new_vehicle.ipynb`` in headless Chromium through Selenium.
+
+* ``test_model_designer_in_jupyterlab`` runs the cell that imports the form and the last cell
+  (an empty ``ModelDesigner()``), types a unicycle into the form, clicks **Analyze** and checks
+  the growth vector that MathJax rendered; then it types ``cos(theta, 0`` into ``G(q)`` and
+  checks the red message beside that field.  Finally it saves the notebook from JupyterLab,
+  outputs and all, and checks that it still strips to what ``notebooks/build.py`` writes.
+* ``test_a_closed_loop_stops_and_keeps_what_ran`` chooses the differential drive in the empty
+  form, clicks **Simulate** and, once the form's progress bar has counted a few steps, **Stop**;
+  then Simulate again and **Kernel > Interrupt** (the toolbar's square); then a cell that runs
+  ``form.simulate()`` itself, interrupted while its progress bar is in that cell.  Every time
+  the partial run is kept and plotted, and JupyterLab's log console stays empty.
 
 Needs Debian's ``chromium`` and ``chromium-driver`` (``apt-get install chromium
 chromium-driver``), ``pip install '.[test,notebooks,browser]'``; skipped otherwise.  Marked
-``browser``: ``-m 'not browser'`` skips it.  On a failure the screenshot, the page's HTML and
+``browser``: ``-m 'not browser'`` skips them.  On a failure the screenshot, the page's HTML and
 the logs of JupyterLab and ChromeDriver stay in the test's temporary folder (their paths are
 printed).  Chromium resolves no host name but 127.0.0.1.
 """
@@ -22,6 +28,7 @@ import contextlib
 import importlib.util
 import json
 import os
+import re
 import secrets
 import shutil
 import signal
@@ -47,7 +54,7 @@ nbformat = pytest.importorskip("nbformat", reason="nbformat is not installed (pi
 from selenium import webdriver  # noqa: E402
 from selenium.webdriver.common.action_chains import ActionChains  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
-from selenium.common.exceptions import TimeoutException  # noqa: E402
+from selenium.common.exceptions import StaleElementReferenceException, TimeoutException  # noqa: E402
 from selenium.webdriver.common.keys import Keys  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
 
@@ -134,6 +141,7 @@ def jupyterlab(tmp_path):
         "--ServerApp.port_retries=0", f"--ServerApp.root_dir={root}",
         f"--LabApp.user_settings_dir={home / 'settings'}", f"--LabApp.workspaces_dir={home / 'workspaces'}",
         "--LabApp.extension_manager=readonly",
+        "--LabApp.expose_app_in_browser=True",  # window.jupyterapp: the tests open the log console with it
     ]
     if hasattr(os, "geteuid") and os.geteuid() == 0:
         command.append("--allow-root")  # CI runs as root
@@ -300,7 +308,8 @@ def test_model_designer_in_jupyterlab(jupyterlab, browser, tmp_path):
             return False
 
         text = wait.until(growth_vector)
-        assert "=(2,3)" in text.replace(" ", "") and "degree of nonholonomy r=2" in text, text
+        # MathJax's text of a formula: its MathML (r=2), after its glyphs in some renderings (𝑟 =2)
+        assert "=(2,3)" in text.replace(" ", "") and re.search(r"degree of nonholonomy .*r\s*=\s*2$", text), text
         assert "typed unicycle" in view.text
 
         step["name"] = "type cos(theta, 0 into G(q): the error beside it"
@@ -328,3 +337,114 @@ def test_model_designer_in_jupyterlab(jupyterlab, browser, tmp_path):
 
         wait.until(saved_with_outputs)
         assert _strip((root / NOTEBOOK).read_text(encoding="utf-8")) == built
+
+
+# -- stopping a closed loop ------------------------------------------------------------------------
+def _open_notebook(browser, base: str, token: str, root: Path):
+    """Open notebook 04 with its kernel started; its code cells."""
+    wait = WebDriverWait(browser, WAIT)
+    code_cells = sum(cell.cell_type == "code" for cell in nbformat.read(root / NOTEBOOK, as_version=4).cells)
+    browser.get(f"{base}/lab/tree/{NOTEBOOK}?token={token}")
+    wait.until(lambda d: len(d.find_elements(By.CSS_SELECTOR, ".jp-NotebookPanel .jp-CodeCell")) == code_cells)
+
+    def kernel_idle(d):
+        _accept_dialogs(d)
+        return d.find_elements(By.CSS_SELECTOR, ".jp-Notebook-ExecutionIndicator[data-status='idle']")
+
+    wait.until(kernel_idle)
+    return browser.find_elements(By.CSS_SELECTOR, ".jp-NotebookPanel .jp-CodeCell")
+
+
+def _status(form) -> str:
+    """The form's status line (the first HTML below the buttons)."""
+    row = form.find_element(By.XPATH, ".//div[contains(@class, 'widget-hbox')][.//button[normalize-space()='Simulate']]")
+    return row.find_element(By.XPATH, "following-sibling::div[1]").text
+
+
+def _steps_shown(form) -> int:
+    """The steps the form's progress bar has counted (0 while it shows none)."""
+    texts = form.parent.execute_script(  # in one call: the labels change while the run goes on
+        "return Array.from(arguments[0].querySelectorAll('.widget-html-content'), e => e.innerText)", form)
+    for text in texts:
+        words = text.split("/", 1)
+        if len(words) == 2 and words[0].isdigit() and " steps [" in words[1]:
+            return int(words[0])
+    return 0
+
+
+def _log_console(browser) -> list[str]:
+    """The entries of JupyterLab's log console at its default level (warning): the outputs
+    that no cell and no Output widget took."""
+    browser.execute_script("window.jupyterapp.commands.execute('logconsole:open')")
+    panel = WebDriverWait(browser, WAIT).until(lambda d: d.find_elements(By.CSS_SELECTOR, ".jp-LogConsolePanel"))[0]
+    time.sleep(1.0)  # the panel fills in its entries after it opens
+    return [entry.text for entry in panel.find_elements(By.CSS_SELECTOR, ".jp-OutputArea-child")]
+
+
+def _partial_run_kept(form, total: int) -> int:
+    """Wait for the status of a stopped run; check that it is plotted; return its steps."""
+    wait = WebDriverWait(form.parent, WAIT, ignored_exceptions=(StaleElementReferenceException,))
+    wait.until(lambda _: _status(form).startswith("stopped"))
+    text = _status(form)
+    steps = int(text.split(" after ", 1)[1].split()[0])
+    assert 1 <= steps < total and "(kept and plotted)" in text, text
+    wait.until(lambda _: len(form.find_elements(By.CSS_SELECTOR, ".widget-output img")) == 2)  # path and value
+    assert f"{steps} steps" in form.text and "(interrupted)" in form.text  # the run's summary
+    assert _steps_shown(form) == 0  # the progress bar is gone
+    assert not any(bar.is_displayed() for bar in form.find_elements(By.CSS_SELECTOR, ".widget-hprogress"))
+    return steps
+
+
+def test_a_closed_loop_stops_and_keeps_what_ran(jupyterlab, browser, tmp_path):
+    base, token, root, _ = jupyterlab
+    wait = WebDriverWait(browser, WAIT, ignored_exceptions=(StaleElementReferenceException,))  # a running form changes
+    with _evidence_on_failure(browser, tmp_path) as step:
+        step["name"] = "open the notebook, run its first cell (the import) and its last (an empty form)"
+        cells = _open_notebook(browser, base, token, root)
+        _run_cell(browser, cells[0])
+        wait.until(lambda d: cells[0].find_elements(By.XPATH, ".//button[normalize-space()='Analyze']"))
+        _run_cell(browser, cells[-1])
+        wait.until(lambda d: cells[-1].find_elements(By.XPATH, ".//button[normalize-space()='Analyze']"))
+        form = cells[-1]
+
+        step["name"] = "choose the differential drive (the paper's settings: 50 s in 500 steps)"
+        form.find_element(By.XPATH, ".//select/option[starts-with(normalize-space(), 'diffdrive:')]").click()
+        wait.until(lambda _: _field(form, "Horizon N").get_attribute("value") == "60")
+        _settle(browser)
+        total = 500
+
+        for how in ("Stop", "Kernel > Interrupt"):
+            step["name"] = f"Simulate, then {how} once the progress bar counts steps"
+            _button(form, "Simulate").click()
+            wait.until(lambda _: _steps_shown(form) >= 3)
+            assert _button(form, "Stop").is_enabled() and not _button(form, "Analyze").is_enabled()
+            # the kernel is free while the closed loop runs in the background
+            assert browser.find_elements(By.CSS_SELECTOR, ".jp-Notebook-ExecutionIndicator[data-status='idle']")
+            if how == "Stop":
+                _button(form, "Stop").click()
+            else:
+                browser.find_element(By.CSS_SELECTOR,
+                                     ".jp-NotebookPanel-toolbar [data-jp-item-name='interrupt'] jp-button").click()
+            _partial_run_kept(form, total)
+            wait.until(lambda _: _button(form, "Analyze").is_enabled() and not _button(form, "Stop").is_enabled())
+
+        step["name"] = "a cell that runs the closed loop itself: Kernel > Interrupt while it runs"
+        cells[-1].find_element(By.CSS_SELECTOR, ".jp-InputArea-editor .cm-content").click()
+        ActionChains(browser).send_keys(Keys.ESCAPE).send_keys("b").perform()  # a new cell below
+        wait.until(lambda d: len(d.find_elements(By.CSS_SELECTOR, ".jp-NotebookPanel .jp-CodeCell")) == len(cells) + 1)
+        cell = browser.find_elements(By.CSS_SELECTOR, ".jp-NotebookPanel .jp-CodeCell")[-1]
+        cell.find_element(By.CSS_SELECTOR, ".jp-InputArea-editor .cm-content").send_keys(
+            'again = ModelDesigner("diffdrive"); again.simulate(); print("status:", again.status.value)')
+        _run_cell(browser, cell)
+        wait.until(lambda _: cell.find_elements(By.CSS_SELECTOR, ".jp-OutputArea .widget-hprogress"))  # tqdm's, in the cell
+        wait.until(lambda _: re.search(r"\b[1-9][0-9]*/500\b", cell.find_element(By.CSS_SELECTOR, ".jp-OutputArea").text))
+        browser.find_element(By.CSS_SELECTOR, ".jp-NotebookPanel-toolbar [data-jp-item-name='interrupt'] jp-button").click()
+        wait.until(lambda _: "status:" in cell.find_element(By.CSS_SELECTOR, ".jp-OutputArea").text)
+        output = cell.find_element(By.CSS_SELECTOR, ".jp-OutputArea").text
+        assert "stopped at t = " in output and "(kept and plotted)" in output, output
+        assert "Traceback" not in output and "KeyboardInterrupt" not in output, output
+        assert not any(bar.is_displayed() for bar in form.find_elements(By.CSS_SELECTOR, ".widget-hprogress"))
+
+        step["name"] = "nothing went to JupyterLab's log console"
+        _settle(browser)
+        assert _log_console(browser) == []

@@ -144,6 +144,8 @@ def test_notebook_runs(name, tmp_path, quick_mode, built):
     if name.startswith(("01", "02", "03")):
         assert "equal to the paper's cost: True" in text
         assert "closed loop:" in text
+        # the model's equation: a column of dotted states, not a dot over the vector's bracket
+        assert "\\left[\\begin{matrix}\\dot{" in text and "\\dot{\\left[" not in text
     # the paper's comparison: run in quick mode where it fits in the time, else the recorded run
     if name.startswith("01"):
         assert "first sub-mm, sub-degree accuracy: 26.5" in text

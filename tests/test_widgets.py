@@ -299,9 +299,9 @@ def test_stop_ends_a_running_simulation_and_keeps_what_ran(form, monkeypatch):
     assert result.interrupted and result.u.shape == (3, 2)
     assert len(form.figures) == 2  # what ran is plotted
     assert "stopped" in plain(form.status.value) and "3 steps" in plain(form.status.value)
-    assert form.stop_button.disabled and not form._stop_requested
+    assert form.stop_button.disabled and not form._stop_requested.is_set()
     form.stop_button.click()  # nothing runs: no effect on the next run
-    assert not form._stop_requested
+    assert not form._stop_requested.is_set()
 
 
 def test_analyze_and_a_new_model_clear_every_output_below(form):
@@ -368,3 +368,184 @@ def test_a_zero_residual_is_stated_once(form):
     assert text.count("the residual is zero: the approximation is exact") == 1
     assert "infty" not in text and "certified constants" not in text
     assert form.design.analysis.residual.eta is None
+
+
+# -- a run in the background (Simulate clicked in the browser) --------------------------------
+def _in_event_loop(form: ModelDesigner, start, until=None, timeout: float = 120.0):
+    """Run ``start()`` inside an asyncio event loop, as the kernel calls a click's handler, and
+    keep the loop going (it shows the worker's steps) until the run's result is shown; each
+    step's ``until(form)`` may act meanwhile (press Stop, send SIGINT)."""
+    import asyncio
+    import time
+
+    async def main():
+        started = start()
+        deadline = time.monotonic() + timeout
+        while form.running and time.monotonic() < deadline:
+            if until is not None:
+                until(form)
+            await asyncio.sleep(0.01)
+        return started
+
+    return asyncio.run(main())
+
+
+def _images(output) -> int:
+    return sum("image/png" in out.get("data", {}) for out in output.outputs)
+
+
+def test_a_run_in_the_background_shows_its_progress_and_result(form):
+    import threading
+
+    _quick_diffdrive(form, duration="1.0")
+    seen = {"progress": [], "threads": set()}
+
+    def watch(form):
+        if form.running:
+            seen["progress"].append(form.progress.value)
+            seen["threads"].update(t.name for t in threading.enumerate())
+            seen["buttons disabled"] = form.analyze_button.disabled and form.simulate_button.disabled
+            assert form.analyze() is False and "press Stop first" in plain(form.status.value)
+
+    assert _in_event_loop(form, form.start_simulation, watch) is True
+    assert not form.running and form.result is not None and not form.result.interrupted
+    assert form.result.u.shape == (10, 2) and form.progress.max == 10
+    assert any(name.startswith("designer closed loop") for name in seen["threads"])
+    assert seen["buttons disabled"] and max(seen["progress"]) <= 10
+    assert not form.analyze_button.disabled and form.stop_button.disabled
+    assert form.progress.layout.display == "none"
+    assert _images(form.plot_output) == 2 and form.live_output.outputs == ()
+    assert str(form.result) in form.plot_output.outputs[0]["text"]
+    assert form.live_trace[1] == pytest.approx(list(form.result.V))  # every step reached the form
+    assert "closed loop" in plain(form.status.value)
+
+
+def test_stop_ends_a_run_in_the_background_and_keeps_what_ran(form):
+    _quick_diffdrive(form, duration="10")  # 100 steps; Stop is pressed after the third reached the form
+
+    def press_stop(form):
+        if len(form.live_trace[0]) >= 3 and not form.stop_button.disabled:
+            form.stop_button.click()
+
+    assert _in_event_loop(form, form.start_simulation, press_stop) is True
+    result = form.result
+    assert result.interrupted and 3 <= result.u.shape[0] < 100
+    assert len(form.live_trace[0]) == result.u.shape[0]  # every step that ran is in the trace
+    assert _images(form.plot_output) == 2 and len(form.figures) == 2
+    text = plain(form.status.value)
+    assert text.startswith("stopped at t = ") and f"after {result.u.shape[0]} steps" in text
+    assert form.stop_button.disabled and not form._stop_requested.is_set() and not form.analyze_button.disabled
+
+
+def test_stop_before_the_first_step_shows_nothing(form):
+    _quick_diffdrive(form, duration="10")
+
+    def press_stop(form):  # at once: while the worker still builds the controller
+        if not form.stop_button.disabled:
+            form.stop_button.click()
+
+    assert _in_event_loop(form, form.start_simulation, press_stop) is True
+    assert form.result is None and form.figures == [] and form.plot_output.outputs == ()
+    assert plain(form.status.value) == "stopped before the first step; nothing to show."
+    assert not form.running and form.stop_button.disabled and not form.simulate_button.disabled
+
+
+def test_kernel_interrupt_between_cells_stops_a_run_in_the_background(form):
+    import os
+    import signal
+
+    _quick_diffdrive(form, duration="10")
+    # between messages ipykernel ignores SIGINT; the form catches it while it runs in the background
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sent = []
+
+    def interrupt(form):
+        if len(form.live_trace[0]) >= 3 and not sent:
+            assert signal.getsignal(signal.SIGINT) not in (signal.SIG_IGN, signal.default_int_handler)
+            sent.append(os.kill(os.getpid(), signal.SIGINT))
+
+    try:
+        assert _in_event_loop(form, form.start_simulation, interrupt) is True
+        assert sent and form.result.interrupted and form.result.u.shape[0] < 100
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN  # given back after the run
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def test_a_click_in_the_browser_runs_in_the_background_and_one_in_a_cell_here(form, monkeypatch):
+    import designer.widgets as widgets
+
+    class Kernel:
+        msg_type = "comm_msg"
+
+        def get_parent(self):
+            return {"header": {"msg_type": self.msg_type}}
+
+    class Shell:
+        kernel = Kernel()
+
+    monkeypatch.setattr("IPython.get_ipython", lambda: Shell())
+    assert widgets._from_front_end() is True
+    Shell.kernel.msg_type = "execute_request"
+    assert widgets._from_front_end() is False
+    monkeypatch.setattr("IPython.get_ipython", lambda: None)
+    assert widgets._from_front_end() is False
+
+    _quick_diffdrive(form, duration="0.3")
+    started = {}
+    monkeypatch.setattr(form, "start_simulation", lambda: started.setdefault("background", True))
+    monkeypatch.setattr(widgets, "_from_front_end", lambda: True)
+    form.simulate_button.click()
+    assert started == {"background": True} and form.result is None
+    monkeypatch.setattr(widgets, "_from_front_end", lambda: False)
+    form.simulate_button.click()  # from a cell: the result is there when the call returns
+    assert form.result is not None and form.result.u.shape == (3, 2) and started == {"background": True}
+
+
+def test_start_simulation_without_an_event_loop_runs_in_the_call(form):
+    _quick_diffdrive(form, duration="0.3")
+    assert form.start_simulation() is True
+    assert not form.running and form.result.u.shape == (3, 2) and _images(form.plot_output) == 2
+
+
+# -- Export refuses a folder holding other files ---------------------------------------------------
+def test_export_refuses_a_folder_with_files_designer_did_not_write(form, tmp_path):
+    _quick_diffdrive(form)
+    form.fields["name"].value = "mine"
+    other = tmp_path / "export" / "mine"
+    other.mkdir(parents=True)
+    (other / "data.csv").write_text("1,2\n", encoding="utf-8")
+    assert form.export() is False
+    message = plain(form.status.value).replace("&#x27;", "'")
+    assert "holds files designer did not write: data.csv" in message, message
+    assert "tick 'overwrite' beside Export" in message and "--force" not in message
+    assert form.exported == {} and form.export_output.value == ""
+    assert sorted(p.name for p in other.iterdir()) == ["data.csv"]  # nothing written
+
+    form.overwrite.value = True  # the explicit choice: written beside the user's file, which stays
+    assert form.export() is True
+    assert (other / "data.csv").read_text(encoding="utf-8") == "1,2\n"
+    assert {p.name for p in form.exported.values()} == {"controller.py", "proof-mine.tex"}
+
+
+def test_export_writes_again_into_its_own_folder_but_not_over_a_users_proof(form):
+    _quick_diffdrive(form)
+    assert form.export() is True
+    folder = form.exported["controller"].parent
+    (folder / "notes.txt").write_text("mine", encoding="utf-8")  # not a name Export writes: no matter
+    assert form.export() is True  # designer's own folder (its manifest): its files are replaced
+    (folder / "proof-old.tex").write_text("mine", encoding="utf-8")  # a name Export could write
+    assert form.export() is False
+    assert "proof-old.tex" in plain(form.status.value) and form.exported == {}
+    assert (folder / "notes.txt").read_text() == "mine" and (folder / "proof-old.tex").read_text() == "mine"
+
+
+def test_the_state_vector_has_a_dot_over_each_state(form):
+    fill_trailer(form)
+    assert form.analyze() is True
+    text = form.analysis_view.value
+    assert r"\dot{\theta}_{0} \\ \dot{\theta}_{1}" in text and r"\dot{x} \\ \dot{y} \\ \dot{\phi}" in text
+    assert r"\dot{\left[" not in text
+    form.library.value = "boat"
+    assert form.analyze() is True
+    assert r"\dot{x}_{1} &=" in form.analysis_view.value
