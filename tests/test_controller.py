@@ -323,3 +323,11 @@ def test_cost_in_foreign_symbols_is_refused():
     z = sp.Symbol("z1")
     with pytest.raises(ModelError, match="not states or inputs"):
         build_controller(integrator_model(), z**2 + u**2, ControllerSettings())
+
+
+def test_an_option_the_solver_does_not_know_is_a_settings_error():
+    settings = ControllerSettings(dt=0.1, horizon=5, solver="fatrop", solver_options={"acceptable_tol": 1e-6})
+    ctrl = build_controller(integrator_model(), x**2 + u**2, settings)
+    with pytest.raises(SettingsError, match=r"'acceptable_tol' is not an option of fatrop") as info:
+        ctrl.solve([1.0])
+    assert info.value.field == "solver_options"

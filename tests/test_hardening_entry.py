@@ -32,7 +32,7 @@ from designer.model._parsing import (
 )
 from designer.symbolic import _budget
 from designer.symbolic._budget import check_budget, default_budget, remaining, symbolic_stage, time_budget
-from designer.symbolic._jets import JetSpace, _derivatives_at
+from designer.symbolic._jets import _derivatives_at
 from designer.symbolic.lie_algebra import lie_algebra
 from designer.symbolic.privileged import privileged_coordinates
 
@@ -395,13 +395,8 @@ def test_representation_failures_of_a_stage_become_domain_errors() -> None:
     with pytest.raises(DomainError, match=r"the symbolic stage 'demo stage' cannot work exactly .*exp\(1 \+ E\)") as info:
         failing()
     assert info.value.field == "setpoint"
-    # imported here: the jets' coefficient domains are being reworked (designer/symbolic/_domains.py)
-    from designer.symbolic.privileged import _domain_element
-
-    space, _ = JetSpace.for_fields([[sp.Integer(1)]], [x], [0], 2)
-    with pytest.raises(DomainError, match=r"privileged coordinates: the value sqrt\(2\) at the setpoint cannot be "
-                                          r"written with the other values"):
-        _domain_element(space, sp.sqrt(2))
+    # sqrt(2) at a setpoint is no longer such a failure: the coefficient field takes algebraic
+    # numbers (designer/symbolic/_domains.py, tests/test_symbolic_setpoints.py)
 
 
 @pytest.mark.parametrize(

@@ -158,16 +158,28 @@ def load_model_from_args(args: argparse.Namespace):
 
 def make_design(args: argparse.Namespace, *, certify: bool, quiet: bool = False, **extra: Any):
     """Model and settings from the command line -> :func:`designer.design`, with a progress bar."""
-    from .._design import design
-    from ..progress import STAGES, stage_progress
-    from ..settings import design_settings
-
     budget = getattr(args, "budget", None)
     if budget is not None:
         if not (budget > 0 and math.isfinite(budget)):
             raise SettingsError(f"--budget must be a positive number of seconds, got {budget:g}.")
-        # the stages read their budget from the environment when they start
-        os.environ["DESIGNER_BUDGET"] = repr(float(budget))
+    previous = os.environ.get("DESIGNER_BUDGET")
+    try:
+        if budget is not None:  # the stages read their budget from the environment when they start
+            os.environ["DESIGNER_BUDGET"] = repr(float(budget))
+        return _design_from_args(args, certify, quiet, extra)
+    finally:  # for this command only (main() may run again in the same process)
+        if budget is not None:
+            if previous is None:
+                os.environ.pop("DESIGNER_BUDGET", None)
+            else:
+                os.environ["DESIGNER_BUDGET"] = previous
+
+
+def _design_from_args(args: argparse.Namespace, certify: bool, quiet: bool, extra: dict):
+    from .._design import design
+    from ..progress import STAGES, stage_progress
+    from ..settings import design_settings
+
     model = load_model_from_args(args)
     changes = changes_from_args(args)
     changes.update(extra)

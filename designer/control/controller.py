@@ -524,8 +524,9 @@ class MPCController:
                 solver = self._solver(warm)
                 t0 = time.perf_counter()
                 res = solver(**args)
-            except (RuntimeError, SystemError):
+            except (RuntimeError, SystemError) as exc:
                 if not sigint.caught:  # a real error, not CasADi reporting the interrupt
+                    _raise_for_solver_option(exc, s)
                     raise
         if sigint.caught:
             raise KeyboardInterrupt
@@ -570,6 +571,24 @@ class MPCController:
     def value_of(self, X: np.ndarray, U: np.ndarray) -> float:
         """The discretised cost (6) of a given plan (states ``(N+1, n)``, inputs ``(N, m)``)."""
         return float(self._J_fun(self._join(np.asarray(X, float), np.asarray(U, float))))
+
+
+def _raise_for_solver_option(exc: BaseException, settings: ControllerSettings) -> None:
+    """A solver's refusal of an option (``solver_options``) as a :class:`SettingsError`.
+
+    A model file's options are written for its solver (the car's Ipopt "acceptable" levels);
+    choosing another solver keeps them, and the solver refuses them when it is first called.
+    """
+    import re
+
+    found = re.search(r"(?:option not supported|No such \w+ option):\s*(\S+)", str(exc))
+    if found:
+        raise SettingsError(
+            f"the solver option {found.group(1)!r} is not an option of {settings.solver}; the solver options "
+            f"given are {sorted(dict(settings.solver_options))}. With another solver than the model file's, "
+            "give its own options: solver_options = {} clears them (in a copy of the model file, its [controller] section).",
+            field="solver_options",
+        ) from None
 
 
 def _cost_expression(model: Model, cost: object) -> sp.Expr:

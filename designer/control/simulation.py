@@ -195,6 +195,8 @@ class SimulationResult:
         t = s["first_accuracy_time"]
         acc = "not reached" if t is None else f"{t:.3f} s"
         settle = "did not settle" if s["settling_time"] is None else f"settled at {s['settling_time']:.3f} s"
+        if not s["steps"]:
+            return f"closed loop: no step, wall {s['wall_time']:.1f} s" + (" (interrupted)" if s["interrupted"] else "")
         return (
             f"closed loop: {s['steps']} steps over {s['duration']:.2f} s, {settle}, first accuracy {acc}, final value "
             f"{s['final_value']:.3e}, wall {s['wall_time']:.1f} s, solve median {s['solve_time_median'] * 1e3:.1f} ms "

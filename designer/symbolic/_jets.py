@@ -16,6 +16,7 @@ smaller precision, a derivative loses one order.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from math import factorial
 from typing import Iterable, Sequence
 
@@ -25,6 +26,7 @@ from sympy.polys.polyerrors import CoercionFailed
 from sympy.polys.rings import PolyElement, PolyRing, ring
 
 from ._budget import check_budget, symbolic_stage
+from ._domains import CoefficientField, coefficient_field, exact_point, reference_domain_only
 
 __all__ = ["Jet", "JetSpace", "VectorJet"]
 
@@ -57,6 +59,19 @@ class Jet:
 
     def is_zero(self) -> bool:
         return not self.poly
+
+
+def _diff(p: PolyElement, k: int) -> PolyElement:
+    """``dp/dxi_k`` by the variable's index (``PolyElement.diff`` looks the generator up by
+    equality of polynomials, which dominated the privileged coordinates of long chains)."""
+    R = p.ring
+    out = {}
+    domain = R.domain
+    for m, c in p.items():
+        e = m[k]
+        if e:
+            out[m[:k] + (e - 1,) + m[k + 1:]] = c * domain.convert(e) if e != 1 else c
+    return R.from_dict(out) if out else R.zero
 
 
 def _truncate(p: PolyElement, order: int) -> PolyElement:
@@ -97,7 +112,7 @@ class VectorJet:
 
     components: tuple[Jet, ...]
 
-    @property
+    @cached_property
     def precision(self) -> int:
         return min(c.precision for c in self.components)
 
@@ -129,6 +144,7 @@ class JetSpace:
         self.ring: PolyRing
         self.ring, *self.gens = ring(self.xi, domain)
         self.domain = domain
+        self.field = CoefficientField(domain, faithful=domain != sp.EX)
 
     # -- construction ---------------------------------------------------------
     @classmethod
@@ -141,54 +157,70 @@ class JetSpace:
         order: int,
         numeric: bool = False,
         xi: Sequence[sp.Symbol] | None = None,
+        coefficients: CoefficientField | None = None,
     ) -> tuple["JetSpace", list[VectorJet]]:
         """Expand the fields (lists of components) at ``point`` to ``order``.
 
-        ``xi`` reuses the shift variables of another space, so that jets of both
-        live in one ring.
+        ``xi`` reuses the shift variables of another space, and ``coefficients`` its
+        coefficient field (:mod:`._domains`), so that jets of both live in one ring.
+        Floats in ``point`` are read as the decimals they were written as (``0.3 = 3/10``).
         """
         xi = tuple(xi) if xi is not None else tuple(sp.Dummy(f"xi_{s.name}") for s in states)
         fields = [[sp.sympify(c) for c in X] for X in fields]
-        point = tuple(sp.sympify(p) for p in point)
-        polys = None
-        domain = _fast_domain(fields, states, point, numeric)
-        if domain is not None:
-            # Rational expansion point: the coefficients are rational functions of the
-            # parameters, and QQ(params) arithmetic is far cheaper than EX's cancel().
-            R, *gens = ring(xi, domain)
+        point = tuple(sp.sympify(p) for p in point) if numeric else exact_point(point)
+        params = sorted(set().union(*(c.free_symbols for X in fields for c in X)) - set(states), key=lambda s: s.name)
+        polys, cf = None, None
+        candidates = []
+        if coefficients is not None:
+            candidates.append(coefficients)
+        if numeric:
+            candidates.append(CoefficientField(sp.RR))
+        elif not reference_domain_only():
+            fast = _fast_domain(fields, states, point, params)
+            if fast is not None:
+                candidates.append(CoefficientField(fast))
+        for cand in candidates:
+            R, *gens = ring(xi, cand.domain)
             try:
-                polys = _expand_fields(fields, states, point, R, gens, order)
+                polys = _expand_fields(fields, states, point, R, gens, order, cand.from_sympy, cand.real)
+                cf = cand
+                break
             except (CoercionFailed, ValueError):
-                polys = None  # a value outside QQ(params, pi) (sqrt(3), sin(1), ...): use EX
-            if polys is not None and sp.pi in getattr(domain, "symbols", ()):
-                # pi enters only through the point (angles like pi/2); the jets' own
-                # coefficients are usually free of it, and QQ is much cheaper than QQ(pi).
-                coeffs = [domain.to_sympy(v) for X in polys for c in X for v in c.values()]
-                smaller = construct_domain(coeffs or [sp.Integer(1)], field=True)[0]
-                if smaller != domain:
-                    R2, *gens2 = ring(xi, smaller)
-                    polys = [[R2.from_dict({m: smaller.from_sympy(domain.to_sympy(v)) for m, v in c.items()}) for c in X]
-                             for X in polys]
-                    R, gens, domain = R2, gens2, smaller
-        if polys is None:
+                polys = None  # a value outside QQ(params, pi) (sqrt(3), sin(1), ...)
+        if polys is not None and sp.pi in getattr(cf.domain, "symbols", ()):
+            # pi enters only through the point (angles like pi/2); the jets' own
+            # coefficients are usually free of it, and QQ is much cheaper than QQ(pi).
+            domain = cf.domain
+            coeffs = [domain.to_sympy(v) for X in polys for c in X for v in c.values()]
+            smaller = construct_domain(coeffs or [sp.Integer(1)], field=True)[0]
+            if smaller != domain:
+                R, *gens = ring(xi, smaller)
+                polys = [[R.from_dict({m: smaller.from_sympy(domain.to_sympy(v)) for m, v in c.items()}) for c in X]
+                         for X in polys]
+                cf = CoefficientField(smaller)
+        if polys is None and not reference_domain_only():
+            # sin(1/4), sqrt(3)/2, exp(1/2): the exact field of _domains, from the constants of a
+            # first-order expansion (the higher orders bring no new constants)
             R_ex, *gens_ex = ring(xi, sp.EX)
-            ex_polys = _expand_fields(fields, states, point, R_ex, gens_ex, order)
-            coeffs = [v.ex for X in ex_polys for c in X for v in c.values()]
-            domain = sp.RR if numeric else construct_domain(coeffs or [sp.Integer(1)], field=True, extension=True)[0]
-            R, *gens = ring(xi, domain)
-            try:
-                polys = [[R.from_dict({m: domain.from_sympy(v.ex) for m, v in c.items()}) for c in X] for X in ex_polys]
-            except (CoercionFailed, ValueError):
-                if numeric:
-                    raise
-                # construct_domain can choose generators in which a coefficient has no exact form
-                # (log(4) in QQ(log(2))): stay in EX, slower but exact
-                R, gens, domain, polys = R_ex, gens_ex, sp.EX, ex_polys
+            low = _expand_fields(fields, states, point, R_ex, gens_ex, min(order, 1))
+            cand = coefficient_field([v.ex for X in low for c in X for v in c.values()] or [sp.Integer(1)], params)
+            if cand is not None:
+                R, *gens = ring(xi, cand.domain)
+                try:
+                    polys = _expand_fields(fields, states, point, R, gens, order, cand.from_sympy, cand.real)
+                    cf = cand
+                except (CoercionFailed, ValueError):
+                    polys = None
+        if polys is None:
+            # the reference (slow) path: SymPy expressions, every zero decided by value
+            cf = CoefficientField(sp.EX, faithful=False)
+            R, *gens = ring(xi, sp.EX)
+            polys = _expand_fields(fields, states, point, R, gens, order)
         space = cls.__new__(cls)
         space.states = tuple(states)
         space.point = point
         space.xi = xi
-        space.ring, space.gens, space.domain = R, gens, domain
+        space.ring, space.gens, space.domain, space.field = R, gens, cf.domain, cf
         jets = [VectorJet(tuple(Jet(c, order) for c in X)) for X in polys]
         return space, jets
 
@@ -196,12 +228,17 @@ class JetSpace:
         """The same jet as an element of this space's ring."""
         if f.poly.ring == self.ring:
             return f
-        return Jet(self.ring.from_expr(f.poly.as_expr()) if f.poly else self.ring.zero, f.precision)
+        return Jet(self._from_expr(f.poly.as_expr()) if f.poly else self.ring.zero, f.precision)
+
+    def _from_expr(self, expr: sp.Expr) -> PolyElement:
+        if self.field.forward:
+            expr = expr.xreplace(dict(self.field.forward))
+        return self.ring.from_expr(expr)
 
     def exact(self, expr: sp.Expr) -> Jet:
         """A polynomial in ``xi`` known exactly."""
         expr = sp.expand(sp.sympify(expr))
-        return Jet(self.ring.from_expr(expr) if expr != 0 else self.ring.zero, EXACT)
+        return Jet(self._from_expr(expr) if expr != 0 else self.ring.zero, EXACT)
 
     def linear(self, coefficients: Sequence) -> Jet:
         """The exact linear form ``sum c_k xi_k``."""
@@ -209,12 +246,25 @@ class JetSpace:
         for c, g in zip(coefficients, self.gens):
             c = sp.sympify(c)
             if c != 0:
-                p += g * self.domain.from_sympy(c)
+                p += g * self.from_sympy(c)
         return Jet(p, EXACT)
+
+    # -- coefficients -------------------------------------------------------------
+    def from_sympy(self, expr: sp.Expr):
+        """A number or expression (parameters, generator symbols, ``cos(1/4)``) in the domain."""
+        return self.field.from_sympy(expr)
+
+    def real(self, expr: sp.Expr) -> sp.Expr:
+        """``expr`` with the coefficient field's generator symbols as the numbers they stand for."""
+        return self.field.real(expr)
+
+    def value_is_zero(self, c, parameter_values=None) -> bool:
+        """Whether the coefficient ``c`` vanishes at the parameters' values (decided exactly)."""
+        return self.field.value_is_zero(c, parameter_values or {})
 
     # -- calculus ---------------------------------------------------------------
     def derivative(self, f: Jet, k: int) -> Jet:
-        return Jet(f.poly.diff(self.gens[k]), f.precision - 1 if f.precision < EXACT else EXACT)
+        return Jet(_diff(f.poly, k), f.precision - 1 if f.precision < EXACT else EXACT)
 
     def lie_derivative(self, X: VectorJet, f: Jet) -> Jet:
         """``X f = sum_k X_k df/dxi_k``."""
@@ -222,10 +272,16 @@ class JetSpace:
         df_prec = f.precision - 1 if f.precision < EXACT else EXACT
         prec = min(X.precision, df_prec)
         out = self.ring.zero
-        for k, a in enumerate(X.components):
+        if not f.poly:
+            return Jet(out, prec)
+        present = set()  # the variables f depends on: most derivatives of sparse jets vanish
+        for m in f.poly.keys():
+            present.update(k for k, e in enumerate(m) if e)
+        for k in sorted(present):
+            a = X.components[k]
             if not a.poly:
                 continue
-            d = f.poly.diff(self.gens[k])
+            d = _diff(f.poly, k)
             if d:
                 out += _mul(a.poly, d, prec)
         return Jet(out, prec)
@@ -246,12 +302,9 @@ class JetSpace:
         return expr
 
 
-def _fast_domain(fields, states, point, numeric: bool):
-    """``QQ(parameters)`` (with ``pi`` where the point has it, e.g. a trailer at ``pi/2``),
-    or ``RR`` for numeric jets; ``None`` when the point needs a richer domain."""
-    if numeric:
-        return sp.RR
-    params = sorted(set().union(*(c.free_symbols for X in fields for c in X)) - set(states), key=lambda s: s.name)
+def _fast_domain(fields, states, point, params):
+    """``QQ(parameters)`` (with ``pi`` where the point has it, e.g. a trailer at ``pi/2``);
+    ``None`` when the point needs a richer domain."""
     gens = params + ([sp.pi] if any(p.has(sp.pi) for p in point) else [])
     domain = sp.QQ.frac_field(*gens) if gens else sp.QQ
     try:
@@ -262,16 +315,24 @@ def _fast_domain(fields, states, point, numeric: bool):
     return domain
 
 
-def _expand_fields(fields, states, point, R: PolyRing, gens, order: int) -> list[list[PolyElement]]:
+def _expand_fields(fields, states, point, R: PolyRing, gens, order: int, conv=None, real=None) -> list[list[PolyElement]]:
+    conv = conv or R.domain.from_sympy
     shift = {q: (p, g) for q, p, g in zip(states, point, gens)}
-    cache: dict = {}
+    cache: dict = {"__conv__": lambda c: R.ground_new(conv(sp.sympify(c)))}
+    if real is not None:
+        cache["__real__"] = real
     return [[taylor_polynomial(c, shift, R, order, cache) for c in X] for X in fields]
 
 
-def _constant(a: PolyElement) -> sp.Expr:
-    """The constant term of a polynomial as a SymPy number or expression."""
+def _constant(a: PolyElement, cache: dict | None = None) -> sp.Expr:
+    """The constant term of a polynomial as a SymPy number or expression (the real number,
+    not the coefficient field's generator symbols: it is an argument of the next function)."""
     c = a.coeff(1)
-    return a.ring.domain.to_sympy(c) if c else sp.Integer(0)
+    if not c:
+        return sp.Integer(0)
+    value = a.ring.domain.to_sympy(c)
+    real = (cache or {}).get("__real__")
+    return real(value) if real is not None else value
 
 
 def _tan_like(c: sp.Expr, order: int, value: sp.Expr, sign: int) -> list[sp.Expr]:
@@ -362,12 +423,12 @@ def _derivatives_at(f, c: sp.Expr, order: int, cache: dict) -> list[sp.Expr]:
     return out
 
 
-def _compose(coeffs: list[sp.Expr], delta: PolyElement, order: int) -> PolyElement:
+def _compose(coeffs: list[sp.Expr], delta: PolyElement, order: int, K) -> PolyElement:
     """``sum_k coeffs[k] delta^k`` truncated (Horner), ``delta`` without constant term."""
     R = delta.ring
     out = R.zero
     for c in reversed(coeffs):
-        out = _mul(out, delta, order) + R(c)
+        out = _mul(out, delta, order) + K(c)
     return out
 
 
@@ -378,11 +439,12 @@ def taylor_polynomial(expr: sp.Expr, shift: dict, R: PolyRing, order: int, cache
     term, which avoids ``sympy.series`` and its expression swell.
     """
     check_budget()  # one call per node of the expression tree
+    K = cache.get("__conv__") or R
     if expr in shift:
         p, g = shift[expr]
-        return R(p) + g
+        return K(p) + g
     if not expr.free_symbols & set(shift):
-        return R(expr)
+        return K(expr)
     if expr.is_Add:
         out = R.zero
         for a in expr.args:
@@ -414,37 +476,37 @@ def taylor_polynomial(expr: sp.Expr, shift: dict, R: PolyRing, order: int, cache
             for _ in range(int(e)):
                 out = _mul(out, b, order)
             return out
-        c = _constant(b)
+        c = _constant(b, cache)
         if c == 0:
             from ..errors import DomainError
 
             raise DomainError(f"{expr} is not analytic at the expansion point (base vanishes there).")
         t = sp.Dummy("t")
         coeffs = _derivatives_at(sp.Lambda(t, t**e), c, order, cache)
-        return _compose(coeffs, b - R(c), order)
+        return _compose(coeffs, b - K(c), order, K)
     if isinstance(expr, sp.Abs):
         a = taylor_polynomial(expr.args[0], shift, R, order, cache)
-        c = _constant(a)
+        c = _constant(a, cache)
         if c == 0:
             from ..errors import DomainError
 
             raise DomainError(f"{expr} is not analytic where its argument vanishes; choose another setpoint.")
-        return a * R(sp.sign(c))
+        return a * K(sp.sign(c))
     if isinstance(expr, sp.atan2):
         yv, xv = expr.args
         at = {q: p for q, (p, _) in shift.items()}
         y0, x0 = yv.xreplace(at), xv.xreplace(at)
         if x0 != 0:  # atan(y/x) plus the branch constant
             branch = sp.atan2(y0, x0) - sp.atan(y0 / x0)
-            return taylor_polynomial(sp.atan(yv / xv), shift, R, order, cache) + R(branch)
+            return taylor_polynomial(sp.atan(yv / xv), shift, R, order, cache) + K(branch)
         if y0 != 0:
-            return R(sp.pi / 2 * sp.sign(y0)) - taylor_polynomial(sp.atan(xv / yv), shift, R, order, cache)
+            return K(sp.pi / 2 * sp.sign(y0)) - taylor_polynomial(sp.atan(xv / yv), shift, R, order, cache)
         from ..errors import DomainError
 
         raise DomainError(f"{expr} is not defined where both arguments vanish; choose another setpoint.")
     if isinstance(expr, sp.Function) and len(expr.args) == 1:
         a = taylor_polynomial(expr.args[0], shift, R, order, cache)
-        c = _constant(a)
+        c = _constant(a, cache)
         coeffs = _derivatives_at(expr.func, c, order, cache)
-        return _compose(coeffs, a - R(c), order)
+        return _compose(coeffs, a - K(c), order, K)
     raise TypeError(f"cannot expand {expr} in a Taylor series")

@@ -22,7 +22,8 @@ from ._jets import EXACT, Jet, JetSpace, VectorJet
 from .privileged import PrivilegedCoordinates
 from ._zero import is_zero
 
-__all__ = ["HomogeneousApproximation", "homogeneous_approximation", "weighted_components", "is_homogeneous"]
+__all__ = ["HomogeneousApproximation", "homogeneous_approximation", "weighted_components", "weighted_terms",
+           "is_homogeneous"]
 
 
 @dataclass(frozen=True)
@@ -73,8 +74,24 @@ def _wmul(a: PolyElement, b: PolyElement, weights: Sequence[int], maxdeg: int) -
 def weighted_components(space: JetSpace, pc: PrivilegedCoordinates, f: Jet, maxdeg: int) -> dict[int, sp.Expr]:
     """``f(q(z))`` split by weighted degree ``<= maxdeg`` (exact up to ``f``'s precision).
 
-    Returns ``{degree: homogeneous part}`` as expressions in ``pc.symbols``.
+    Returns ``{degree: homogeneous part}`` as expressions in ``pc.symbols`` (coefficients as
+    ``JetSpace.to_expr`` gives them).
     """
+    parts: dict[int, sp.Expr] = {}
+    for d, terms in weighted_terms(space, pc, f, maxdeg).items():
+        parts[d] = sum((space.to_expr(c) * sp.Mul(*[s**e for s, e in zip(pc.symbols, monom)]) for monom, c in terms),
+                       sp.Integer(0))
+    return parts
+
+
+def vanishing_part(space: JetSpace, terms, params) -> bool:
+    """Whether every coefficient of ``terms`` (``(monomial, coefficient)`` pairs) vanishes at the
+    parameters' values and the true constants."""
+    return all(space.value_is_zero(c, params) for _, c in terms)
+
+
+def weighted_terms(space: JetSpace, pc: PrivilegedCoordinates, f: Jet, maxdeg: int) -> dict[int, list]:
+    """``f(q(z))`` by weighted degree ``<= maxdeg``: ``{degree: [(monomial in z, coefficient)]}``."""
     if f.precision < maxdeg:
         raise VerificationError(f"jet precision {f.precision} is below the weighted degree {maxdeg} asked for")
     Rz, *zg = ring(pc.symbols, space.domain)
@@ -101,10 +118,9 @@ def weighted_components(space: JetSpace, pc: PrivilegedCoordinates, f: Jet, maxd
                 if not term:
                     break
         total += term
-    parts: dict[int, sp.Expr] = {}
+    parts: dict[int, list] = {}
     for monom, c in total.items():
-        d = _wdeg(monom, wts)
-        parts[d] = parts.get(d, 0) + space.to_expr(c) * sp.Mul(*[s**e for s, e in zip(pc.symbols, monom)])
+        parts.setdefault(_wdeg(monom, wts), []).append((monom, c))
     return parts
 
 
@@ -129,14 +145,20 @@ def homogeneous_approximation(pc: PrivilegedCoordinates) -> HomogeneousApproxima
             j = out_index[jc]
             wj = pc.weights[j]
             a = space.lie_derivative(X, zj)
-            parts = weighted_components(space, pc, a, wj - 1)
-            for d, e in parts.items():
-                if d < wj - 1 and not is_zero(e.subs(params)):
+            parts = weighted_terms(space, pc, a, wj - 1)
+            for d, terms in parts.items():
+                if d < wj - 1 and not vanishing_part(space, terms, params):
+                    e = sum(space.real(space.to_expr(c)) * sp.Mul(*[s**k for s, k in zip(pc.symbols, mo)])
+                            for mo, c in terms)
                     raise VerificationError(
                         f"field X{i + 1}, coordinate z{j + 1}: a term {e} of weighted degree {d} < w - 1 = {wj - 1}; "
                         "the coordinates are not privileged."
                     )
-            fields[i][j] = sp.simplify(parts.get(wj - 1, sp.Integer(0)))
+            top = sum((space.to_expr(c) * sp.Mul(*[s**k for s, k in zip(pc.symbols, mo)])
+                       for mo, c in parts.get(wj - 1, ())), sp.Integer(0))
+            # simplify in the field's own symbols (rational functions, no trigonometry), then
+            # write the numbers they stand for (t -> tan(1/8))
+            fields[i][j] = space.real(sp.simplify(top) if not space.field.back else sp.factor_terms(sp.expand(top)))
     h = tuple(sp.expand(sum(v * fields[i][j] for i, v in enumerate(model.inputs))) for j in range(n))
     approx = HomogeneousApproximation(
         coordinates=pc,

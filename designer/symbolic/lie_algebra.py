@@ -17,7 +17,7 @@ import sympy as sp
 from sympy.polys.polyerrors import CoercionFailed
 
 
-from ..errors import NotBracketGenerating
+from ..errors import BudgetExceeded, NotBracketGenerating
 from ._budget import check_budget, symbolic_stage
 from ._jets import JetSpace, VectorJet
 from ..model._model import Model
@@ -110,46 +110,131 @@ def _fields(model: Model) -> list[list[sp.Expr]]:
     return [list(X) for X in model.vector_fields]
 
 
+class _Echelon:
+    """Row echelon form of the values chosen so far, in the jets' domain.
+
+    A new vector is independent when it does not reduce to zero; every pivot is decided
+    at the true numbers (``space.value_is_zero``), never by the domain's own ``!= 0`` alone.
+    """
+
+    def __init__(self, is_zero) -> None:
+        self.rows: list[tuple[int, list]] = []
+        self.is_zero = is_zero
+
+    def add(self, vector) -> bool:
+        v = list(vector)
+        for col, row in self.rows:
+            c = v[col]
+            if c:
+                v = [a - c * b for a, b in zip(v, row)]
+        for col, c in enumerate(v):
+            if c and not self.is_zero(c):
+                self.rows.append((col, [a / c for a in v]))
+                return True
+        return False
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+
+class _FloatEchelon:
+    """The same for numeric jets (``RR``): rank by singular values."""
+
+    def __init__(self) -> None:
+        self.rows: list[list[float]] = []
+
+    def add(self, vector) -> bool:
+        trial = self.rows + [[float(c) for c in vector]]
+        if _float_rank(trial) > len(self.rows):
+            self.rows = trial
+            return True
+        return False
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+
+@dataclass
+class _Flag:
+    """The flag at one point, built one bracket length at a time (Hall basis, standard
+    factorisations), only from brackets whose jets are not zero."""
+
+    space: JetSpace
+    echelon: object
+    n: int
+    by_length: dict[int, list[tuple[Word, VectorJet]]]
+    words: list[Word]
+    values: list
+    jets: list[VectorJet]
+    growth: list[int]
+    tried: int = 0
+
+    @classmethod
+    def start(cls, space: JetSpace, jets: Sequence[VectorJet], echelon) -> "_Flag":
+        flag = cls(space, echelon, len(space.xi), {1: []}, [], [], [], [])
+        for i, X in enumerate(jets):
+            flag.by_length[1].append(((i,), X))
+            flag._offer((i,), X)
+        flag.growth.append(len(flag.words))
+        return flag
+
+    def _offer(self, word: Word, jet: VectorJet) -> None:
+        self.tried += 1
+        if len(self.words) == self.n:
+            return
+        if jet.precision < 0:
+            raise RuntimeError("jet order too small")  # pragma: no cover - the callers keep s <= order + 1
+        val = jet.value()
+        if any(val) and self.echelon.add(val):
+            self.words.append(word)
+            self.values.append(val)
+            self.jets.append(jet)
+
+    def extend(self) -> None:
+        """Add the brackets of the next length ``s``: ``[u, v]`` for Lyndon ``u < v`` with
+        ``|u| + |v| = s`` and ``u`` a letter or ``u``'s right standard factor ``>= v``."""
+        s = len(self.growth) + 1
+        out: list[tuple[Word, VectorJet]] = []
+        for a in range(1, s):
+            for u, ju in self.by_length.get(a, ()):
+                right = standard_factorization(u)[1] if len(u) > 1 else None
+                for v, jv in self.by_length.get(s - a, ()):
+                    check_budget()  # the basis grows like m^s / s
+                    if not u < v or (right is not None and right < v):
+                        continue
+                    jet = self.space.bracket(ju, jv)
+                    if any(c.poly for c in jet.components):
+                        out.append((u + v, jet))
+                        self._offer(u + v, jet)
+                    else:
+                        self.tried += 1  # a zero jet: every bracket with it is zero too
+        self.by_length[s] = out
+        self.growth.append(len(self.words))
+
+
 def _flag(
     space: JetSpace,
     jets: Sequence[VectorJet],
     m: int,
     n: int,
     max_length: int,
-    rank_of,
+    rank_of=None,
     progress=None,
 ):
-    """Greedy flag: returns (growth, chosen words, chosen jets, tried, reached)."""
-    cache: dict[Word, VectorJet] = {(i,): jets[i] for i in range(m)}
-    chosen_words: list[Word] = []
-    chosen_vals: list = []
-    chosen_jets: list[VectorJet] = []
-    growth: list[int] = []
-    tried = 0
-    for s in range(1, max_length + 1):
-        for word in lyndon_words(m, s):
-            check_budget()  # the number of Lyndon words grows like m^s / s
-            if word not in cache:
-                u, v = standard_factorization(word)
-                cache[word] = space.bracket(cache[u], cache[v])
-            tried += 1
-            if len(chosen_words) == n:
-                continue
-            jet = cache[word]
-            if jet.precision < 0:
-                raise RuntimeError("jet order too small")
-            val = jet.value()
-            if rank_of(chosen_vals + [val]) > len(chosen_vals):
-                chosen_vals.append(val)
-                chosen_words.append(word)
-                chosen_jets.append(jet)
-        growth.append(len(chosen_words))
+    """Greedy flag up to ``max_length``: returns (growth, words, values, jets, tried, reached)."""
+    flag = _Flag.start(space, jets, _echelon(space))
+    while len(flag.words) < n and len(flag.growth) < max_length:
+        flag.extend()
         if progress is not None:
-            progress(s, len(chosen_words))
-        if len(chosen_words) == n:
-            return growth, chosen_words, chosen_vals, chosen_jets, tried, True
-        # brackets of this length are no longer needed once longer ones exist
-    return growth, chosen_words, chosen_vals, chosen_jets, tried, False
+            progress(len(flag.growth), len(flag.words))
+    ok = len(flag.words) == n
+    return flag.growth, flag.words, flag.values, flag.jets, flag.tried, ok
+
+
+def _echelon(space: JetSpace):
+    if space.domain == sp.RR:
+        return _FloatEchelon()
+    return _Echelon(lambda c: space.value_is_zero(c))
 
 
 def _frame_jets(space: JetSpace, jets: Sequence[VectorJet], words: Sequence[Word]) -> list[VectorJet]:
@@ -165,13 +250,6 @@ def _frame_jets(space: JetSpace, jets: Sequence[VectorJet], words: Sequence[Word
     return [jet(w) for w in words]
 
 
-def _exact_rank(space: JetSpace, values, parameter_values) -> int:
-    if not values:
-        return 0
-    rows = [[space.to_expr(c).subs(parameter_values) for c in v] for v in values]
-    return sp.Matrix(rows).rank(simplify=True)
-
-
 def _float_rank(values) -> int:
     if not values:
         return 0
@@ -180,64 +258,126 @@ def _float_rank(values) -> int:
     return int(np.sum(sv > 1e-8 * max(1.0, sv[0])))
 
 
+def _near_point(model: Model, params, seed: int) -> list[sp.Float]:
+    rng = random.Random(seed)
+    return [sp.Float(sp.N(p.subs(params))) + sp.Float(rng.uniform(-0.05, 0.05)) for p in model.setpoint]
+
+
+def _stalls(nearby: "_Flag | None", s: int, n: int) -> bool:
+    """Whether the nearby flag spans the same at lengths ``s`` and ``s + 1``, below ``n``."""
+    if nearby is None:
+        return False
+    while len(nearby.growth) < s + 1:
+        nearby.extend()
+    return nearby.growth[s] == nearby.growth[s - 1] < n
+
+
+def _near_flag(model: Model, num_fields, near, order: int, exact: bool = False) -> _Flag | None:
+    """The flag at a nearby point, from jets of ``order`` (``None`` if the point is singular).
+
+    ``exact`` takes the point as exact decimals and decides ranks exactly: a verdict "not
+    bracket generating" rests on it (in floats, ``x^40`` at ``x = 0.03`` is a zero).
+    """
+    try:
+        nspace, njets = JetSpace.for_fields(num_fields, model.states, near, order, numeric=not exact)
+        return _Flag.start(nspace, njets, _echelon(nspace))
+    except (ValueError, TypeError, ZeroDivisionError, CoercionFailed, ArithmeticError):  # pragma: no cover
+        return None
+
+
 @symbolic_stage("Lie brackets")
 def lie_algebra(model: Model, *, max_length: int | None = None, seed: int = 0) -> LieAlgebra:
     """Brackets, growth vector and degree of nonholonomy at the setpoint.
 
+    The search goes as deep as the setpoint needs: at a regular point the degree of
+    nonholonomy is at most ``n``, at a singular one it can be larger (the Grushin plane
+    ``x^k d/dy`` needs length ``k + 1``).  It stops when the brackets span ``R^n``, when
+    the brackets at a random nearby point stop growing below ``n`` (then no length helps:
+    the Lie algebra rank condition fails near ``p``), at ``max_length``, or at the time
+    budget of the stage (:mod:`._budget`).
+
     Parameters
     ----------
     model: a driftless model ``qdot = G(q) v`` (paper (3)).
-    max_length: longest bracket to try before declaring the model not bracket
-        generating (default ``max(8, 2 n)``).
+    max_length: longest bracket to try (default: no limit but the time budget).
     seed: seed of the random nearby point used to decide regularity.
 
     Raises
     ------
-    NotBracketGenerating: when the brackets up to ``max_length`` do not span ``R^n``.
+    NotBracketGenerating: when the brackets up to the length reached do not span ``R^n``;
+        the message says up to which length, and which option would go further.
     """
     n, m = model.n, model.m
-    if max_length is None:
-        max_length = max(8, 2 * n)
     fields = _fields(model)
     params = model.parameter_values
     # The flag is decided with the parameters' values (exact rationals: cheap QQ jets);
     # only the brackets of the chosen frame are then formed with symbolic parameters.
     num_fields = [[sp.sympify(c).subs(params) for c in X] for X in fields]
-    order = n  # enough for brackets up to length n + 1; raised on demand
-    while True:
-        vspace, vjets = JetSpace.for_fields(num_fields, model.states, model.setpoint, order)
-        length_limit = min(max_length, order + 1)
-        growth, words, vals, fjets, tried, ok = _flag(
-            vspace, vjets, m, n, length_limit, lambda vs: _exact_rank(vspace, vs, {})
-        )
-        if ok or length_limit >= max_length:
-            break
-        order = min(2 * order, max_length - 1)
+    near = _near_point(model, params, seed)
+    # jets of order k give brackets up to length k + 1 exactly; start small (a generic system
+    # with many states needs short brackets only) and double on demand
+    order = max(1, min(n, 2)) if max_length is None else max(1, min(n, 2, max_length - 1))
+    flag = None
+    stop = None
+    try:
+        while True:
+            vspace, vjets = JetSpace.for_fields(num_fields, model.states, model.setpoint, order)
+            flag = _Flag.start(vspace, vjets, _echelon(vspace))
+            nearby = None  # the flag at the nearby point, built only when p's stalls
+            while len(flag.words) < n and len(flag.growth) < order + 1:
+                s = len(flag.growth)
+                if max_length is not None and s >= max_length:
+                    stop = "limit"
+                    break
+                if s > 1 and flag.growth[-1] == flag.growth[-2]:
+                    # no progress at p: does the flag near p still grow?  Floats first (cheap);
+                    # a stall there is confirmed exactly before it becomes a verdict
+                    nearby = nearby or _near_flag(model, num_fields, near, order)
+                    if _stalls(nearby, s, n):
+                        exact = _near_flag(model, num_fields, [sp.Rational(str(round(float(c), 6))) for c in near],
+                                           order, exact=True)
+                        if _stalls(exact, s, n):
+                            stop = tuple(exact.growth[: s + 1])
+                            break
+                flag.extend()
+            if stop is None and len(flag.words) < n and max_length is not None and len(flag.growth) >= max_length:
+                stop = "limit"
+            if len(flag.words) == n or stop is not None:
+                break
+            order *= 2
+            if max_length is not None:
+                order = min(order, max_length - 1)
+    except BudgetExceeded as exc:
+        ran_out = exc
+    else:
+        ran_out = None
+    if ran_out is not None:
+        growth = list(flag.growth) if flag is not None else []
+        while True:  # the stage's timer repeats past the deadline: it must not cut the message short
+            try:
+                message = _not_generating(model, growth, flag.tried if flag else 0, budget=ran_out)
+                break
+            except BudgetExceeded:
+                continue
+        raise NotBracketGenerating(message)
+    growth, words, vals, fjets = flag.growth, flag.words, flag.values, flag.jets
+    if stop is not None:
+        raise NotBracketGenerating(
+            _not_generating(model, growth, flag.tried, limit=max_length if stop == "limit" else None,
+                            stalls=None if stop == "limit" else stop))
     if params:
         space, jets = JetSpace.for_fields(fields, model.states, model.setpoint, order, xi=vspace.xi)
         fjets = _frame_jets(space, jets, words)
         vals = [X.value() for X in fjets]
     else:
         space, jets = vspace, vjets
-    if not ok:
-        raise NotBracketGenerating(
-            f"model {model.name!r} is not bracket generating at p = {model.setpoint_dict_str()}: "
-            f"rank {growth[-1]} of {n} after brackets of length {max_length}; tried {tried} brackets "
-            f"of a Lyndon basis (growth so far {tuple(growth)}). The Lie algebra rank condition fails, "
-            "so no homogeneous approximation of this kind exists; check the model, or raise max_length."
-        )
     r = len(growth)
     # Regularity: the growth vector at a random nearby point (lower semicontinuity of ranks).
-    rng = random.Random(seed)
-    near = [sp.Float(sp.N(p.subs(params))) + sp.Float(rng.uniform(-0.05, 0.05)) for p in model.setpoint]
-    num_fields = [[sp.sympify(c).subs(params) for c in X] for X in fields]
-    try:
-        nspace, njets = JetSpace.for_fields(num_fields, model.states, near, max(r - 1, 0), numeric=True)
-        ngrowth, *_ = _flag(nspace, njets, m, n, r, _float_rank)
-        generic = tuple(ngrowth)
-    except (ValueError, TypeError, ZeroDivisionError, CoercionFailed):  # pragma: no cover - singular nearby point
-        generic = tuple(growth)
-    frame_values = tuple(tuple(space.to_expr(c) for c in v) for v in vals)
+    nearby = _near_flag(model, num_fields, near, max(r - 1, 0))
+    while nearby is not None and len(nearby.growth) < r and nearby.growth[-1] < n:
+        nearby.extend()
+    generic = tuple(growth) if nearby is None else tuple(nearby.growth)
+    frame_values = tuple(tuple(space.real(space.to_expr(c)) for c in v) for v in vals)
     return LieAlgebra(
         model=model,
         growth_vector=tuple(growth),
@@ -246,7 +386,7 @@ def lie_algebra(model: Model, *, max_length: int | None = None, seed: int = 0) -
         generic_growth_vector=generic,
         frame_words=tuple(words),
         frame_values=frame_values,
-        brackets_tried=tried,
+        brackets_tried=flag.tried,
         order=order,
         space=space,
         field_jets=tuple(jets),
@@ -254,9 +394,32 @@ def lie_algebra(model: Model, *, max_length: int | None = None, seed: int = 0) -
     )
 
 
+def _not_generating(model: Model, growth, tried: int, *, budget=None, limit=None, stalls=None) -> str:
+    """The message of :class:`NotBracketGenerating`: what was computed, and what would go further."""
+    reached = len(growth)
+    rank = growth[-1] if growth else 0
+    head = (f"model {model.name!r} is not bracket generating at p = {model.setpoint_dict_str()} up to length "
+            f"{reached}: rank {rank} of {model.n} after brackets of length {reached}; tried {tried} brackets of a "
+            f"Lyndon basis (growth so far {tuple(growth)})")
+    if stalls is not None:
+        near = stalls
+        return (f"{head}. At a random point near p the brackets stop growing at rank {near[-1]} < {model.n} "
+                f"(lengths {len(near) - 1} and {len(near)} span the same), so no longer bracket helps: the Lie "
+                "algebra rank condition fails near p and no homogeneous approximation of this kind exists; check "
+                "the model.")
+    if budget is not None:
+        return (f"{head}; the stage 'Lie brackets' ran out of its time budget of {budget.budget:g} s before "
+                f"length {reached + 1}. Longer brackets may still span R^{model.n} (at a singular point the degree "
+                f"of nonholonomy can exceed n): give it more time with --budget SECONDS (or DESIGNER_BUDGET, e.g. "
+                f"DESIGNER_BUDGET={max(2 * budget.budget, 600):g}).")
+    return (f"{head}; the search stopped at max_length = {limit}. Longer brackets may still span R^{model.n}: "
+            "raise max_length (the [cost] setting), or leave it unset to search up to the time budget "
+            "(--budget SECONDS).")
+
+
 def growth_vector_of_fields(fields, states, point, max_length: int = 12) -> tuple[int, ...]:
     """Growth vector of arbitrary fields at ``point`` (exact ranks); used for checks."""
     n = len(states)
     space, jets = JetSpace.for_fields(fields, states, point, max_length - 1)
-    growth, *_rest, ok = _flag(space, jets, len(fields), n, max_length, lambda vs: _exact_rank(space, vs, {}))
+    growth, *_rest, ok = _flag(space, jets, len(fields), n, max_length)
     return tuple(growth)

@@ -24,14 +24,13 @@ from typing import Sequence
 
 import sympy as sp
 
-from sympy.polys.polyerrors import CoercionFailed
+from sympy.polys.matrices import DomainMatrix
 
-from ..errors import DomainError, VerificationError
+from ..errors import VerificationError
 from ._budget import check_budget, symbolic_stage
 from ._jets import EXACT, Jet, JetSpace, VectorJet, _truncate
 from .lie_algebra import LieAlgebra, lie_algebra
 from ..model._model import Model
-from ._zero import is_zero
 
 __all__ = ["PrivilegedCoordinates", "privileged_coordinates", "nonholonomic_order"]
 
@@ -82,29 +81,38 @@ class PrivilegedCoordinates:
         return f"$\\begin{{aligned}}{rows}\\end{{aligned}}$"
 
 
-def _choose_linear_coordinates(A_num: sp.Matrix, A: sp.Matrix, weights: Sequence[int]) -> sp.Matrix:
-    """Rows ``b_j`` with ``b_j`` vanishing on ``L^{w_j-1}(p)``, preferring state axes."""
+def _choose_linear_coordinates(A: sp.Matrix, zero, weights: Sequence[int], space, params) -> sp.Matrix:
+    """Rows ``b_j`` with ``b_j`` vanishing on ``L^{w_j-1}(p)``, preferring state axes.
+
+    ``zero[i][k]`` says whether ``A[i, k]`` vanishes at the true values; ranks are taken
+    in the jets' domain with the same decision.
+    """
     n = A.shape[0]
     rows: list[sp.Matrix] = []
+
+    def rank(M: sp.Matrix) -> int:
+        if M.rows == 0 or M.cols == 0:
+            return 0
+        dm = DomainMatrix([[space.from_sympy(e) for e in r] for r in M.tolist()], M.shape, space.domain)
+        return _rank(dm, lambda c: space.value_is_zero(c, params))
+
     for s in sorted(set(weights)):
         block = [k for k, w in enumerate(weights) if w == s]
         lower = [k for k, w in enumerate(weights) if w < s]
 
-        def restricted(bs, M):
-            return sp.Matrix([[(b * M[:, k])[0] for k in block] for b in bs]) if bs else sp.zeros(0, len(block))
+        def restricted(bs):
+            return sp.Matrix([[(b * A[:, k])[0] for k in block] for b in bs]) if bs else sp.zeros(0, len(block))
 
         chosen: list[sp.Matrix] = []
-        chosen_num: list[sp.Matrix] = []
         for i in range(n):
             if len(chosen) == len(block):
                 break
-            if any(A_num[i, k] != 0 for k in lower):
+            if any(not zero[i][k] for k in lower):
                 continue
             e = sp.zeros(1, n)
             e[i] = 1
-            if restricted(chosen_num + [e], A_num).rank() > len(chosen_num):
+            if rank(restricted(chosen + [e])) > len(chosen):
                 chosen.append(e)
-                chosen_num.append(e)
         if len(chosen) < len(block):
             lowerA = A[:, lower] if lower else sp.zeros(n, 0)
             basis = lowerA.T.nullspace() if lower else [sp.eye(n)[:, i] for i in range(n)]
@@ -112,13 +120,32 @@ def _choose_linear_coordinates(A_num: sp.Matrix, A: sp.Matrix, weights: Sequence
                 if len(chosen) == len(block):
                     break
                 b = b.T
-                if restricted(chosen_num + [b], A_num).rank() > len(chosen_num):
+                if rank(restricted(chosen + [b])) > len(chosen):
                     chosen.append(b)
-                    chosen_num.append(b)
         if len(chosen) < len(block):  # pragma: no cover - impossible for a true flag
             raise VerificationError("could not complete linear adapted coordinates; the flag is inconsistent")
         rows.extend(chosen)
     return sp.Matrix.vstack(*rows)
+
+
+def _rank(M: DomainMatrix, is_zero) -> int:
+    """Rank by elimination with pivots decided at the true values."""
+    rows = [list(r) for r in M.to_list()]
+    rank = 0
+    ncols = M.shape[1]
+    for col in range(ncols):
+        pivot = next((i for i in range(rank, len(rows)) if rows[i][col] and not is_zero(rows[i][col])), None)
+        if pivot is None:
+            continue
+        rows[rank], rows[pivot] = rows[pivot], rows[rank]
+        p = rows[rank][col]
+        for i in range(rank + 1, len(rows)):
+            c = rows[i][col]
+            if c:
+                f = c / p
+                rows[i] = [a - f * b for a, b in zip(rows[i], rows[rank])]
+        rank += 1
+    return rank
 
 
 def _words(m: int, length: int):
@@ -142,6 +169,7 @@ def nonholonomic_order(space: JetSpace, fields: Sequence[VectorJet], f: Jet, lim
     level = [_truncated(f, limit)]
     for k in range(1, limit + 1):
         nxt = []
+        seen: set = set()
         for g in level:
             check_budget()  # m^k Lie derivatives at level k
             for X in fields:
@@ -150,7 +178,10 @@ def nonholonomic_order(space: JetSpace, fields: Sequence[VectorJet], f: Jet, lim
                     raise VerificationError("Taylor order too small to verify the nonholonomic order")
                 if not is_zero(h.value()):
                     return k
-                nxt.append(_truncated(h, limit - k))
+                h = _truncated(h, limit - k)
+                if h.poly and h.poly not in seen:  # zero and repeated jets add no new words
+                    seen.add(h.poly)
+                    nxt.append(h)
         level = nxt
     return limit + 1
 
@@ -165,6 +196,9 @@ def _apply_sequence(
     if not seq:
         return _truncated(f, length)
     prev = _apply_sequence(space, frame, f, seq[:-1], cache, length)
+    if not prev.poly:  # a zero prefix: every longer word is zero too
+        cache[seq] = prev
+        return prev
     out = _truncated(space.lie_derivative(frame[seq[-1]], prev), length - len(seq))
     cache[seq] = out
     return out
@@ -189,28 +223,22 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
     space = la.space
     params = model.parameter_values
     w = list(la.weights)
-    A = sp.Matrix([list(v) for v in la.frame_values]).T  # columns Y_j(p)
-    A_num = A.subs(params)
-    B = _choose_linear_coordinates(A_num, A, w)
-    L = sp.simplify(B * A)
-    Linv = sp.simplify(L.inv())
-    plain_inverse = None
+    values = [X.value() for X in la.frame_jets]  # Y_j(p) in the jets' domain
+    A = sp.Matrix([[space.to_expr(c) for c in v] for v in values]).T  # columns Y_j(p)
+    # which entries vanish at the true numbers (parameters' values, cos(1/4), ...)
+    zero = [[space.value_is_zero(values[k][i], params) for k in range(n)] for i in range(n)]
+    B = _choose_linear_coordinates(A, zero, w, space, params)
+    K = space.domain
+    BA = DomainMatrix([[space.from_sympy(e) for e in row] for row in (B * A).tolist()], (n, n), K)
+    Linv = BA.inv()
     # frame dual to y: Y'_k = sum_i Y_i (L^{-1})_{ik}
     frame: list[VectorJet] = []
     for k in range(n):
         acc = None
         for i in range(n):
-            c = Linv[i, k]
-            if c == 0:
+            coefficient = Linv[i, k].element
+            if not coefficient:
                 continue
-            try:
-                coefficient = space.domain.from_sympy(c)
-            except (CoercionFailed, ValueError):
-                # simplify may rewrite a value outside the jets' domain (tan(2) -> sin(2)/cos(2),
-                # ...); the inverse of the unsimplified matrix keeps the domain's own generators
-                if plain_inverse is None:
-                    plain_inverse = (B * A).inv()
-                coefficient = _domain_element(space, plain_inverse[i, k])
             term = la.frame_jets[i].scale(coefficient)
             acc = term if acc is None else acc + term
         frame.append(acc)
@@ -228,13 +256,11 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
             g = to_jet(ysyms[j] - total)
             cache: dict = {}
             h = sp.Integer(0)
-            for alpha in _multi_indices(len(lower), k):
+            for alpha in _multi_indices(len(lower), k, [w[i] for i in lower], w[j] - 1):
                 check_budget()
-                if sum(a * w[i] for a, i in zip(alpha, lower)) >= w[j]:
-                    continue
                 seq = tuple(i for i, a in sorted(zip(lower, alpha), reverse=True) for _ in range(a))
                 val = _apply_sequence(space, frame, g, seq, cache, k).value()
-                if val == space.domain.zero:
+                if not val or (not space.field.faithful and space.value_is_zero(val, params)):
                     continue
                 coeff = space.to_expr(val) / sp.Mul(*[factorial(a) for a in alpha])
                 h += coeff * sp.Mul(*[ysyms[i] ** a for i, a in zip(lower, alpha)])
@@ -245,7 +271,7 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
 
     # independent verification of the orders, with the model's own fields
     def vanishes(c) -> bool:
-        return is_zero(space.to_expr(c).subs(params))
+        return space.value_is_zero(c, params)
 
     orders = []
     for j in range(n):
@@ -270,9 +296,10 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
         y_of_z.append(sp.expand(zsyms_c[j] + corrections[j].xreplace(dict(zip(ysyms[:j], y_of_z)))))
     Binv = B.inv()
     xi_of_z = tuple(sp.expand(sum(Binv[k, j] * y_of_z[j] for j in range(n))) for k in range(n))
-    q_of_z = tuple(sp.expand(p + e) for p, e in zip(model.setpoint, xi_of_z))
-    shift = {ys: sum(B[j, k] * (model.states[k] - model.setpoint[k]) for k in range(n)) for j, ys in enumerate(ysyms)}
-    z_q_c = [sp.expand(e.xreplace(shift)) for e in z_y]
+    point = space.point  # the setpoint as the jets have it (0.3 read as 3/10)
+    q_of_z = tuple(sp.expand(space.real(p + e)) for p, e in zip(point, xi_of_z))
+    shift = {ys: sum(B[j, k] * (model.states[k] - point[k]) for k in range(n)) for j, ys in enumerate(ysyms)}
+    z_q_c = [sp.expand(space.real(e.xreplace(shift))) for e in z_y]
     z_of_q = [None] * n
     weights = [0] * n
     out_orders = [0] * n
@@ -280,7 +307,7 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
         z_of_q[perm[j]] = z_q_c[j]
         weights[perm[j]] = w[j]
         out_orders[perm[j]] = orders[j]
-    B_out = sp.Matrix.vstack(*[B[perm.index(i), :] for i in range(n)])
+    B_out = space.real(sp.Matrix.vstack(*[B[perm.index(i), :] for i in range(n)]))
     return PrivilegedCoordinates(
         algebra=la,
         symbols=out_syms,
@@ -296,32 +323,28 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
     )
 
 
-def _domain_element(space: JetSpace, value: sp.Expr):
-    """``value`` in the jets' coefficient domain, trying its forms after ``cancel``."""
-    for form in (value, sp.cancel(value), sp.together(value)):
-        try:
-            return space.domain.from_sympy(form)
-        except (CoercionFailed, ValueError):
-            continue
-    raise DomainError(
-        f"privileged coordinates: the value {value} at the setpoint cannot be written with the other values of "
-        f"the model there ({space.domain}); choose a setpoint with simpler values (e.g. 0 or rational multiples "
-        "of pi), or simplify the model's expressions.",
-        field="setpoint",
-    )
+def _multi_indices(length: int, total: int, weights: Sequence[int] | None = None, budget: int | None = None):
+    """All ``alpha in N^length`` with ``|alpha| = total`` (and ``sum alpha_i weights_i <= budget``).
 
-
-def _multi_indices(length: int, total: int):
-    """All ``alpha in N^length`` with ``|alpha| = total``."""
+    The weighted bound prunes while enumerating: the privileged corrections of a coordinate
+    of weight 19 need few of the ``C(35, 17)`` multi-indices of its total degree.
+    """
+    if weights is None:
+        weights, budget = [0] * length, 0
     if length == 0:
         if total == 0:
             yield ()
         return
     if length == 1:
-        yield (total,)
+        if total * weights[0] <= budget:
+            yield (total,)
         return
+    rest_min = min(weights[1:])
     for a in range(total, -1, -1):
-        for rest in _multi_indices(length - 1, total - a):
+        left = budget - a * weights[0]
+        if left < 0 or (total - a) * rest_min > left:
+            continue
+        for rest in _multi_indices(length - 1, total - a, weights[1:], left):
             yield (a,) + rest
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from ._budget import check_budget, symbolic_stage
-from .approximation import weighted_components
+from .approximation import vanishing_part, weighted_terms
 from ..errors import VerificationError
 from .homogeneity import HomogeneityParameters
 from ._jets import JetSpace
@@ -90,7 +90,8 @@ def residual(pc: PrivilegedCoordinates, hp: HomogeneityParameters, *, max_order:
     # widen slowly, since the jets' size grows steeply with their order.
     P = max(la.order, max(pc.weights) + 2)
     while pending:
-        space, jets = JetSpace.for_fields(fields, model.states, model.setpoint, P, xi=la.space.xi)
+        space, jets = JetSpace.for_fields(fields, model.states, model.setpoint, P, xi=la.space.xi,
+                                          coefficients=la.space.field)
         still = []
         for j in pending:
             jc = pc.construction_order.index(j)
@@ -99,11 +100,11 @@ def residual(pc: PrivilegedCoordinates, hp: HomogeneityParameters, *, max_order:
             best = None
             for i, X in enumerate(jets):
                 check_budget()
-                parts = weighted_components(space, pc, space.lie_derivative(X, zj), P)
+                parts = weighted_terms(space, pc, space.lie_derivative(X, zj), P)
                 for d in sorted(parts):
                     if d <= wj - 1:
                         continue  # the approximation's degree (and below, checked zero)
-                    if not is_zero(parts[d].subs(params)):
+                    if not vanishing_part(space, parts[d], params):
                         cand = s_min_per_input[i] + d
                         best = cand if best is None else min(best, cand)
                         break
