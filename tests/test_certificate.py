@@ -10,6 +10,7 @@ same sampler finds them once ``M`` is too small, so the check can fail.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -295,7 +296,7 @@ def test_analyze_options(capsys):
     line = next(ln for ln in report.splitlines() if "certified (interval arithmetic)" in ln)
     assert line.strip().startswith("certified (interval arithmetic): rho = 1, eta = 2, M = ")
     assert 0.5574 <= float(line.split("M = ")[1].split(",")[0]) <= 1
-    assert line.strip().endswith(", 0)")  # M_i per component, R_4 = 0
+    assert re.search(r"M_i = \(.*, 0\), [0-9.]+ s$", line.strip())  # M_i per component (R_4 = 0), then its time
     assert main(["analyze", "car", "--rho", "2"]) == 2
     assert "rho = 2 is beyond the admissible radius" in capsys.readouterr().err
     assert main(["analyze", "car", "--no-certificate", "--eta", "1"]) == 2

@@ -384,7 +384,7 @@ def test_a_stage_past_its_budget_names_it(monkeypatch: pytest.MonkeyPatch) -> No
         lie_algebra(load_model("car-trailer-2"))
     assert info.value.stage == "Lie brackets"
     code, _, err = run_cli("analyze", "car", "--no-certificate", "--no-progress")
-    assert_one_line_error(code, err, r"ran past its time budget of 0.001 s")
+    assert_one_line_error(code, err, r"not bracket generating .* up to length \d+: .*time budget of 0.001 s.*--budget SECONDS")
 
 
 def test_representation_failures_of_a_stage_become_domain_errors() -> None:
