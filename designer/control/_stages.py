@@ -30,7 +30,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-__all__ = ["StructuredNLP", "compiled_stage_functions", "stage_functions", "structured_nlp"]
+__all__ = ["StructuredNLP", "compiled_stage_functions", "library_functions", "stage_functions", "structured_nlp"]
 
 
 def stage_functions(F: ca.Function) -> tuple[ca.Function, ca.Function, ca.Function]:
@@ -135,38 +135,22 @@ def structured_nlp(
     return StructuredNLP(nlp=nlp, options=options, cost=ca.Function("J", [w], [J]))
 
 
+def library_functions(F: ca.Function) -> list[ca.Function]:
+    """What a library of the stage functions of ``F`` holds: ``E``, ``S``, ``H``, and ``E``'s
+    reverse derivative under the name CasADi looks up (``adj1_stage_E``), which the solver's
+    final multipliers (``lam_p``) take through ``E``.  The C controller compiles the same list."""
+    E, S, H = stage_functions(F)
+    return [E, S, H, E.reverse(1)]
+
+
 def compiled_stage_functions(F: ca.Function) -> tuple[ca.Function, ca.Function, ca.Function]:
     """:func:`stage_functions` of ``F`` compiled to C in one library (gcc, interruptible).
 
     :func:`structured_nlp` hands the solver the derivatives of its iterations, assembled
     from ``S`` and ``H``; only ``E``'s reverse derivative is compiled besides.
     """
-    import shutil
-    import tempfile
-    from pathlib import Path
+    from ._transcription import compiled_library
 
-    from ..errors import SettingsError
-    from ._transcription import _compile
-
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        raise SettingsError(
-            "jit=True compiles the interval map with gcc, which is not on PATH; install it "
-            "(e.g. apt-get install gcc) or use jit=False.",
-            field="jit",
-        )
-    functions = stage_functions(F)
-    name = f"{F.name()}_stages"
-    with tempfile.TemporaryDirectory(prefix="designer-jit-") as folder:
-        generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        # E's reverse derivative too, under the name CasADi looks up ("adj1_stage_E"): the
-        # solver's final multipliers (lam_p) take the gradient of the NLP through E
-        for function in (*functions, functions[0].reverse(1)):
-            generator.add(function)
-        generator.generate(str(Path(folder)) + "/")
-        library = Path(folder) / f"{name}.so"
-        # -O1: the Hessian blocks are long straight-line code, which -O2 compiles for much
-        # longer and runs no faster
-        _compile([gcc, "-O1", "-fPIC", "-shared", str(Path(folder) / f"{name}.c"), "-o", str(library), "-lm"])
-        # loaded (dlopen) before the folder goes: the library stays mapped without its file
-        return tuple(ca.external(f.name(), str(library)) for f in functions)
+    # -O1 keeps the compile of the long straight-line code of the Hessian blocks short
+    E, S, H, _ = compiled_library(library_functions(F), f"{F.name()}_stages", optimization="-O1")
+    return E, S, H

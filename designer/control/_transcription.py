@@ -9,7 +9,7 @@ import casadi as ca
 
 from ..errors import SettingsError
 
-__all__ = ["compiled", "interval_map", "rk4"]
+__all__ = ["compiled", "compiled_library", "interval_map", "rk4"]
 
 
 def rk4(f, x, u, h: float, steps: int):
@@ -80,6 +80,25 @@ def compiled(F: ca.Function) -> ca.Function:
     KeyboardInterrupt
         On Ctrl-C during the compile (the compiler is stopped, nothing is left behind).
     """
+    x, u = ca.SX.sym("x", F.size1_in(0)), ca.SX.sym("u", F.size1_in(1))
+    name = f"{F.name()}_jit"
+    G = ca.Function(name, [x, u], F(x, u), F.name_in(), F.name_out())
+    return compiled_library([G, *_derivatives(G)], name)[0]
+
+
+def compiled_library(functions: list[ca.Function], name: str, optimization: str = "-O2") -> list[ca.Function]:
+    """``functions`` written to one C file, compiled by ``gcc`` in a child process and loaded
+    with ``casadi.external`` (one external per function, by its name).
+
+    The folder of the sources is removed once the library is loaded (it stays mapped).
+
+    Raises
+    ------
+    SettingsError
+        If ``gcc`` is not on ``PATH``, or the compile fails (``jit=False`` avoids both).
+    KeyboardInterrupt
+        On Ctrl-C during the compile (the compiler is stopped, nothing is left behind).
+    """
     import shutil
     import tempfile
     from pathlib import Path
@@ -91,18 +110,15 @@ def compiled(F: ca.Function) -> ca.Function:
             "(e.g. apt-get install gcc) or use jit=False.",
             field="jit",
         )
-    x, u = ca.SX.sym("x", F.size1_in(0)), ca.SX.sym("u", F.size1_in(1))
-    name = f"{F.name()}_jit"
-    G = ca.Function(name, [x, u], F(x, u), F.name_in(), F.name_out())
     with tempfile.TemporaryDirectory(prefix="designer-jit-") as folder:
         generator = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-        for function in (G, *_derivatives(G)):
+        for function in functions:
             generator.add(function)
         generator.generate(str(Path(folder)) + "/")
         library = Path(folder) / f"{name}.so"
-        _compile([gcc, "-O2", "-fPIC", "-shared", str(Path(folder) / f"{name}.c"), "-o", str(library), "-lm"])
+        _compile([gcc, optimization, "-fPIC", "-shared", str(Path(folder) / f"{name}.c"), "-o", str(library), "-lm"])
         # loaded (dlopen) before the folder goes: the library stays mapped without its file
-        return ca.external(name, str(library))
+        return [ca.external(f.name(), str(library)) for f in functions]
 
 
 def _derivatives(G: ca.Function) -> tuple[ca.Function, ...]:

@@ -192,10 +192,9 @@ def _nlp_source(controller: MPCController, solver: str) -> tuple[MPCController, 
     what the Python one does.  Otherwise the MX form of :func:`_mx_controller`.
     """
     if getattr(controller, "_structured", False) and controller.settings.solver == solver:
-        from ..control._stages import stage_functions
+        from ..control._stages import library_functions
 
-        E, S, H = stage_functions(controller.F)
-        return controller, [E, S, H, E.reverse(1)]
+        return controller, library_functions(controller.F)
     return _mx_controller(controller, solver), []
 
 
