@@ -76,8 +76,9 @@ CAR_FAST: Mapping[str, Any] = {
     "solver_options": (),
 }
 """Changes to the car's settings: tight "acceptable" levels and a primal-dual warm start
-at a small barrier parameter, about 6 Ipopt iterations per step instead of 50, 3 times
-faster, but the car parks at 142 s instead of the paper's 125.72 s (docs/paper-results.md)."""
+at a small barrier parameter, about 6 Ipopt iterations per step instead of 49, but the car
+parks at 136.10 s instead of the paper's 125.72 s (+8.3 %, measured 2026-12-17;
+docs/paper-results.md)."""
 
 
 def run_scenario(
