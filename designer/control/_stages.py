@@ -7,8 +7,8 @@ Multiple shooting couples the stages only through the dynamics gaps
 per stage, nothing for ``x_N``).  CasADi's automatic differentiation of the NLP finds
 the same matrices, but evaluates them through its MX virtual machine, stage by stage;
 here the blocks of all ``N`` stages come from one mapped call of a compiled function
-and are only placed into the sparse matrices, which halves the time of an Ipopt
-iteration for the car (``N = 400``) at the same iterates.
+and are only placed into the sparse matrices: the car's first solve (``N = 400``) takes
+about 40 % less CPU time, with the same iterations and optimal value.
 
 The three compiled functions of one interval are
 
@@ -93,7 +93,9 @@ def structured_nlp(
     nlp = {"x": w, "p": p, "f": scale * J, "g": gaps(XF)}
     ng = N * n + n
 
+    # the derivative functions return f and g from S's own x_next and q (one mapped call each)
     XF, QF, A, b = S.map(N)(Z)
+    f_S, g_S = scale * ca.sum2(QF), gaps(XF)
     grad = ca.vertcat(ca.vec(scale * b), ca.MX.zeros(n))
 
     # Jacobian of the gaps: +I at x_{k+1}, -A_k at z_k (row block of stage k: 0 for k = 0,
@@ -128,8 +130,8 @@ def structured_nlp(
     ) if per else ca.MX(nw, nw)
 
     options = {
-        "grad_f": ca.Function("nlp_grad_f", [w, p], [nlp["f"], grad], ["x", "p"], ["f", "grad"]),
-        "jac_g": ca.Function("nlp_jac_g", [w, p], [nlp["g"], jac], ["x", "p"], ["g", "jac"]),
+        "grad_f": ca.Function("nlp_grad_f", [w, p], [f_S, grad], ["x", "p"], ["f", "grad"]),
+        "jac_g": ca.Function("nlp_jac_g", [w, p], [g_S, jac], ["x", "p"], ["g", "jac"]),
         "hess_lag": ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"], ["hess"]),
     }
     return StructuredNLP(nlp=nlp, options=options, cost=ca.Function("J", [w], [J]))
