@@ -38,8 +38,15 @@ def unicycle_with_trailers(n: int) -> object:
     return model_from_strings(f"{n}-trailer, perpendicular", ["x", "y", *th], ["v", "w"], G=G, setpoint=setpoint)
 
 
+def chained_form(n: int) -> object:
+    """The chained form with ``n`` states: ``x1' = v1, x2' = v2, x_k' = x_(k-1) v1`` (k >= 3)."""
+    xs = [f"x{i}" for i in range(1, n + 1)]
+    G = [["1", "0"], ["0", "1"], *[[xs[k - 1], "0"] for k in range(2, n)]]
+    return model_from_strings(f"chained form, n = {n}", xs, ["v1", "v2"], G=G)
+
+
 #: Targets of the certificate stage, seconds.
-CERTIFICATE_TARGETS = {"car": 10.0, "car-trailer-1": 20.0}
+CERTIFICATE_TARGETS = {"car": 10.0, "car-trailer-1": 20.0, "car-trailer-5 (benchmarks/models)": 30.0}
 
 
 def cases():
@@ -48,7 +55,10 @@ def cases():
         yield f"car-trailer-{k}", load_model(f"car-trailer-{k}"), 10.0 if k == 3 else None
     for n in range(4, 9):
         yield f"chained-{n}", load_model(f"chained-{n}"), None
-    yield "3-trailer perpendicular (Laumond, degree 8)", unicycle_with_trailers(3), 60.0
+    yield "chained form n = 20", chained_form(20), 10.0
+    yield "car-trailer-5 (benchmarks/models)", load_model(str(Path(__file__).parent / "models" / "car-trailer-5.toml")), 30.0
+    # issue 14: degree 8 under 20 s with the certificate (was 60 s for the analysis alone)
+    yield "3-trailer perpendicular (Laumond, degree 8)", unicycle_with_trailers(3), 20.0
     perp = load_model("car-trailer-3").with_setpoint({"theta1": sp.pi / 2, "theta2": sp.pi, "theta3": 3 * sp.pi / 2})
     yield "car-trailer-3 perpendicular (with steering)", perp, 60.0
 
