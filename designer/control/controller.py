@@ -199,8 +199,6 @@ class MPCController:
             xf = self.F(xs, us)[0]
             at = xs if settings.cost_rule == "sampled" else xf
             self.F = ca.Function("F", [xs, us], [xf, settings.dt * self.l(at, us)], ["x", "u"], ["xf", "qf"])
-        # Ipopt takes the derivatives of the NLP from outside: with jit they are assembled from
-        # compiled stage functions (_stages); fatrop and sqpmethod call the compiled F instead
         # A model file asks for jit where a C compiler makes the controller real-time; without
         # one the same problem is solved uncompiled (SX, slower) rather than not at all.
         self.jit = settings.jit and shutil.which("gcc") is not None
