@@ -274,7 +274,7 @@ class MPCController:
 
     def _symbolic_nlp(self) -> tuple[dict, ca.Function]:
         """The NLP as one CasADi expression graph, differentiated by CasADi."""
-        n, m, N, s = self.n, self.m, self.N, self.settings
+        n, m, N = self.n, self.m, self.N
         sym = ca.SX if self._expanded else ca.MX
         p = sym.sym("x_init", n)
         scale = sym.sym("objective_scale")
