@@ -11,6 +11,7 @@ import pytest
 import sympy as sp
 
 from designer import NotBracketGenerating, analyze, load_model
+from designer.errors import BudgetExceeded
 from designer.model import model_from_strings
 from designer.symbolic import lie_algebra
 from designer.symbolic._domains import exact_point, reference_domain
@@ -60,7 +61,9 @@ def test_search_limit_is_named_not_a_verdict():
 def test_budget_end_says_up_to_length_and_names_the_option(monkeypatch):
     monkeypatch.setenv("DESIGNER_BUDGET", "0.05")
     m = model_from_strings("grushin-40", ["x", "y"], ["v1", "v2"], G=[[1, 0], [0, "x**40"]])
-    with pytest.raises(NotBracketGenerating, match=r"up to length \d+: .*--budget SECONDS"):
+    # the stage's repeating timer can still fire while the account is raised: then the budget's
+    # own one-line error, which names the stage and the option as well
+    with pytest.raises((NotBracketGenerating, BudgetExceeded), match=r"(up to length \d+: |'Lie brackets' ran past).*--budget SECONDS"):
         lie_algebra(m)
 
 
@@ -78,7 +81,8 @@ def test_cli_budget_exit_2(capsys, tmp_path, monkeypatch):
     f.write_text('name = "g"\nstates = ["x", "y"]\ninputs = ["a", "b"]\n[kinematics]\nG = [[1, 0], [0, "x**60"]]\n')
     assert main(["analyze", str(f), "--budget", "0.05", "--no-progress", "--no-certificate"]) == 2
     err = capsys.readouterr().err
-    assert "up to length" in err and "--budget" in err and "Traceback" not in err
+    assert ("up to length" in err or "'Lie brackets' ran past" in err) and "--budget" in err and "Traceback" not in err
+    assert err.count("\n") == 1
 
 
 def test_generic_float_setpoint_of_the_car():

@@ -40,7 +40,7 @@ from contextvars import ContextVar
 from dataclasses import dataclass, replace
 from typing import Callable, Iterator, TypeVar
 
-from ..errors import BudgetExceeded, DomainError, SettingsError
+from ..errors import BudgetExceeded, DesignerError, DomainError, SettingsError
 
 __all__ = ["BUDGET_VARIABLE", "DEFAULT_BUDGET", "check_budget", "default_budget", "remaining", "symbolic_stage",
            "time_budget"]
@@ -167,17 +167,25 @@ def symbolic_stage(stage: str, *, translate: bool = True) -> Callable[[F], F]:
     def decorate(function: F) -> F:
         @functools.wraps(function)
         def run(*args, **kwargs):
-            with time_budget(stage):
-                try:
-                    return function(*args, **kwargs)
-                except caught as exc:
-                    detail = str(exc) or type(exc).__name__
-                    raise DomainError(
-                        f"the symbolic stage {stage!r} cannot work exactly with the model's values at the "
-                        f"setpoint ({_short(detail)}); simplify the model's expressions (fewer nested functions, "
-                        "smaller numbers) or choose a setpoint with simpler values (e.g. 0 or rational multiples of pi).",
-                        field="setpoint",
-                    ) from None
+            try:
+                with time_budget(stage):
+                    try:
+                        return function(*args, **kwargs)
+                    except caught as exc:
+                        detail = str(exc) or type(exc).__name__
+                        raise DomainError(
+                            f"the symbolic stage {stage!r} cannot work exactly with the model's values at the "
+                            f"setpoint ({_short(detail)}); simplify the model's expressions (fewer nested functions, "
+                            "smaller numbers) or choose a setpoint with simpler values (e.g. 0 or rational multiples of pi).",
+                            field="setpoint",
+                        ) from None
+            except BudgetExceeded as exc:
+                # the repeating timer fired again while the stage was already raising its own account
+                # of how far it got (e.g. "not bracket generating up to length k"): that one is kept
+                context = exc.__context__
+                if isinstance(context, DesignerError) and not isinstance(context, BudgetExceeded):
+                    raise context from None
+                raise
 
         return run  # type: ignore[return-value]
 

@@ -307,19 +307,19 @@ def lie_algebra(model: Model, *, max_length: int | None = None, seed: int = 0) -
     NotBracketGenerating: when the brackets up to the length reached do not span ``R^n``;
         the message says up to which length, and which option would go further.
     """
-    n, m = model.n, model.m
+    n = model.n
     fields = _fields(model)
     params = model.parameter_values
-    # The flag is decided with the parameters' values (exact rationals: cheap QQ jets);
-    # only the brackets of the chosen frame are then formed with symbolic parameters.
-    num_fields = [[sp.sympify(c).subs(params) for c in X] for X in fields]
-    near = _near_point(model, params, seed)
     # jets of order k give brackets up to length k + 1 exactly; start small (a generic system
     # with many states needs short brackets only) and double on demand
     order = max(1, min(n, 2)) if max_length is None else max(1, min(n, 2, max_length - 1))
     flag = None
     stop = None
-    try:
+    try:  # a budget that ends here, even before the first bracket, is "up to length k" too
+        # The flag is decided with the parameters' values (exact rationals: cheap QQ jets);
+        # only the brackets of the chosen frame are then formed with symbolic parameters.
+        num_fields = [[sp.sympify(c).subs(params) for c in X] for X in fields]
+        near = _near_point(model, params, seed)
         while True:
             vspace, vjets = JetSpace.for_fields(num_fields, model.states, model.setpoint, order)
             flag = _Flag.start(vspace, vjets, _echelon(vspace))
