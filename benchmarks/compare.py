@@ -57,6 +57,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from closed_loop import _cpu  # noqa: E402  (the CPU's name, one helper for both scripts)
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
@@ -531,16 +533,6 @@ def agreement(runs: list[Run]) -> tuple[list[str], bool]:
 problem_cache: dict[str, Problem] = {}
 
 
-def _cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo", encoding="utf-8"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
 def _versions() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -555,7 +547,7 @@ def _versions() -> str:
         load = ", load average " + " ".join(open("/proc/loadavg", encoding="utf-8").read().split()[:3])
     except OSError:
         pass
-    return ", ".join(out) + f"; {_cpu_name()}, {platform.machine()}{load}"
+    return ", ".join(out) + f"; {_cpu()}, {platform.machine()}{load}"
 
 
 def _duration(text: str) -> float | None:
