@@ -311,14 +311,10 @@ def _sampled_supremum(analysis, cert) -> float:
 
 
 LIBRARY = sorted(library_models())
-# the trailers' certificates are still looser than 1.5 (docs/benchmarks.md, "Residual certificates")
-LOOSE = {"car-trailer-2", "car-trailer-3"}
 
 
 @pytest.mark.parametrize("name", LIBRARY)
-def test_every_library_certificate_is_sound_and_within_1_5_of_the_sampled_supremum(name, request):
-    if name in LOOSE:
-        request.applymarker(pytest.mark.xfail(strict=True, reason="certified M still above 1.5 x sampled"))
+def test_every_library_certificate_is_sound_and_within_1_5_of_the_sampled_supremum(name):
     analysis = analyze(load_model(name))
     cert = analysis_certificate(analysis)
     sup = _sampled_supremum(analysis, cert)

@@ -14,8 +14,12 @@ for ``M_i >= sup |g|``.  The supremum is bounded by interval branch and bound ov
   (with their gradients) and over the ball ``[0, b1]`` for the remainder.  The cancellation
   of the orders below ``K`` is exact here, which no evaluation of ``f / b^K`` at ``b > 0``
   achieves;
+  Used for ``b1 <= TAYLOR_UPTO`` only, unless it is no wider than the direct form beyond;
 * the *direct form* (where ``b0 >= DIRECT_FROM``, intersected with the Taylor form): ``f / b^K``
-  in natural and in centred form in ``(b, x)`` (the mean-value form with interval gradients).
+  in natural and in centred form in ``(b, x)`` (the mean-value form with interval gradients),
+  and in Hansen's form (successive mean values: the derivative in ``b`` along ``x = xc``, the
+  one in ``x_k`` over a box where only ``x_1 .. x_k`` are intervals), far tighter where the
+  terms of the residual cancel.
 
 ``sup |g| = max(sup g, sup -g)``: a piece whose enclosure of ``g`` contains zero becomes two
 one-sided pieces (for ``g`` and for ``-g``), each bounded by one end of the enclosure.  A
@@ -44,10 +48,20 @@ from ..errors import VerificationError
 from ._interval import _ball, _finite, _flint, _low, _Ops, _point, _Program, _series_length
 
 
-TAYLOR_UPTO = Fraction(1)
-"""Pieces ``[b0, b1]`` with ``b1`` up to this use the Taylor form at ``b = 0``."""
+TAYLOR_UPTO = Fraction(1, 2)
+"""Pieces ``[b0, b1]`` with ``b1`` up to this use the Taylor form at ``b = 0``; beyond, only for a
+component whose Taylor form on ``[TAYLOR_UPTO, 1]`` over its first boxes is not wider than
+``TAYLOR_FAR`` times the direct form (a residual polynomial in ``b`` of low degree, whose
+remainder vanishes; for the trailers the Lagrange remainder over ``[0, 1]`` is ``10^10`` times
+the value, as the weights raise the Taylor coefficients of ``b -> R_i(b^e x)``)."""
+
+TAYLOR_FAR = 2.0
 
 DIRECT_FROM = Fraction(1, 4)
+
+HANSEN = True
+"""Intersect the direct form with Hansen's successive mean-value form (one more gradient run per
+free variable; about half the pieces for the trailers)."""
 """Pieces ``[b0, b1]`` with ``b0`` from this on use the direct form (where both apply, the two intersected)."""
 
 
@@ -119,7 +133,9 @@ class _ComponentBound:
         d = len(self.variables)
         self.free = [k for k in range(d) if any(r[k][0] != r[k][1] for r in self.roots)]
         self.prog = _Program(expr, self.variables)
-        self.both = _Program([expr, *(sp.diff(expr, self.variables[k]) for k in self.free)], self.variables)
+        partials = [sp.diff(expr, self.variables[k]) for k in self.free]
+        self.both = _Program([expr, *partials], self.variables)
+        self.partials = [_Program(d, self.variables) for d in partials]
         self.sops = _Ops(series=True)
         self.pops = _Ops(series=False)
         self.zero = _point(Fraction(0))
@@ -132,6 +148,7 @@ class _ComponentBound:
         self.counter = itertools.count()
         self.aside = 0.0  # the largest bound of a piece set aside (below the attained value)
         self.frozen: list[_Piece] = []  # pieces too small to split
+        self.taylor_far = False  # the Taylor form beyond TAYLOR_UPTO too (decided in start)
         self.odd = all(all(r[k][0] == -r[k][1] for k in self.free) for r in self.roots) and _is_odd(
             expr, [self.variables[k] for k in self.free])
 
@@ -204,7 +221,12 @@ class _ComponentBound:
         g = _horner(coef + [rem[0]], B)
         grads = [_horner([nat[1 + i][K + m] for m in range(P)] + [rem[1 + i]], B) for i in range(len(self.free))]
         smear = [_hi(abs(gr * h)) for gr, h in zip(grads, half)]
-        smear.append(_hi(abs(B * _horner(coef[1:] + [rem[0]], B))) if b1 > b0 else 0.0)
+        if b1 > b0:
+            # the b-derivative of the Taylor polynomial over the piece, times its half width
+            slope = _horner([m * coef[m] for m in range(1, P)] + [P * rem[0]], B)
+            smear.append(_hi(abs(slope * _ball(-(b1 - b0) / 2, (b1 - b0) / 2))))
+        else:
+            smear.append(0.0)
         self._confirm(b1, xc)
         return g, grads, None, smear
 
@@ -227,17 +249,34 @@ class _ComponentBound:
         if b1 > b0:
             db = self._jets(self.prog, B, X, 2, extra=-K)[0][1]
             hb = _ball(b0 - bc, b1 - bc)
+            # g(b, x) - g(bc, xc) = [g(b, x) - g(b, xc)] + [g(b, xc) - g(bc, xc)]: the second
+            # difference needs the b-derivative only along x = xc (Hansen's form), far tighter
+            # than over the whole box, where the cancellation of the residual's terms blows it up
+            db_c = self._jets(self.prog, B, [_point(v) for v in xc], 2, extra=-K)[0][1]
         else:
-            db, hb = self.flint.arb(0), self.flint.arb(0)
-        cen = gc + db * hb
+            db = db_c = hb = self.flint.arb(0)
+        cen = gc + db_c * hb
         for gr, h in zip(grads, half):
             cen = cen + gr * h
+        if HANSEN:
+            han = gc + db_c * hb
+            cur = [_point(v) for v in xc]
+            for i, k in enumerate(self.free):
+                cur[k] = X[k]
+                if i == len(self.free) - 1:
+                    gr = grads[i]
+                else:
+                    self.evaluations += 1
+                    out = self.partials[i].run([x * Be[e] for x, e in zip(cur, self.exponents)], self.pops)
+                    gr = (self.zero + out) * Be[self.exponents[k]] / Be[K]
+                han = han + gr * half[i]
+            cen = _meet(cen, han)
         smear = [_hi(abs(gr * h)) for gr, h in zip(grads, half)] + [_hi(abs(db * hb))]
         return _meet(nat, cen), grads, db, smear
 
     def _evaluate(self, b0, b1, box, sign: int, cap: float = math.inf) -> _Piece:
         forms = []
-        if b1 <= TAYLOR_UPTO or b0 < DIRECT_FROM:
+        if b1 <= TAYLOR_UPTO or b0 < DIRECT_FROM or self.taylor_far:
             forms.append(self._taylor(b0, b1, box))
         if b0 >= DIRECT_FROM:
             forms.append(self._direct(b0, b1, box))
@@ -273,6 +312,11 @@ class _ComponentBound:
             b, x = hint
             self._confirm(Fraction(b).limit_denominator(2**20) or Fraction(1, 2**20),
                           [Fraction(v).limit_denominator(2**20) for v in x])
+        for root in self.roots:
+            if not self.taylor_far:
+                near = self._taylor(TAYLOR_UPTO, Fraction(1), root)[0]
+                far = self._direct(TAYLOR_UPTO, Fraction(1), root)[0]
+                self.taylor_far = _finite(near) and (not _finite(far) or near.rad() <= TAYLOR_FAR * far.rad())
         for root in self.roots:
             self._confirm(Fraction(1), [hi for _, hi in root])
             for b0, b1 in zip(self.cuts, self.cuts[1:]):

@@ -33,6 +33,13 @@ DEFAULT_CELLS = 8
 DEFAULT_SUBDIVISIONS = 1000
 """Default budget: pieces evaluated per residual component (beyond the first ones)."""
 
+CHUNK = 64
+"""Pieces spent on the component with the largest bound before the largest is looked up again."""
+
+GOOD_ENOUGH = 0.25
+"""Past ``subdivisions`` pieces in all, refinement stops once ``M`` is within ``1 + GOOD_ENOUGH`` of
+the largest value attained (the rest of the budget only serves a looser bound)."""
+
 DEFAULT_RTOL = 0.01
 """Refinement stops once the certified bound is within ``1 + DEFAULT_RTOL`` of a value attained at a point."""
 
@@ -79,8 +86,9 @@ def residual_certificate(
         Numeric values of the model's parameters (``analysis.model.parameter_values``);
         needed when the components contain parameters.
     subdivisions:
-        Budget of pieces evaluated per component while refining (>= 0).  Spent or not,
-        the bound is rigorous; a larger budget makes it tighter.
+        Budget of pieces evaluated, per nonzero component (>= 0), shared: after a short pass
+        over every component the pieces go to the component with the largest bound, the one
+        that sets ``M``.  Spent or not, the bound is rigorous; a larger budget makes it tighter.
     cells:
         Number of first pieces of ``alpha``'s range ``[0, 1]`` (1 to 256).
     rtol:
@@ -206,18 +214,26 @@ def residual_certificate(
                 roots = _vertex_roots(c, vs, rho_f, prefer)
                 w = _ComponentBound(c, vs, ex, Kb, rho_f, roots, cells=cells, tick=bar.update)
                 workers[i] = w.start(hint=(a ** (1 / q), x))
-            # a short pass over every component, then the budget where it lowers M = max_i M_i:
-            # a component below the largest value attained anywhere is not refined further
+            # a short pass over every component, then the budget where it lowers M = max_i M_i: always
+            # the component with the largest bound, until that bound is within 1 + rtol of the largest
+            # value attained anywhere (which M cannot go below) or the pieces are spent
             first = min(subdivisions, max(8, subdivisions // 8))
-            spent = dict.fromkeys(workers, 0)
+            total = len(workers) * subdivisions
+            spent = 0
             for i, w in workers.items():
                 bar.set_postfix_str(f"R{i + 1}: M_i <= {w.estimate():.4g}, attained {w.lower:.4g}")
-                spent[i] += w.refine(first, rtol, check=check_budget)
-            target = max(w.lower for w in workers.values())
-            for i, w in workers.items():
-                bar.set_postfix_str(f"R{i + 1}: M_i <= {w.estimate():.4g}, attained {w.lower:.4g}")
-                spent[i] += w.refine(subdivisions - spent[i], rtol, target=target, check=check_budget)
-                bar.update(subdivisions - spent[i])
+                spent += w.refine(first, rtol, check=check_budget)
+            while spent < total:
+                target = max(w.lower for w in workers.values())
+                i, w = max(workers.items(), key=lambda item: item[1].estimate())
+                if w.estimate() <= target * (1 + (rtol if spent < subdivisions else max(rtol, GOOD_ENOUGH))) or not w.heap:
+                    break
+                bar.set_postfix_str(f"R{i + 1}: M_i <= {w.estimate():.4g}, attained {target:.4g}")
+                step = w.refine(min(CHUNK, total - spent), rtol, target=target, check=check_budget)
+                if step == 0:
+                    break
+                spent += step
+            bar.update(max(0, total - spent))
     finally:
         bar.close()
     evaluations = 0
@@ -235,7 +251,7 @@ def _result(rho_q, eta_q, M, M_list, K_list, low_list, cells, subdivisions, adm,
     method = (
         f"Taylor's theorem in alpha (Lagrange remainder) and centred forms with python-flint arb ball "
         f"arithmetic over alpha in [0, 1] and the box |z_k|, |v_l| <= {rho_q}, by branch and bound (monotonicity "
-        f"tests, at most {subdivisions} pieces per component); rounded up to {SIGNIFICANT_DIGITS} digits"
+        f"tests, Hansen's successive mean values, at most {subdivisions} pieces per component); rounded up to {SIGNIFICANT_DIGITS} digits"
     )
     return ResidualCertificate(
         rho=rho_q,
