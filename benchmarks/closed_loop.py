@@ -5,6 +5,7 @@ Run (from the repository root, on a quiet machine)::
     nice python benchmarks/closed_loop.py                      # all vehicles, 5 s closed loops
     nice python benchmarks/closed_loop.py --vehicle diffdrive --duration 40
     nice python benchmarks/closed_loop.py --vehicle car --duration 2 --only options
+    nice python benchmarks/closed_loop.py --vehicle car --only first-solve
 
 For each vehicle it prints
 
@@ -15,6 +16,13 @@ For each vehicle it prints
   changed alone from the scenario's settings.
 
 Every row is a fresh controller and a closed loop from the paper's start pose.
+
+``--only first-solve`` measures instead the first solve from rest (the paper's start, cold
+guess) of a ``jit`` scenario with Ipopt, twice: with the NLP's derivatives assembled from
+the compiled stage functions (``designer/control/_stages.py``, what the controller does) and
+with Ipopt's derivatives of the mapped compiled interval map (the NLP without the stage
+functions), the same problem otherwise.  It prints CPU and wall time, iterations and the
+optimal value of each (several runs with ``--repeat``, the fastest CPU time kept).
 """
 
 from __future__ import annotations
@@ -28,7 +36,9 @@ import casadi as ca
 
 from designer.errors import DesignerError
 from designer import design, design_settings, load_model
+from designer.control.controller import MPCController
 from designer.paper import SCENARIOS
+
 
 def options(base) -> dict[str, dict]:
     """One change at a time from the scenario's settings ``base``."""
@@ -74,14 +84,68 @@ def row(label: str, s: dict) -> str:
     )
 
 
+class _WithoutStageFunctions(MPCController):
+    """The controller's NLP without the stage functions: with ``jit`` and Ipopt, the MX NLP of
+    one mapped call of the compiled interval map, whose derivatives Ipopt takes from CasADi
+    (what fatrop and sqpmethod use).  Only ``_structured`` differs from the controller."""
+
+    @property
+    def _structured(self) -> bool:
+        return False
+
+    @_structured.setter
+    def _structured(self, value: bool) -> None:  # the controller sets it in __init__
+        pass
+
+
+def first_solve(name: str, structured: bool, repeat: int = 1) -> dict:
+    """The first solve from rest of scenario ``name`` (its settings, the paper's start)."""
+    d = design(load_model(SCENARIOS[name].name), {"certify": False})
+    s = d.settings.controller
+    if not (s.jit and s.solver == "ipopt"):
+        raise SystemExit(f"{name}: the stage functions are used with jit and Ipopt only (jit = {s.jit}, {s.solver})")
+    names = [v.name for v in d.control_model.states]
+    kind = MPCController if structured else _WithoutStageFunctions
+    t0 = time.perf_counter()
+    ctl = kind(d.control_model, d.cost, s)
+    x0 = ctl.setpoint.copy()
+    for key, value in d.start:
+        x0[names.index(key)] = value
+    ctl.solve(x0)  # the solver is made (and the stage functions compiled) once, outside the timing
+    build = time.perf_counter() - t0
+    assert ctl._structured == structured
+    best = None
+    for _ in range(repeat):
+        ctl.reset()
+        cpu, wall = time.process_time(), time.perf_counter()
+        sol = ctl.solve(x0)
+        cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
+        if best is None or cpu < best["cpu"]:
+            best = {"cpu": cpu, "wall": wall, "iterations": sol.iterations, "value": sol.value,
+                    "status": sol.status, "build": build}
+    return best
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--vehicle", choices=(*SCENARIOS, "all"), default="all")
     p.add_argument("--duration", type=float, default=5.0, help="simulated seconds per row")
-    p.add_argument("--only", choices=("dt", "options", "both"), default="both")
+    p.add_argument("--only", choices=("dt", "options", "both", "first-solve"), default="both")
+    p.add_argument("--repeat", type=int, default=3, help="first-solve: solves per variant (the fastest is shown)")
     args = p.parse_args(argv)
     print(f"casadi {ca.__version__}, python {platform.python_version()}, {platform.machine()}, {_cpu()}")
     names = list(SCENARIOS) if args.vehicle == "all" else [args.vehicle]
+    if args.only == "first-solve":
+        names = [n for n in names if design_settings(load_model(SCENARIOS[n].name)).controller.jit]
+        for name in names:
+            base = design_settings(load_model(SCENARIOS[name].name)).controller
+            print(f"\n{name}: first solve from rest, dt = {base.dt} s, N = {base.horizon}, jit, {base.solver}")
+            for label, structured in (("stage functions", True), ("without (MX map)", False)):
+                r = first_solve(name, structured, args.repeat)
+                print(f"  {label:<17} CPU {r['cpu']:7.3f} s  wall {r['wall']:7.3f} s  iterations {r['iterations']:4d}  "
+                      f"CPU/iteration {1e3 * r['cpu'] / r['iterations']:6.1f} ms  value {r['value']:.10e}  "
+                      f"{r['status']}  (built in {r['build']:.1f} s)", flush=True)
+        return 0
     for name in names:
         base = design_settings(load_model(SCENARIOS[name].name)).controller
         T = base.dt * base.horizon

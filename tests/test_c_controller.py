@@ -195,6 +195,38 @@ def test_bad_combinations_are_refused_before_any_work(tmp_path, capsys):
     assert (tmp_path / "folder" / "notes.txt").read_text() == "mine" and not (tmp_path / "new").exists()
 
 
+def test_writing_again_removes_the_earlier_generation_s_optional_files_only(tmp_path, capsys):
+    """``jit`` on writes ``mpc_stages.c``; the same folder written again with ``jit`` off holds
+    no ``mpc_stages.c`` of the earlier generation, and its manifest no longer lists it. A file of
+    that name which designer did not write (``--force``) is the user's and stays."""
+    import json
+
+    folder = tmp_path / "c"
+    argv = ["controller", "diffdrive", "--language", "c", "--out", str(folder), "--horizon", "5", "--no-progress"]
+    manifest = folder / ".designer-manifest.json"
+    assert main(argv) == 0
+    assert (folder / c_controller.STAGES_FILE).exists()
+    assert c_controller.STAGES_FILE in json.loads(manifest.read_text())["files"]
+    capsys.readouterr()
+    (folder / "notes.txt").write_text("mine")  # not a name the writer makes: never touched
+    assert main([*argv, "--no-jit"]) == 0
+    assert "removed mpc_stages.c: written there by an earlier generation" in capsys.readouterr().out
+    assert not (folder / c_controller.STAGES_FILE).exists()
+    assert c_controller.STAGES_FILE not in json.loads(manifest.read_text())["files"]
+    assert (folder / "notes.txt").read_text() == "mine"
+    assert "mpc_stages" not in (folder / "Makefile").read_text()
+    # the user's own file of that name, in a folder designer did not write (--force): kept
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / c_controller.STAGES_FILE).write_text("/* mine */")
+    mine = ["controller", "diffdrive", "--language", "c", "--out", str(other), "--horizon", "5", "--no-progress",
+            "--no-jit"]
+    assert main(mine) == 2 and "mpc_stages.c" in capsys.readouterr().err  # without --force: refused
+    assert main([*mine, "--force"]) == 0
+    assert "removed" not in capsys.readouterr().out
+    assert (other / c_controller.STAGES_FILE).read_text() == "/* mine */"
+
+
 def test_c_literals_keep_every_character(tmp_path):
     """A name through the C string filter, compiled and printed, is the name."""
     names = [HOSTILE, "plain", "??=??/", "\x00 nul", "\U0001F697 ß"]

@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
+import sys
 from typing import Any
 
 from ..errors import SettingsError
@@ -25,6 +27,7 @@ __all__ = [
     "load_model_from_args",
     "make_design",
     "parse_assignments",
+    "parse_max_length",
 ]
 
 
@@ -32,6 +35,9 @@ def add_model_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", metavar="MODEL", help="library name (see `designer models`) or path to a .toml model file")
     p.add_argument("--setpoint", default=None, help="override the setpoint, e.g. 'phi=pi/6,theta=0'")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--max-length", default=None, metavar="K",
+                   help="longest Lie bracket the rank condition tries (an integer >= 1; default: no limit but the "
+                   "time budget); the [cost] setting max_length")
 
 
 def add_analysis_arguments(p: argparse.ArgumentParser) -> None:
@@ -64,6 +70,11 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--time-limit", default=None, metavar="SECONDS",
                    help="wall time a warm-started solve may take (Ipopt); a late solve is a failed step "
                    "and the shifted plan is applied")
+    g.add_argument("--solver-option", action="append", default=None, metavar="KEY=VALUE", dest="solver_option",
+                   help="an option of the solver, added to the model file's or replacing one of them "
+                   "(repeatable; VALUE a number, true/false or text, 'quoted' to keep a number text); KEY= "
+                   "removes the option KEY. A model file's options are for its solver: with --solver "
+                   "another one they are not passed")
 
 
 def add_force_argument(p: argparse.ArgumentParser, *, file: bool = False) -> None:
@@ -132,6 +143,9 @@ def changes_from_args(args: argparse.Namespace) -> dict[str, Any]:
         value = getattr(args, name, None)
         if value is not None:
             changes[name] = value
+    text = getattr(args, "max_length", None)
+    if text is not None:
+        changes["max_length"] = parse_max_length(text)
     if getattr(args, "bounds", None) is not None:
         changes["input_bounds"] = _bounds(args.bounds, "--bounds")
     if getattr(args, "state_bounds", None) is not None:
@@ -141,6 +155,22 @@ def changes_from_args(args: argparse.Namespace) -> dict[str, Any]:
         if text:
             changes[name] = {k: parse_number(v, where=f"{option} {k}") for k, v in parse_assignments(text, option).items()}
     return changes
+
+
+def parse_max_length(text: str) -> int:
+    """``--max-length K``: the longest Lie bracket the rank condition tries, an integer >= 1.
+
+    >>> parse_max_length("9")
+    9
+    """
+    value = str(text).strip()
+    if not re.fullmatch(r"\+?[0-9]+", value) or int(value) < 1:
+        raise SettingsError(
+            f"--max-length must be an integer >= 1 (the longest Lie bracket the rank condition tries), got "
+            f"{text!r}; leave it out to search up to the time budget.",
+            field="max_length",
+        )
+    return int(value)
 
 
 def load_model_from_args(args: argparse.Namespace):
@@ -180,10 +210,20 @@ def _design_from_args(args: argparse.Namespace, certify: bool, quiet: bool, extr
     from ..progress import STAGES, stage_progress
     from ..settings import design_settings
 
+    from ._solver_options import apply_solver_options, check_solver_options, parse_solver_options
+
     model = load_model_from_args(args)
     changes = changes_from_args(args)
     changes.update(extra)
+    edits = parse_solver_options(getattr(args, "solver_option", None))
     settings = design_settings(model, changes, origin="command line")
+    kept = settings.origin("solver_options")
+    if "solver_options" not in changes and kept.origin == "command line":  # dropped with --solver
+        print(f"note: {kept.why}; give {settings.controller.solver}'s own with --solver-option KEY=VALUE",
+              file=sys.stderr)
+    if edits:  # before any work: an option of the wrong kind, one the solver does not have, one not there to remove
+        check_solver_options(settings.controller.solver, edits, settings.controller)
+        apply_solver_options({**_proposable_options(settings), **dict(settings.controller.solver_options)}, edits)
     if "certify" not in changes and settings.certificate.certify != certify:
         # what the command itself needs: `analyze` and `design` certify (4), `simulate` does not
         settings = settings.with_changes({"certify": certify}, origin="command", why=f"designer {args.command}")
@@ -194,4 +234,23 @@ def _design_from_args(args: argparse.Namespace, certify: bool, quiet: bool, extr
     if settings.certificate.certify:
         stages = (*stages, "certificate")
     with stage_progress(disable=quiet or args.no_progress, stages=stages) as step:
-        return design(model, settings, progress=step)
+        d = design(model, settings, progress=step)
+    if edits:
+        # over the design's options, after the proposal: an option given adds to those the design
+        # would use (the file's, or the proposed ones) instead of replacing them all
+        from dataclasses import replace
+
+        options = apply_solver_options(d.settings.controller.solver_options, edits)
+        why = "--solver-option " + " ".join(f"{k}=" if v is None else f"{k}={v!r}" for k, v in edits.items())
+        d = replace(d, settings=d.settings.with_changes({"solver_options": options}, origin="command line", why=why))
+    return d
+
+
+def _proposable_options(settings) -> dict:
+    """The solver options the proposal may still add (:func:`designer.proposal.propose_settings`):
+    Ipopt's acceptable levels, when nobody stated options."""
+    from ..proposal import IPOPT_ACCEPTABLE
+
+    if not settings.proposal.propose or "solver_options" in settings.stated() or settings.controller.solver != "ipopt":
+        return {}
+    return dict(IPOPT_ACCEPTABLE)

@@ -81,6 +81,8 @@ def _run_c(args: argparse.Namespace) -> int:
     s = d.settings.controller
     linked = f", linked against {files.casadi_dir}" if files.casadi_dir is not None else ", plain C"
     print(f"wrote {len(files.files)} files into {folder.path} (N = {s.horizon}, dt = {s.dt} s, {files.solver}{linked})")
+    if files.removed:
+        print(f"removed {', '.join(files.removed)}: written there by an earlier generation, not used by this one")
     print(f"build and run: make -C {folder.path} && {folder.path / 'mpc_demo'}")
     for note in (*files.notes, *d.notes):
         print(f"note: {note}")

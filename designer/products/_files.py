@@ -206,6 +206,24 @@ class OutputFolder:
     def write_text(self, name: str, text: str) -> Path:
         return self.write([name], lambda s: (s / name).write_text(text, encoding="utf-8"))[0]
 
+    def remove_stale(self, names: Iterable[str]) -> list[str]:
+        """Remove those of ``names`` that designer wrote here before and not in this run.
+
+        For a writer whose products vary with the settings (the C controller's optional files):
+        what an earlier generation wrote and this one does not make would otherwise lie beside
+        the new files as if it belonged to them.  Only files the manifest lists go (designer
+        wrote them); a file of such a name that designer did not write is the user's and stays.
+        Returns the names removed.
+        """
+        written = {p.name for p in self.written}
+        removed = [n for n in names if n in self._owned and n not in written]
+        for name in removed:
+            (self.path / name).unlink(missing_ok=True)
+            self._owned.discard(name)
+        if removed:
+            self._write_manifest()
+        return removed
+
     def save_figure(self, fig, name: str) -> Path:
         """A Matplotlib figure as PNG (:func:`designer.products.plots.save_figure`)."""
         from .plots import save_figure

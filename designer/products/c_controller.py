@@ -16,6 +16,10 @@
                      ``--solve``, the input for each state read from stdin
     Makefile         ``make -C DIR`` builds ``mpc_demo`` and ``libmpc.so`` with gcc
 
+Written again into the same folder, it removes the optional files of the earlier generation
+that the new one does not make (``mpc_stages.c`` after turning ``jit`` off, ...), but only
+those the folder's manifest lists as designer's.
+
 The NLP is the controller's own: its transcription and its solver options
 (:meth:`~designer.control.controller.MPCController.solver_options`), the cold and the warm ones.
 With ``jit`` and Ipopt it is the controller's NLP itself, whose derivatives call compiled stage
@@ -84,6 +88,8 @@ class CControllerFiles:
     solver: the NLP solver of the generated code.
     casadi_dir: the casadi installation the Makefile links against (``None``: not needed).
     notes: what the C controller does differently from the design (a replaced solver).
+    removed: optional files of an earlier generation into the same folder that this one does
+        not make (e.g. ``mpc_stages.c``), removed; only files designer wrote there.
     """
 
     folder: Path
@@ -91,6 +97,7 @@ class CControllerFiles:
     solver: str
     casadi_dir: Path | None
     notes: tuple[str, ...] = ()
+    removed: tuple[str, ...] = ()
 
 
 # -- C text -------------------------------------------------------------------------------
@@ -395,5 +402,7 @@ def write_c_controller(
             (stage / name).write_text(_render(template, context), encoding="utf-8")
 
     files = folder.write(names, writer)
+    # an earlier generation's optional files this one does not make (only those designer wrote)
+    removed = folder.remove_stale(nm for nm in C_FILES if nm not in names)
     return CControllerFiles(folder=folder.path, files=tuple(files), solver=solver, casadi_dir=casadi_dir,
-                            notes=tuple(notes))
+                            notes=tuple(notes), removed=tuple(removed))
