@@ -27,6 +27,11 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   ``T = N dt``, and it grows with the degree of nonholonomy (the shunting manoeuvres get
   longer): :data:`HORIZON_TIME` per degree, with ``N =`` :data:`INTERVALS` (``dt = T / N``).
 * **Duration.** :data:`RUN_TIME` per degree of nonholonomy, long enough to settle.
+* **Restarts.** From a degree of nonholonomy of :data:`DEEP` on, a step whose value does
+  not fall by a tenth of its stage cost (relaxed dynamic programming) solves
+  :data:`RESTARTS` manoeuvre guesses as well and keeps the lowest optimum
+  (:mod:`designer.control._restarts`): the car with a trailer otherwise stands still
+  0.5 m short of the setpoint, in a local optimum of (6) that the warm start never leaves.
 * **Input bounds.** None: the proposal does not invent actuator limits; bounds make the
   horizon needed longer (state them in ``[controller]`` where they are known).
 
@@ -54,6 +59,7 @@ __all__ = [
     "INTERVALS",
     "IPOPT_ACCEPTABLE",
     "MAX_ITERATIONS",
+    "RESTARTS",
     "RUN_TIME",
     "SIZE_SCALE",
     "depth",
@@ -89,6 +95,9 @@ INTERVALS = {1: 20, 2: 30, 3: 30, 4: 60, 5: 60}
 #: Largest sampling time proposed where the horizon N is stated and T / N would be longer:
 #: a steering angle can pass pi/2 between two samples of a longer one.
 MAX_SAMPLING_TIME = 1.0
+
+#: Manoeuvre guesses solved at a step that does not decrease the value (from :data:`DEEP` on).
+RESTARTS = 6
 
 #: Proposed closed-loop duration by degree of nonholonomy, seconds.
 RUN_TIME = {1: 20.0, 2: 40.0, 3: 60.0, 4: 200.0, 5: 250.0}
@@ -177,6 +186,12 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
         if dt < T / N:
             why = f"{MAX_SAMPLING_TIME:g} s at most (T / N = {T / N:g} s would step over the manoeuvres)"
         changes["dt"] = (dt, why)
+    if "restarts" not in stated and k >= DEEP:
+        changes["restarts"] = (
+            RESTARTS,
+            f"a step whose value does not fall (relaxed dynamic programming) also solves {RESTARTS} manoeuvre "
+            "guesses: the warm start alone stays in local optima short of the setpoint at this degree",
+        )
     if "duration" not in stated:
         changes["duration"] = (_by_depth(RUN_TIME, k), f"long enough to settle at a degree of nonholonomy of {k}")
     out = settings

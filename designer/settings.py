@@ -21,6 +21,15 @@ Every key has one meaning and one name (``docs/choosing-settings.md``):
 >>> s = design_settings(load_model("car"), {"duration": 10}, origin="command line")
 >>> s.controller.horizon, s.origin("horizon").origin, s.origin("duration").origin
 (400, 'paper', 'command line')
+
+A layer that changes the solver without stating its own ``solver_options`` drops those of
+the layers below: they were written for the other solver (the car's Ipopt "acceptable"
+levels), and the new one would refuse them.  The drop is recorded as the origin of
+``solver_options``:
+
+>>> s = design_settings(load_model("car"), {"solver": "fatrop"}, origin="command line")
+>>> s.controller.solver_options, s.origin("solver_options").why.split(") ")[1]
+((), "are ipopt's; not passed to fatrop")
 """
 
 from __future__ import annotations
@@ -198,7 +207,29 @@ class DesignSettings:
             except TypeError as exc:  # a value of the wrong kind, e.g. a list for dt
                 raise SettingsError(f"invalid settings {sorted(values)}: {exc}.") from None
         new = tuple(Origin(name, origin, why) for name in changes)
-        return replace(out, origins=tuple(o for o in out.origins if o.name not in changes) + new)
+        dropped = self._solver_options_dropped(out, changes)
+        if dropped is not None:
+            out = replace(out, controller=replace(out.controller, solver_options=()))
+            new += (Origin("solver_options", origin, dropped),)
+        named = {o.name for o in new}
+        return replace(out, origins=tuple(o for o in out.origins if o.name not in named) + new)
+
+    def _solver_options_dropped(self, new: "DesignSettings", changes: Mapping[str, Any]) -> str | None:
+        """Why the solver options are dropped by ``changes``, or ``None`` when they are kept.
+
+        Solver options are the options of one solver (Ipopt's ``acceptable_tol`` means nothing
+        to fatrop, which refuses it): a change of the solver that states no options of its own
+        does not pass on the ones stated for the previous solver.
+        """
+        old_solver, new_solver = self.controller.solver, new.controller.solver
+        if "solver" not in changes or "solver_options" in changes or new_solver == old_solver:
+            return None
+        options = dict(self.controller.solver_options)
+        if not options:
+            return None
+        source = self.origin("solver_options").origin
+        return (f"the solver options {', '.join(sorted(options))} ({source}) are {old_solver}'s; "
+                f"not passed to {new_solver}")
 
     def stated(self) -> dict[str, Origin]:
         """The settings that someone stated (not left at their default), by name."""
@@ -318,7 +349,7 @@ def _pairs(value: object, what: str, *, positive: bool) -> tuple[tuple[str, floa
 
 # Values that reach a validator which would read strings as SymPy: parsed here through the
 # whitelist parser instead, so that a model file's strings are never handed to sympify.
-_NUMERIC = {"dt", "tolerance", "objective_scale", "warm_mu_init", "time_limit"}
+_NUMERIC = {"dt", "tolerance", "objective_scale", "warm_mu_init", "time_limit", "restart_decrease"}
 
 
 def _coerce(name: str, value: Any) -> Any:

@@ -131,7 +131,7 @@ def test_an_active_state_bound_is_the_same_constraint(designs, modules):
 
 def test_the_module_is_code_not_serialised_functions(designs):
     text = designs["car"][1].read_text()
-    assert "deserialize" not in text and len(text) < 30_000
+    assert "deserialize" not in text and len(text) < 34_000  # the class, checks, three solvers, the guesses of restarts
     for line in ("DT = 0.25", "N = 20", "COST_WEIGHTS = [1e12, 1e6, 1e6, 1, 1, 1, 0.01, 0.01]",
                  "COST_EXPONENTS = [12, 4, 6, 12, 12, 12, 12, 12]", "x[4] * ca.tan(x[3]) / P['l'],",
                  "P['c_v'] * u[0],", "TOLERANCE = 1e-13", "U_UB = np.array([5, 2.5], dtype=float)"):
@@ -141,7 +141,7 @@ def test_the_module_is_code_not_serialised_functions(designs):
     trailer = render_controller_module(design(load_model("car-trailer-1"), {"certify": False, "horizon": 2}).controller)
     for line in ("x[4] - x[1] / P['d1'],", "ca.fabs(x[1]),", "COST_EXPONENTS = [8, 8 / 3, 8, 4, 2, 8, 8, 8, 8]"):
         assert line in trailer, line
-    assert len(trailer) < 30_000
+    assert len(trailer) < 34_000
     compile(text, "car.py", "exec")
 
 
@@ -334,6 +334,69 @@ def test_a_jit_design_gives_a_module_that_compiles_when_it_can(diffdrive_model, 
     used, u = run.stdout.strip().split(" ", 1)
     assert used == "False" and "not on PATH" in run.stderr
     np.testing.assert_allclose(json.loads(u), reference, rtol=0, atol=1e-6)
+
+
+def _jit_module(diffdrive_model, tmp_path):
+    model = diffdrive_model.second_order()
+    cost = stage_cost([1, 2, 1, 1, 1], [1, 1], model.states, model.inputs)
+    settings = ControllerSettings(dt=0.1, horizon=8, input_bounds={"u1": 0.2, "u2": 0.5}, jit=True)
+    (tmp_path / "jit.py").write_text(render_controller_module(build_controller(model, cost, settings), start={"x": 1.0}))
+    return "import sys; sys.path.insert(0, %r); import jit; jit.Controller()" % str(tmp_path)
+
+
+@pytest.mark.skipif(not (shutil.which("gcc") and hasattr(os, "killpg")), reason="needs gcc and process groups")
+def test_ctrl_c_during_the_module_s_compile_stops_the_compiler(diffdrive_model, tmp_path):
+    """The module compiles with gcc as a child it waits for, as the library does: a SIGINT sent
+    to the process alone (a kernel's interrupt) raises at once, and the compiler's process group
+    (a driver with two children here) is stopped. Under CasADi's own JIT (system()) the signal
+    was lost until the compiler ended."""
+    import signal
+    import time
+
+    script = _jit_module(diffdrive_model, tmp_path)
+    tools = tmp_path / "bin"
+    tools.mkdir()
+    started = tmp_path / "compiler.pid"
+    (tools / "gcc").write_text(f'#!/bin/sh\necho $$ > {started}\nsleep 60 & sleep 61\nwait\n')
+    (tools / "gcc").chmod(0o755)
+    env = {**os.environ, "PATH": f"{tools}{os.pathsep}{os.environ['PATH']}"}
+    child = subprocess.Popen([sys.executable, "-I", "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, env=env)
+    try:
+        for _ in range(6000):  # the "compiler" has started, with its children
+            if started.exists() and started.read_text().strip() and child.poll() is None:
+                break
+            assert child.poll() is None, child.communicate()[1]
+            time.sleep(0.02)
+        group = int(started.read_text())
+        time.sleep(0.2)
+        child.send_signal(signal.SIGINT)
+        out, err = child.communicate(timeout=30)  # lost, it would wait for the sleeps (60 s)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert "KeyboardInterrupt" in err and child.returncode != 0, err
+    for _ in range(250):  # the driver and both sleeps are gone (reaped, or never a zombie for long)
+        try:
+            os.killpg(group, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.02)
+    else:
+        raise AssertionError("the compiler's process group is still running")
+
+
+def test_a_failing_compile_in_the_module_says_so(diffdrive_model, tmp_path):
+    script = _jit_module(diffdrive_model, tmp_path)
+    tools = tmp_path / "bin"
+    tools.mkdir()
+    (tools / "gcc").write_text("#!/bin/sh\necho 'gcc: fatal error: no space left' >&2\nexit 1\n")
+    (tools / "gcc").chmod(0o755)
+    env = {**os.environ, "PATH": f"{tools}{os.pathsep}{os.environ['PATH']}"}
+    run = subprocess.run([sys.executable, "-I", "-c", script], capture_output=True, text=True, env=env, timeout=300)
+    assert run.returncode != 0
+    assert ("RuntimeError: JIT = True: the C compile of the interval map failed (gcc: fatal error: no space left); "
+            "set JIT = False.") in run.stderr
 
 
 # ------------------------------------------------------------------ the printer

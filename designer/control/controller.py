@@ -42,6 +42,7 @@ import numpy as np
 import sympy as sp
 
 from ._casadi import to_casadi_function
+from ._restarts import manoeuvre_guesses
 from ._stages import compiled_stage_functions, structured_nlp
 from ._transcription import compiled, interval_map
 from .settings import INTEGRATORS, SOLVERS, ControllerSettings
@@ -153,6 +154,9 @@ class Solution:
     iterations: solver iterations.
     solve_time: wall time of the solver call, seconds.
     success: whether the solver reported convergence.
+    restarts: alternative initial guesses solved at this step (settings ``restarts``),
+        whose iterations and time are included in ``iterations`` and ``solve_time``.
+    restarted: the plan is one of those, lower than the warm-started solve's.
     """
 
     u: np.ndarray
@@ -163,6 +167,8 @@ class Solution:
     iterations: int
     solve_time: float
     success: bool
+    restarts: int = 0
+    restarted: bool = False
 
 
 class MPCController:
@@ -226,6 +232,8 @@ class MPCController:
         self._build_nlp()
         self._solvers: dict[str, ca.Function] = {}
         self._previous: dict[str, np.ndarray] | None = None
+        self._last_applied: tuple[float, float] | None = None  # (V, cost of the first interval)
+        self._rollout: ca.Function | None = None
 
     # -- construction ---------------------------------------------------------
     def _box(self, symbols: Sequence[sp.Symbol], bounds: Mapping[str, tuple[float, float]], what: str):
@@ -426,6 +434,7 @@ class MPCController:
     def reset(self) -> None:
         """Forget the previous solution: the next solve starts cold."""
         self._previous = None
+        self._last_applied = None
 
     # -- solving -----------------------------------------------------------------
     def check_state(self, x: Sequence[float], slack: float = 0.0) -> np.ndarray:
@@ -516,25 +525,20 @@ class MPCController:
             ratio = scale / shifted["scale"]  # multipliers scale with the objective
             args["lam_x0"] = shifted["lam_x"] * ratio
             args["lam_g0"] = shifted["lam_g"] * ratio
-        # a Ctrl-C inside the solve (or the solver's construction) stops it, and is raised here
-        with _SigintWatch(quiet=True) as sigint:
-            try:
-                solver = self._solver(warm)
-                t0 = time.perf_counter()
-                res = solver(**args)
-            except (RuntimeError, SystemError) as exc:
-                if not sigint.caught:  # a real error, not CasADi reporting the interrupt
-                    _raise_for_solver_option(exc, s)
-                    raise
-        if sigint.caught:
-            raise KeyboardInterrupt
-        elapsed = time.perf_counter() - t0
+        solver, res, elapsed = self._call(warm, args)
         stats = solver.stats()
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False)) or status in _IPOPT_SUCCESS
         iterations = int(stats.get("iter_count", -1))
         w = np.array(res["x"]).ravel()
         value = float(res["f"]) / scale
+        restarts, restarted = 0, False
+        if shifted is not None and s.restarts and not self._decreased(success, value):
+            best, restarts, its, seconds = self._restart(x, value if success else math.inf)
+            iterations, elapsed = iterations + its, elapsed + seconds
+            if best is not None:
+                res, w, value, scale, status = best
+                success = restarted = True
         if success or (shifted is None and np.all(np.isfinite(w))):
             self._previous = {
                 "w": w,
@@ -549,6 +553,7 @@ class MPCController:
             w = shifted["w"]
             value = float(self._J_fun(w))
         X, U = self._split(w)
+        self._last_applied = (value, float(self.F(X[0], U[0])[1]))
         return Solution(
             u=U[0].copy(),
             x_pred=X,
@@ -558,7 +563,62 @@ class MPCController:
             iterations=iterations,
             solve_time=elapsed,
             success=success,
+            restarts=restarts,
+            restarted=restarted,
         )
+
+    def _call(self, warm: bool, args: dict) -> tuple[ca.Function, dict, float]:
+        """One solver call; a Ctrl-C inside it (or the solver's construction) is raised here."""
+        with _SigintWatch(quiet=True) as sigint:
+            try:
+                solver = self._solver(warm)
+                t0 = time.perf_counter()
+                res = solver(**args)
+            except (RuntimeError, SystemError) as exc:
+                if not sigint.caught:  # a real error, not CasADi reporting the interrupt
+                    _raise_for_solver_option(exc, self.settings)
+                    raise
+        if sigint.caught:
+            raise KeyboardInterrupt
+        return solver, res, time.perf_counter() - t0
+
+    def _decreased(self, success: bool, value: float) -> bool:
+        """Whether the warm solve shows the decrease of relaxed dynamic programming,
+        ``V(x+) <= V(x) - a l(x, u)`` with ``a = restart_decrease``, against the plan applied
+        at the previous step (its value and the cost of its first interval)."""
+        prev = self._last_applied
+        if not success or prev is None:
+            return success
+        V, stage = prev
+        return V - value >= self.settings.restart_decrease * stage
+
+    def _restart(self, x: np.ndarray, value: float):
+        """Solve (6) from the ``restarts`` manoeuvre guesses of :func:`manoeuvre_guesses`.
+
+        Returns ``(best, solves, iterations, seconds)``; ``best`` is ``(res, w, value,
+        scale, status)`` of the lowest optimum below ``value``, or ``None``.
+        """
+        n, m, N = self._layout
+        if self._rollout is None:
+            self._rollout = self.F.mapaccum(N)
+        rollout = lambda x0, U: np.array(self._rollout(x0, U.T)[0]).T  # noqa: E731
+        guesses = manoeuvre_guesses(x, rollout, N, self.settings.dt, (self.u_lb, self.u_ub),
+                                    (self.x_lb, self.x_ub), self.settings.restarts)
+        best, iterations, seconds = None, 0, 0.0
+        for X, U in guesses:
+            w0 = self._join(X, U)
+            scale = self._scale(w0)
+            args = {"x0": w0, "p": np.append(x, scale), "lbx": self._lbw, "ubx": self._ubw, "lbg": 0.0, "ubg": 0.0}
+            solver, res, elapsed = self._call(False, args)
+            stats = solver.stats()
+            iterations += int(stats.get("iter_count", 0))
+            seconds += elapsed
+            status = str(stats.get("return_status", "unknown"))
+            ok = bool(stats.get("success", False)) or status in _IPOPT_SUCCESS
+            v = float(res["f"]) / scale
+            if ok and math.isfinite(v) and v < (value if best is None else best[2]):
+                best = (res, np.array(res["x"]).ravel(), v, scale, status)
+        return best, len(guesses), iterations, seconds
 
     def _scale(self, w0: np.ndarray) -> float:
         if self.settings.objective_scale != "value":

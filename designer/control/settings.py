@@ -141,6 +141,19 @@ class ControllerSettings:
     applies an unconverged one.  The first solve, from rest before the run starts, is not
     limited.  Set it below ``dt`` (the time the plant waits for its input)."""
 
+    restarts: int = 0
+    """Alternative initial guesses solved at a step whose warm-started solve failed or did not
+    decrease the value as relaxed dynamic programming asks, ``V(x+) <= V(x) - a l(x, u)`` with
+    ``a = restart_decrease`` (theory note, Section 12).  Each guess is a smooth, bounded
+    manoeuvre from the measured state, solved with the first solve's options; the lowest
+    optimum found, warm one included, is applied and followed.  The problem (6) of a vehicle
+    with trailers has local optima where it stands still short of the setpoint, at which a
+    warm-started solver stays; ``0`` solves once per step (the paper's controller)."""
+
+    restart_decrease: float = 0.1
+    """The fraction ``a`` of the stage cost below which a step's decrease starts the
+    ``restarts`` (``0 < a <= 1``)."""
+
     solver_options: Mapping[str, object] | tuple = ()
     """Extra options passed verbatim to the solver (e.g. ``{"print_level": 5}``)."""
 
@@ -203,6 +216,16 @@ class ControllerSettings:
                     "Use solver='ipopt' or time_limit=None."
                 )
             object.__setattr__(self, "time_limit", limit)
+        if isinstance(self.restarts, bool) or int(self.restarts) != self.restarts or not 0 <= self.restarts <= 100:
+            raise SettingsError(f"restarts must be a whole number of initial guesses from 0 to 100, got {self.restarts!r}.")
+        object.__setattr__(self, "restarts", int(self.restarts))
+        decrease = _number(self.restart_decrease, "restart_decrease")
+        if not 0 < decrease <= 1:
+            raise SettingsError(
+                f"restart_decrease is the fraction a of the stage cost in V(x+) <= V(x) - a l(x, u), "
+                f"between 0 (exclusive) and 1; got {self.restart_decrease!r}."
+            )
+        object.__setattr__(self, "restart_decrease", decrease)
         opts = self.solver_options
         opts = tuple(sorted((opts.items() if isinstance(opts, Mapping) else opts), key=lambda kv: kv[0]))
         object.__setattr__(self, "solver_options", opts)

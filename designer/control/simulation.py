@@ -103,6 +103,8 @@ class SimulationResult:
     wall_time: wall time of the whole run (s).
     interrupted: the run was stopped early (KeyboardInterrupt); arrays are partial.
     metadata: model name, settings and other descriptive data (JSON-able).
+    restarts: alternative initial guesses solved per step (settings ``restarts``), ``(K,)``.
+    restarted: whether a step applied the plan of one of them, ``(K,)``.
     """
 
     t: np.ndarray
@@ -126,6 +128,16 @@ class SimulationResult:
     settling_time: float | None = None
     tolerances: tuple[tuple[str, float], ...] = ()
     pose: tuple[str | None, str | None, str | None] = (None, None, None)
+    restarts: np.ndarray | None = None
+    restarted: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        # runs saved before restarts existed, and results built by hand, had none
+        K = self.u.shape[0]
+        if self.restarts is None:
+            object.__setattr__(self, "restarts", np.zeros(K, dtype=int))
+        if self.restarted is None:
+            object.__setattr__(self, "restarted", np.zeros(K, dtype=bool))
 
     @property
     def dt(self) -> float | None:
@@ -187,6 +199,9 @@ class SimulationResult:
             "iterations_median": float(np.median(self.iterations)) if st.size else None,
             "iterations_max": int(np.max(self.iterations)) if st.size else None,
             "failed_steps": self.failures,
+            "restart_steps": int(np.count_nonzero(self.restarts)),
+            "restart_solves": int(np.sum(self.restarts)),
+            "restarted_steps": int(np.count_nonzero(self.restarted)),
             "interrupted": self.interrupted,
         }
 
@@ -205,7 +220,8 @@ class SimulationResult:
         )
 
     # -- persistence ----------------------------------------------------------------
-    _ARRAYS = ("t", "x", "u", "V", "iterations", "solve_time", "success", "fine_t", "fine_x", "setpoint")
+    _ARRAYS = ("t", "x", "u", "V", "iterations", "solve_time", "success", "fine_t", "fine_x", "setpoint",
+               "restarts", "restarted")
 
     def save(self, path: str | Path) -> Path:
         """Write ``path`` (``.npz`` arrays + JSON metadata) and a CSV of the samples beside it.
@@ -256,7 +272,7 @@ class SimulationResult:
     def load(cls, path: str | Path) -> "SimulationResult":
         """Read a result written by :meth:`save`."""
         with np.load(Path(path).with_suffix(".npz"), allow_pickle=False) as data:
-            arrays = {k: data[k] for k in cls._ARRAYS}
+            arrays = {k: data[k] for k in cls._ARRAYS if k in data}
             meta = json.loads(str(data["meta"]))
         return cls(
             **arrays,
@@ -498,6 +514,8 @@ def simulate(
     its = np.empty(K, dtype=int)
     st = np.empty(K)
     ok = np.empty(K, dtype=bool)
+    restarts = np.zeros(K, dtype=int)
+    restarted = np.zeros(K, dtype=bool)
     status: list[str] = []
     fine_t = np.empty(K * substeps + 1)
     fine_x = np.empty((K * substeps + 1, n))
@@ -516,6 +534,7 @@ def simulate(
         for k in range(K):
             sol = controller.solve(X[k])
             U[k], V[k], its[k], st[k], ok[k] = sol.u, sol.value, sol.iterations, sol.solve_time, sol.success
+            restarts[k], restarted[k] = sol.restarts, sol.restarted
             status.append(sol.status)
             try:
                 xs = np.array(P(X[k], sol.u)).T  # substeps x n
@@ -575,6 +594,8 @@ def simulate(
         iterations=its[:done],
         solve_time=st[:done],
         success=ok[:done],
+        restarts=restarts[:done],
+        restarted=restarted[:done],
         status=tuple(status[:done]),
         fine_t=fine_t[:nf],
         fine_x=fine_x[:nf],

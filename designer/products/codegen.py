@@ -76,6 +76,8 @@ SETTINGS_IN_MODULE = {
     "jit": "JIT",
     "time_limit": "TIME_LIMIT",
     "solver_options": "SOLVER_OPTIONS",
+    "restarts": "RESTARTS",
+    "restart_decrease": "RESTART_DECREASE",
 }
 
 #: SymPy function -> the CasADi function the generated code calls (one argument); the
@@ -382,7 +384,20 @@ def _module_settings(s: ControllerSettings) -> dict[str, str]:
         "JIT": _pylit(s.jit),
         "TIME_LIMIT": _pylit(s.time_limit),
         "SOLVER_OPTIONS": _pylit(dict(s.solver_options)),
+        "RESTARTS": _pylit(s.restarts),
+        "RESTART_DECREASE": _pylit(s.restart_decrease),
     }
+
+
+def _restart_code() -> _Emitted:
+    """The manoeuvre guesses of :mod:`designer.control._restarts`, as the module's own code:
+    one source, so the generated controller restarts exactly as the library's."""
+    import inspect
+
+    from ..control import _restarts
+
+    source = inspect.getsource(_restarts)
+    return _Emitted(source[source.index("# Peak speeds"):].rstrip() + "\n")
 
 
 def _aligned(lines: Sequence[str]) -> list[str]:
@@ -454,6 +469,7 @@ def render_controller_module(
         bounded=[nm for nm, lo, hi in zip(names, ctrl.x_lb, ctrl.x_ub) if np.isfinite(lo) or np.isfinite(hi)],
         demo_duration=float(demo_duration),
         start=start,
+        restart_code=_restart_code(),
     )
 
 

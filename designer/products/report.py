@@ -79,7 +79,7 @@ def format_report(doc: dict) -> str:
 
 #: The settings shown in a design report, in this order (the others are in analysis.json).
 _REPORTED = (
-    "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "integrator",
+    "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "solver_options", "integrator",
     "tolerance", "objective_scale", "jit", "start", "duration", "state_tolerances",
 )
 
@@ -104,6 +104,9 @@ def format_design_report(d) -> str:
         "start": ", ".join(f"{k} = {v:g}" for k, v in d.start),
         "duration": f"{s.closed_loop.duration:g} s",
         "state_tolerances": ", ".join(f"{k} = {v:g}" for k, v in s.closed_loop.state_tolerances) or None,
+        # "none" when someone cleared them (a change of solver), nothing when nobody stated any
+        "solver_options": ", ".join(f"{k} = {v!r}" for k, v in s.controller.solver_options)
+        or (None if s.origin("solver_options").origin == "default" else "none"),
     }
     model_bounds = [
         (sym.name, (float(d.control_model.numeric(i.start)), float(d.control_model.numeric(i.end))))
@@ -166,6 +169,9 @@ def format_closed_loop(result) -> str:
         lines.append(f"  value function ROSE: by up to {rise:.2e} V(0) in one step")
     lines.append(f"  failed solves: {s['failed_steps']} of {s['steps']}; solve time median "
                  f"{1e3 * (s['solve_time_median'] or 0):.1f} ms, max {1e3 * (s['solve_time_max'] or 0):.1f} ms")
+    if s.get("restart_steps"):
+        lines.append(f"  restarts: {s['restart_steps']} steps did not decrease V enough and solved "
+                     f"{s['restart_solves']} other initial guesses; {s['restarted_steps']} of them found a lower optimum")
     if s["step_time_max"] is not None:
         late = s["steps_over_dt"]
         verdict = "every step within dt" if not late else f"{late} steps took longer than dt"

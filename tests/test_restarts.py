@@ -1,0 +1,137 @@
+"""Restarts: steps that do not decrease the value solve manoeuvre guesses too.
+
+The car with a trailer under its proposed settings stands still 0.5 m short of the setpoint
+in a local optimum of (6) (issue 9); the state below is where a closed loop of the old
+controller stalled.
+"""
+
+import importlib.util
+
+import numpy as np
+import pytest
+
+from designer import SettingsError, design, load_model
+from designer.control._restarts import manoeuvre_guesses
+from designer.control.settings import ControllerSettings
+from designer.control.simulation import SimulationResult
+from designer.products.codegen import write_controller_module
+
+STALL = np.array([0.4864, -0.0715, 0.1341, -0.0244, -0.2024, 0.0, 0.0])  # x, y, phi, theta0, theta1, v1, v2
+
+
+def _double_integrator(dt):
+    def rollout(x0, U):
+        X, x = [], np.array(x0, float)
+        for u in U:
+            x = np.array([x[0] + dt * x[1] + dt * dt / 2 * u[0], x[1] + dt * u[0]])
+            X.append(x)
+        return np.array(X)
+    return rollout
+
+
+def test_guesses_follow_the_dynamics_and_the_bounds():
+    dt, N = 0.5, 40
+    rollout = _double_integrator(dt)
+    x = np.array([0.3, 0.0])
+    ub = np.array([np.inf, 0.05])  # a speed bound most of the wider manoeuvres break
+    guesses = manoeuvre_guesses(x, rollout, N, dt, (np.array([-np.inf]), np.array([np.inf])), (-ub, ub), 5)
+    assert 1 <= len(guesses) <= 5
+    for X, U in guesses:
+        assert X.shape == (N + 1, 2) and U.shape == (N, 1)
+        np.testing.assert_array_equal(X[0], x)
+        np.testing.assert_allclose(X[1:], rollout(x, U))
+        assert np.all(np.abs(X[1:, 1]) <= 0.05)
+        # zero-mean velocity profiles: the speed comes back to where it started
+        assert abs(X[-1, 1] - x[1]) < 1e-9
+        assert np.ptp(U) > 0
+
+
+def test_guesses_are_drawn_from_the_state():
+    dt, N = 0.5, 20
+    rollout = _double_integrator(dt)
+    bounds = (np.array([-np.inf]), np.array([np.inf]))
+    box = (np.full(2, -np.inf), np.full(2, np.inf))
+    a = manoeuvre_guesses(np.array([0.3, 0.0]), rollout, N, dt, bounds, box, 3)
+    b = manoeuvre_guesses(np.array([0.3, 0.0]), rollout, N, dt, bounds, box, 3)
+    c = manoeuvre_guesses(np.array([0.31, 0.0]), rollout, N, dt, bounds, box, 3)
+    assert len(a) == 3
+    for (_, Ua), (_, Ub) in zip(a, b):
+        np.testing.assert_array_equal(Ua, Ub)  # a serial run and a Dask worker draw the same
+    assert not np.allclose(a[0][1], c[0][1])
+
+
+def test_input_bounds_scale_and_limit_the_guesses():
+    dt, N = 0.5, 20
+    rollout = _double_integrator(dt)
+    lo, hi = np.array([-0.01]), np.array([0.01])
+    box = (np.full(2, -np.inf), np.full(2, np.inf))
+    for _, U in manoeuvre_guesses(np.zeros(2), rollout, N, dt, (lo, hi), box, 4):
+        assert np.all(U >= lo) and np.all(U <= hi)
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"restarts": -1}, "restarts"), ({"restarts": 2.5}, "restarts"), ({"restarts": True}, "restarts"),
+    ({"restart_decrease": 0}, "restart_decrease"), ({"restart_decrease": 1.5}, "restart_decrease"),
+])
+def test_bad_restart_settings(changes, message):
+    with pytest.raises(SettingsError, match=message):
+        ControllerSettings(**changes)
+
+
+def test_proposed_for_deep_vehicles_only():
+    deep = design(load_model("car-trailer-1"), {"certify": False})
+    assert deep.settings.controller.restarts > 0
+    assert deep.settings.origin("restarts").origin == "proposed"
+    shallow = design(load_model("unicycle"), {"certify": False})
+    assert shallow.settings.controller.restarts == 0
+    paper = design(load_model("car"), {"certify": False})
+    assert paper.settings.controller.restarts == 0  # the paper's controller solves once per step
+
+
+def test_restart_leaves_the_local_optimum_of_standing_still(tmp_path):
+    d = design(load_model("car-trailer-1"), {"certify": False, "restarts": 3})
+    c = d.controller
+    first = c.solve(STALL)
+    # the first solve stays where it is: its plan is (nearly) the vehicle standing still
+    still = c.value_of(np.tile(STALL, (c.N + 1, 1)), np.zeros((c.N, c.m)))
+    assert first.value == pytest.approx(still, rel=1e-3)
+    assert np.ptp(first.x_pred[:, 0]) < 0.01
+    second = c.solve(STALL)  # the vehicle has not moved
+    # no decrease from standing still: three manoeuvres are solved and a lower optimum kept
+    assert second.restarts == 3 and second.restarted and second.success
+    assert second.value < 0.8 * first.value
+    assert np.ptp(second.x_pred[:, 0]) > 0.05  # it moves
+    assert second.value == pytest.approx(c.value_of(second.x_pred, second.u_pred), rel=1e-9)
+
+    # the generated module restarts the same way (its guesses are the library's code)
+    path = write_controller_module(c, tmp_path / "trailer.py")
+    spec = importlib.util.spec_from_file_location("trailer", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.RESTARTS == 3
+    ctrl = module.Controller()
+    np.testing.assert_allclose(ctrl.step(STALL), first.u, atol=1e-6)
+    np.testing.assert_allclose(ctrl.step(STALL), second.u, atol=1e-6)
+    assert ctrl.last_value == pytest.approx(second.value, rel=1e-6)
+
+    # the next warm solve follows the restarted plan
+    third = c.solve(second.x_pred[1])
+    assert third.value < second.value
+
+
+def test_summary_and_files_keep_the_restarts(tmp_path):
+    K = 3
+    res = SimulationResult(
+        t=np.arange(K + 1.0), x=np.zeros((K + 1, 1)), u=np.zeros((K, 1)), V=np.array([3.0, 2.0, 1.0]),
+        iterations=np.ones(K, int), solve_time=np.ones(K), success=np.ones(K, bool), status=("ok",) * K,
+        fine_t=np.arange(K + 1.0), fine_x=np.zeros((K + 1, 1)), first_accuracy_time=None, accuracy=(),
+        state_names=("x",), input_names=("u",), setpoint=np.zeros(1), wall_time=1.0,
+        restarts=np.array([0, 6, 6]), restarted=np.array([False, True, False]),
+    )
+    s = res.summary()
+    assert (s["restart_steps"], s["restart_solves"], s["restarted_steps"]) == (2, 12, 1)
+    back = SimulationResult.load(res.save(tmp_path / "run"))
+    np.testing.assert_array_equal(back.restarts, [0, 6, 6])
+    np.testing.assert_array_equal(back.restarted, [False, True, False])
+    old = SimulationResult(**{**res.__dict__, "restarts": None, "restarted": None})
+    assert old.summary()["restart_steps"] == 0
