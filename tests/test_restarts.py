@@ -34,7 +34,7 @@ def test_guesses_follow_the_dynamics_and_the_bounds():
     rollout = _double_integrator(dt)
     x = np.array([0.3, 0.0])
     ub = np.array([np.inf, 0.05])  # a speed bound most of the wider manoeuvres break
-    guesses = manoeuvre_guesses(x, rollout, N, dt, (np.array([-np.inf]), np.array([np.inf])), (-ub, ub), 5)
+    guesses = manoeuvre_guesses(x, np.zeros((N, 1)), rollout, N, dt, (np.array([-np.inf]), np.array([np.inf])), (-ub, ub), 5)
     assert 1 <= len(guesses) <= 5
     for X, U in guesses:
         assert X.shape == (N + 1, 2) and U.shape == (N, 1)
@@ -51,9 +51,9 @@ def test_guesses_are_drawn_from_the_state():
     rollout = _double_integrator(dt)
     bounds = (np.array([-np.inf]), np.array([np.inf]))
     box = (np.full(2, -np.inf), np.full(2, np.inf))
-    a = manoeuvre_guesses(np.array([0.3, 0.0]), rollout, N, dt, bounds, box, 3)
-    b = manoeuvre_guesses(np.array([0.3, 0.0]), rollout, N, dt, bounds, box, 3)
-    c = manoeuvre_guesses(np.array([0.31, 0.0]), rollout, N, dt, bounds, box, 3)
+    a = manoeuvre_guesses(np.array([0.3, 0.0]), np.zeros((N, 1)), rollout, N, dt, bounds, box, 3)
+    b = manoeuvre_guesses(np.array([0.3, 0.0]), np.zeros((N, 1)), rollout, N, dt, bounds, box, 3)
+    c = manoeuvre_guesses(np.array([0.31, 0.0]), np.zeros((N, 1)), rollout, N, dt, bounds, box, 3)
     assert len(a) == 3
     for (_, Ua), (_, Ub) in zip(a, b):
         np.testing.assert_array_equal(Ua, Ub)  # a serial run and a Dask worker draw the same
@@ -65,7 +65,7 @@ def test_input_bounds_scale_and_limit_the_guesses():
     rollout = _double_integrator(dt)
     lo, hi = np.array([-0.01]), np.array([0.01])
     box = (np.full(2, -np.inf), np.full(2, np.inf))
-    for _, U in manoeuvre_guesses(np.zeros(2), rollout, N, dt, (lo, hi), box, 4):
+    for _, U in manoeuvre_guesses(np.zeros(2), np.zeros((N, 1)), rollout, N, dt, (lo, hi), box, 4):
         assert np.all(U >= lo) and np.all(U <= hi)
 
 
@@ -89,7 +89,7 @@ def test_proposed_for_deep_vehicles_only():
 
 
 def test_restart_leaves_the_local_optimum_of_standing_still(tmp_path):
-    d = design(load_model("car-trailer-1"), {"certify": False, "restarts": 3})
+    d = design(load_model("car-trailer-1"), {"certify": False})  # restarts = 6, proposed
     c = d.controller
     first = c.solve(STALL)
     # the first solve stays where it is: its plan is (nearly) the vehicle standing still
@@ -97,8 +97,8 @@ def test_restart_leaves_the_local_optimum_of_standing_still(tmp_path):
     assert first.value == pytest.approx(still, rel=1e-3)
     assert np.ptp(first.x_pred[:, 0]) < 0.01
     second = c.solve(STALL)  # the vehicle has not moved
-    # no decrease from standing still: three manoeuvres are solved and a lower optimum kept
-    assert second.restarts == 3 and second.restarted and second.success
+    # no decrease from standing still: six manoeuvres are solved and a lower optimum kept
+    assert second.restarts == 6 and second.restarted and second.success
     assert second.value < 0.8 * first.value
     assert np.ptp(second.x_pred[:, 0]) > 0.05  # it moves
     assert second.value == pytest.approx(c.value_of(second.x_pred, second.u_pred), rel=1e-9)
@@ -108,7 +108,7 @@ def test_restart_leaves_the_local_optimum_of_standing_still(tmp_path):
     spec = importlib.util.spec_from_file_location("trailer", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    assert module.RESTARTS == 3
+    assert module.RESTARTS == 6
     ctrl = module.Controller()
     np.testing.assert_allclose(ctrl.step(STALL), first.u, atol=1e-6)
     np.testing.assert_allclose(ctrl.step(STALL), second.u, atol=1e-6)

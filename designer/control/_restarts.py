@@ -6,8 +6,8 @@ the *global* optimum of (6) and a long enough horizon this holds (Theorem 3.5); 
 solver warm-started from the shifted plan can instead sit in a local optimum where the
 vehicle stands still short of the setpoint (the car with trailers does, 0.5 m off:
 standing still balances the cost of the position against that of the trailer angle to
-first order).  The remedy here is a multi-start at exactly those steps: smooth manoeuvres
-from the measured state, each one solved, the lowest optimum kept.
+first order).  The remedy here is a multi-start at exactly those steps: the plan the solver
+found, with smooth manoeuvres added, each one solved, the lowest optimum kept.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ def _seed(x: np.ndarray) -> np.random.Generator:
 
 def manoeuvre_guesses(
     x: np.ndarray,
+    plan: np.ndarray,
     rollout: Callable[[np.ndarray, np.ndarray], np.ndarray],
     N: int,
     dt: float,
@@ -42,14 +43,15 @@ def manoeuvre_guesses(
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Up to ``count`` feasible plans ``(X, U)`` from ``x``, shapes ``(N + 1, n)`` and ``(N, m)``.
 
-    The inputs are the derivatives of zero-mean velocity profiles, sums of the first
+    Each adds to the inputs ``plan`` (``(N, m)``, the solver's plan, which keeps the states
+    inside their bounds) the derivative of a zero-mean velocity profile, a sum of the first
     harmonics over the horizon ``T = N dt`` with random amplitudes: for the second-order
-    extension (5), whose inputs are accelerations, the vehicle moves back and forth with
-    bounded speed, and for a first-order model the inputs themselves oscillate.  Each plan
+    extension (5), whose inputs are accelerations, the vehicle moves back and forth around
+    the plan with bounded speed, and for a first-order model the inputs oscillate around it.
+    The inputs are clipped to their bounds.  Each plan
     is rolled out by ``rollout(x, U)`` (the interval map of the NLP applied ``N`` times,
     returning the states after ``x``, shape ``(N, n)``), so it satisfies the
-    dynamics; plans that leave a state bound or the inputs' bounds are dropped (at most
-    ``50 * count`` are drawn).
+    dynamics; plans that leave a state bound are dropped (at most ``50 * count`` are drawn).
     """
     m = u_bounds[0].size
     lo, hi = u_bounds
@@ -67,8 +69,7 @@ def manoeuvre_guesses(
         a = rng.normal(size=(_HARMONICS, m))
         # u = d/dt [amp * sum_q a_q sin(2 pi q t / T)]
         U = amp * scale * ((np.cos(2 * np.pi * np.outer(t, harmonics) / T) * (2 * np.pi * harmonics / T)) @ a)
-        if np.any(U < lo) or np.any(U > hi):
-            continue
+        U = np.clip(plan + U, lo, hi)
         X = np.vstack([x, rollout(x, U)])
         inside = np.all(np.isfinite(X)) and np.all(X[1:] >= x_bounds[0]) and np.all(X[1:] <= x_bounds[1])
         if inside:

@@ -534,7 +534,8 @@ class MPCController:
         value = float(res["f"]) / scale
         restarts, restarted = 0, False
         if shifted is not None and s.restarts and not self._decreased(success, value):
-            best, restarts, its, seconds = self._restart(x, value if success else math.inf)
+            plan = self._split(w if success else shifted["w"])[1]
+            best, restarts, its, seconds = self._restart(x, plan, value if success else math.inf)
             iterations, elapsed = iterations + its, elapsed + seconds
             if best is not None:
                 res, w, value, scale, status = best
@@ -592,8 +593,9 @@ class MPCController:
         V, stage = prev
         return V - value >= self.settings.restart_decrease * stage
 
-    def _restart(self, x: np.ndarray, value: float):
-        """Solve (6) from the ``restarts`` manoeuvre guesses of :func:`manoeuvre_guesses`.
+    def _restart(self, x: np.ndarray, plan: np.ndarray, value: float):
+        """Solve (6) from the ``restarts`` manoeuvre guesses of :func:`manoeuvre_guesses`
+        around the inputs ``plan``.
 
         Returns ``(best, solves, iterations, seconds)``; ``best`` is ``(res, w, value,
         scale, status)`` of the lowest optimum below ``value``, or ``None``.
@@ -602,7 +604,7 @@ class MPCController:
         if self._rollout is None:
             self._rollout = self.F.mapaccum(N)
         rollout = lambda x0, U: np.array(self._rollout(x0, U.T)[0]).T  # noqa: E731
-        guesses = manoeuvre_guesses(x, rollout, N, self.settings.dt, (self.u_lb, self.u_ub),
+        guesses = manoeuvre_guesses(x, plan, rollout, N, self.settings.dt, (self.u_lb, self.u_ub),
                                     (self.x_lb, self.x_ub), self.settings.restarts)
         best, iterations, seconds = None, 0, 0.0
         for X, U in guesses:
