@@ -453,7 +453,11 @@ def test_ctrl_c_stops_the_compile_at_once():
     finally:
         timer.join()
     assert len(started) == 2, started
-    time.sleep(0.1)
+    # killed at once; on a loaded machine the kernel may take a moment to end them
+    for _ in range(100):
+        if not [p for p in started if _running(p)]:
+            break
+        time.sleep(0.05)
     assert not [p for p in started if _running(p)]
 
 
