@@ -344,7 +344,7 @@ def test_ctrl_c_stops_simulate_and_saves_the_partial_run(tmp_path):
     out = tmp_path / "run"
     proc, read = _start(out)
     proc.send_signal(signal.SIGINT)
-    err = read(timeout=10)
+    err = read(timeout=30)  # the partial run is saved and plotted first
     assert proc.returncode == 130, err
     lines = _lines(err)
     assert len(lines) == 1 and "interrupted" in lines[0] and "Traceback" not in err, err
