@@ -221,3 +221,10 @@ def test_an_unknown_option_keeps_the_controller_s_error(capsys, solver):
     assert len(lines) == 1
     assert lines[0].startswith(f"designer: error: the solver option 'no_such_option' is not an option of {solver}; "
                                "the solver options given are [")
+
+
+@pytest.mark.parametrize("solver, key", [("sqpmethod", "foo_bar"), ("ipopt", "foo_bar")])
+def test_a_solver_refusing_an_option_is_a_settings_error(solver, key):
+    d = design(load_model("unicycle"), {"certify": False, "solver": solver, "solver_options": {key: 1}, "horizon": 5})
+    with pytest.raises(SettingsError, match=f"'{key}' is not an option of {solver}.*--solver-option {key}="):
+        d.controller.solve([-0.5, 0.2, 0.0, 0.0, 0.0])

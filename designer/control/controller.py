@@ -636,17 +636,19 @@ class MPCController:
 def _raise_for_solver_option(exc: BaseException, settings: ControllerSettings) -> None:
     """A solver's refusal of an option (``solver_options``) as a :class:`SettingsError`.
 
-    A model file's options are written for its solver (the car's Ipopt "acceptable" levels);
-    choosing another solver keeps them, and the solver refuses them when it is first called.
+    The solvers refuse an unknown option when they are first called, each in its own words
+    (Ipopt and fatrop: "option not supported" / "No such ... option", sqpmethod: "Unknown
+    option").
     """
     import re
 
-    found = re.search(r"(?:option not supported|No such \w+ option):\s*(\S+)", str(exc))
+    found = re.search(r"(?:option not supported|No such \w+ option|Unknown option):\s*'?([^\s']+)", str(exc))
     if found:
         raise SettingsError(
             f"the solver option {found.group(1)!r} is not an option of {settings.solver}; the solver options "
-            f"given are {sorted(dict(settings.solver_options))}. With another solver than the model file's, "
-            "give its own options: solver_options = {} clears them (in a copy of the model file, its [controller] section).",
+            f"given are {sorted(dict(settings.solver_options))}. Remove it (on the command line "
+            f"--solver-option {found.group(1)}=) or give {settings.solver}'s own options; a change of solver "
+            "drops the options the model file states for its own.",
             field="solver_options",
         ) from None
 
