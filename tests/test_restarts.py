@@ -135,3 +135,27 @@ def test_summary_and_files_keep_the_restarts(tmp_path):
     np.testing.assert_array_equal(back.restarted, [False, True, False])
     old = SimulationResult(**{**res.__dict__, "restarts": None, "restarted": None})
     assert old.summary()["restart_steps"] == 0
+
+
+def test_fruitless_restarts_back_off(monkeypatch):
+    d = design(load_model("unicycle"), {"certify": False, "restarts": 2, "horizon": 5})
+    c = d.controller
+    tried = []
+
+    def nothing_lower(x, plan, value):
+        tried.append(step)
+        return None, 2, 0, 0.0
+
+    monkeypatch.setattr(c, "_restart", nothing_lower)
+    monkeypatch.setattr(c, "_decreased", lambda success, value: False)  # no step decreases enough
+    x = np.array([-0.5, 0.2, 0.0, 0.0, 0.0])
+    for step in range(16):
+        sol = c.solve(x)
+        assert sol.restarts == (2 if step in tried else 0) and not sol.restarted
+    # the first solve has nothing to compare with; then waits of 1, 2, 4 and 8 steps
+    assert tried == [1, 3, 6, 11]
+    c.reset()
+    tried.clear()
+    for step in range(3):
+        c.solve(x)
+    assert tried == [1]

@@ -234,6 +234,7 @@ class MPCController:
         self._previous: dict[str, np.ndarray] | None = None
         self._last_applied: tuple[float, float] | None = None  # (V, cost of the first interval)
         self._rollout: ca.Function | None = None
+        self._restart_wait = self._restart_backoff = 0  # steps until restarts are tried again, and the next wait
 
     # -- construction ---------------------------------------------------------
     def _box(self, symbols: Sequence[sp.Symbol], bounds: Mapping[str, tuple[float, float]], what: str):
@@ -435,6 +436,7 @@ class MPCController:
         """Forget the previous solution: the next solve starts cold."""
         self._previous = None
         self._last_applied = None
+        self._restart_wait = self._restart_backoff = 0
 
     # -- solving -----------------------------------------------------------------
     def check_state(self, x: Sequence[float], slack: float = 0.0) -> np.ndarray:
@@ -533,10 +535,15 @@ class MPCController:
         w = np.array(res["x"]).ravel()
         value = float(res["f"]) / scale
         restarts, restarted = 0, False
-        if shifted is not None and s.restarts and not self._decreased(success, value):
+        waiting, self._restart_wait = self._restart_wait > 0, max(0, self._restart_wait - 1)
+        if shifted is not None and s.restarts and not waiting and not self._decreased(success, value):
             plan = self._split(w if success else shifted["w"])[1]
             best, restarts, its, seconds = self._restart(x, plan, value if success else math.inf)
             iterations, elapsed = iterations + its, elapsed + seconds
+            # where the guesses found nothing lower, the small decrease is the horizon's, not a
+            # local optimum's: the next tries wait 1, 2, 4, ... steps, until one finds a lower one
+            self._restart_backoff = 0 if best is not None else max(1, 2 * self._restart_backoff)
+            self._restart_wait = self._restart_backoff
             if best is not None:
                 res, w, value, scale, status = best
                 success = restarted = True

@@ -146,9 +146,10 @@ class ControllerSettings:
     decrease the value as relaxed dynamic programming asks, ``V(x+) <= V(x) - a l(x, u)`` with
     ``a = restart_decrease`` (theory note, Section 12).  Each guess is a smooth, bounded
     manoeuvre from the measured state, solved with the first solve's options; the lowest
-    optimum found, warm one included, is applied and followed.  The problem (6) of a vehicle
-    with trailers has local optima where it stands still short of the setpoint, at which a
-    warm-started solver stays; ``0`` solves once per step (the paper's controller)."""
+    optimum found, warm one included, is applied and followed.  Where the guesses find nothing
+    lower, the next tries wait 1, 2, 4, ... steps (until one does).  The problem (6) of a
+    vehicle with trailers has local optima where it stands still short of the setpoint, at
+    which a warm-started solver stays; ``0`` solves once per step (the paper's controller)."""
 
     restart_decrease: float = 0.1
     """The fraction ``a`` of the stage cost below which a step's decrease starts the
