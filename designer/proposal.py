@@ -26,7 +26,9 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
 * **Sampling time and horizon.** What must be long enough is the horizon *time*
   ``T = N dt``, and it grows with the degree of nonholonomy (the shunting manoeuvres get
   longer): :data:`HORIZON_TIME` per degree, with ``N =`` :data:`INTERVALS` (``dt = T / N``).
-* **Duration.** :data:`RUN_TIME` per degree of nonholonomy, long enough to settle.
+* **Duration.** :data:`RUN_TIME` per degree of nonholonomy, long enough to settle (the car
+  with a trailer, degree 4, settles to 1 cm and 1 degree at 347 s; its value falls about
+  an order of magnitude every 17 s near the setpoint, its position like the 8th root of it).
 * **Restarts.** From a degree of nonholonomy of :data:`DEEP` on, a step whose value does
   not fall by a tenth of its stage cost (relaxed dynamic programming) solves
   :data:`RESTARTS` manoeuvre guesses as well and keeps the lowest optimum
@@ -100,7 +102,7 @@ MAX_SAMPLING_TIME = 1.0
 RESTARTS = 6
 
 #: Proposed closed-loop duration by degree of nonholonomy, seconds.
-RUN_TIME = {1: 20.0, 2: 40.0, 3: 60.0, 4: 200.0, 5: 250.0}
+RUN_TIME = {1: 20.0, 2: 40.0, 3: 60.0, 4: 400.0, 5: 500.0}
 
 
 def depth(analysis) -> int:
