@@ -8,6 +8,10 @@ pose) under 60 s on a 2-core machine.
 
 The certificate of (4) is timed separately (its own column): targets 10 s for the car,
 20 s for the car with one trailer (these were timing assertions of the unit tests once).
+Issue 14's cases: the chained form with 20 states, the car with 5 trailers, the degree-8
+perpendicular trailers, a generic system with 12 states and 3 inputs (``generic_entries``,
+benchmarks/models/generic-12x3.toml, analysis and certificate together under 60 s), and the car
+with two trailers at generic float angles.
 
 Options: ``--repeat K`` (best of K runs, default 1), ``--only NAME`` (substring filter).
 """
@@ -16,8 +20,10 @@ from __future__ import annotations
 
 import argparse
 import platform
+import random
 import sys
 import time
+from fractions import Fraction
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -45,8 +51,85 @@ def chained_form(n: int) -> object:
     return model_from_strings(f"chained form, n = {n}", xs, ["v1", "v2"], G=G)
 
 
+def generic_entries(n: int, m: int, seed: int = 14) -> list[list[str]]:
+    """The matrix ``G`` of a reproducible "generic" driftless system: ``n`` states, ``m`` inputs.
+
+    ``X_i = d/dx_i + ...`` for ``i <= m``, and every entry gets three terms with random rational
+    coefficients (numerators in [-9, 9], denominators in [1, 5]) drawn from ``x_a``, ``x_a x_b``,
+    ``sin(x_a)``, ``1 - cos(x_a)``, ``x_a cos(x_b)``, ``sin(x_a + x_b)`` over all the states.  No
+    structure relates the entries, so at the origin the brackets grow as in the free Lie algebra
+    until they span: for (12, 3) the growth vector is (3, 6, 12), for (6, 3) it is (3, 6).  Both
+    are checked by plain symbolic brackets in tests/test_symbolic_generic.py.
+    """
+    rng = random.Random(seed)
+    xs = [f"x{i}" for i in range(1, n + 1)]
+
+    def term() -> str:
+        a, b = rng.sample(xs, 2)
+        return (a, f"{a}*{b}", f"sin({a})", f"(1 - cos({a}))", f"{a}*cos({b})", f"sin({a} + {b})")[rng.randrange(6)]
+
+    G = []
+    for k in range(n):
+        row = []
+        for i in range(m):
+            text = "1" if k == i else ""
+            for _ in range(3):
+                c = Fraction(rng.choice([j for j in range(-9, 10) if j]), rng.randint(1, 5))
+                sign = "-" if c < 0 else ("+" if text else "")
+                mag = "" if abs(c) == 1 else f"{abs(c)}*"
+                text += f" {sign} {mag}{term()}" if text else f"{sign}{mag}{term()}"
+            row.append(text.strip())
+        G.append(row)
+    return G
+
+
+def generic_toml(n: int, m: int, seed: int = 14) -> str:
+    """The model file of :func:`generic_entries` (``benchmarks/models/generic-12x3.toml`` for (12, 3))."""
+    G = generic_entries(n, m, seed)
+    rows = "\n".join("    [" + ", ".join(f'"{e}"' for e in row) + "]," for row in G)
+    states = ", ".join(f'"x{i}"' for i in range(1, n + 1))
+    inputs = ", ".join(f'"v{i}"' for i in range(1, m + 1))
+    ones = ", ".join("1" for _ in range(m))
+    actuated = ", ".join(f'"u{i}"' for i in range(1, m + 1))
+    return f'''name = "generic {n} states, {m} inputs"
+description = """A "generic" driftless system with {n} states and {m} inputs, for the benchmarks of the symbolic
+analysis (benchmarks/symbolic.py, issue 14: full `designer analyze --json` with the certificate under 60 s).
+Written by `python benchmarks/symbolic.py --write-generic` (generic_entries({n}, {m}, seed={seed})): X_i = d/dx_i + ...,
+every entry three terms with random rational coefficients, polynomial and trigonometric, over all the states.
+At the origin the brackets grow as in the free Lie algebra on {m} generators until they span R^{n}."""
+states = [{states}]
+inputs = [{inputs}]
+
+[kinematics]
+G = [
+{rows}
+]
+
+[actuation]      # second-order extension (5): unit actuator gains
+D = [{ones}]
+inputs = [{actuated}]
+'''
+
+
+MODELS = Path(__file__).resolve().parent / "models"
+GENERIC = MODELS / "generic-12x3.toml"
+
+
+def generic_model(n: int = 12, m: int = 3):
+    """The generic (12, 3) system from its model file, after checking that the file is what
+    :func:`generic_toml` writes (so the file and the generator cannot drift apart)."""
+    if (n, m) == (12, 3):
+        if GENERIC.read_text() != generic_toml(12, 3):
+            raise SystemExit(f"{GENERIC} differs from generic_toml(12, 3): run --write-generic")
+        return load_model(str(GENERIC))
+    from designer.model import model_from_toml
+
+    return model_from_toml(generic_toml(n, m))
+
+
 #: Targets of the certificate stage, seconds.
-CERTIFICATE_TARGETS = {"car": 10.0, "car-trailer-1": 20.0, "car-trailer-5 (benchmarks/models)": 30.0}
+CERTIFICATE_TARGETS = {"car": 10.0, "car-trailer-1": 20.0, "car-trailer-5 (benchmarks/models)": 30.0,
+                       "generic 12 states, 3 inputs (benchmarks/models)": 60.0}
 
 
 def cases():
@@ -56,11 +139,16 @@ def cases():
     for n in range(4, 9):
         yield f"chained-{n}", load_model(f"chained-{n}"), None
     yield "chained form n = 20", chained_form(20), 10.0
-    yield "car-trailer-5 (benchmarks/models)", load_model(str(Path(__file__).parent / "models" / "car-trailer-5.toml")), 30.0
+    yield "car-trailer-5 (benchmarks/models)", load_model(str(MODELS / "car-trailer-5.toml")), 30.0
+    # issue 14: analysis and certificate together under 60 s
+    yield "generic 12 states, 3 inputs (benchmarks/models)", generic_model(12, 3), 60.0
     # issue 14: degree 8 under 20 s with the certificate (was 60 s for the analysis alone)
     yield "3-trailer perpendicular (Laumond, degree 8)", unicycle_with_trailers(3), 20.0
     perp = load_model("car-trailer-3").with_setpoint({"theta1": sp.pi / 2, "theta2": sp.pi, "theta3": 3 * sp.pi / 2})
     yield "car-trailer-3 perpendicular (with steering)", perp, 60.0
+    # issue 14: generic float angles (two half-angle generators, symbolic l, d1, d2); no target yet
+    generic_angles = load_model("car-trailer-2").with_setpoint({"theta0": 0.25, "theta1": 0.1, "theta2": -0.15})
+    yield "car-trailer-2 at generic angles (0.25, 0.1, -0.15)", generic_angles, None
 
 
 def timed_analysis(model):
@@ -83,7 +171,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--only", default=None)
+    ap.add_argument("--write-generic", action="store_true", help=f"write {GENERIC.name} and stop")
     args = ap.parse_args()
+    if args.write_generic:
+        GENERIC.write_text(generic_toml(12, 3))
+        print(f"wrote {GENERIC}")
+        return 0
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, sympy {sp.__version__}")
     print(f"{'model':46s} {'time/s':>8s} {'target':>7s} {'cert/s':>7s}  growth vector (degree)   slowest stage")
     ok = True

@@ -143,12 +143,18 @@ class OutputError(DesignerError, OSError):
     (``--force`` overwrites them)."""
 
 
+#: Stages that run under the time budget of the symbolic stages but are not symbolic themselves.
+_NOT_SYMBOLIC = frozenset({"certificate"})
+
+
 class BudgetExceeded(DesignerError, TimeoutError):
-    """A symbolic stage ran longer than its time budget (:mod:`designer.symbolic._budget`).
+    """A stage ran longer than its time budget (:mod:`designer.symbolic._budget`): a symbolic
+    stage, or the certificate of (4), which runs under the same budget.
 
     Attributes
     ----------
-    stage: the stage that was running (``"Lie brackets"``, ``"privileged coordinates"``, ...).
+    stage: the stage that was running (``"Lie brackets"``, ``"privileged coordinates"``, ...,
+        ``"certificate"``).
     budget: the budget it had, in seconds.
     step: the part of the stage that was running, if it has its own name (``"Taylor expansion"``).
     """
@@ -156,14 +162,20 @@ class BudgetExceeded(DesignerError, TimeoutError):
     def __init__(self, stage: str, budget: float, step: str | None = None, *, field: str | None = None,
                  entry: str | None = None) -> None:
         during = f" (in its {step})" if step and step != stage else ""
-        super().__init__(
-            f"the symbolic stage {stage!r}{during} ran past its time budget of {budget:g} s; the model is probably too "
-            "large for an exact analysis (long or deeply nested expressions, many states): simplify it, or give "
-            f"the stage more time with --budget SECONDS (or the environment variable DESIGNER_BUDGET, e.g. "
-            f"DESIGNER_BUDGET={max(2 * budget, 600):g}).",
-            field=field,
-            entry=entry,
-        )
+        more = (f"--budget SECONDS (or the environment variable DESIGNER_BUDGET, e.g. "
+                f"DESIGNER_BUDGET={max(2 * budget, 600):g})")
+        if stage in _NOT_SYMBOLIC:
+            # the certificate bounds the residual numerically (interval arithmetic): the model's size
+            # matters through the residual, and the certificate can be left out
+            text = (f"the {stage} stage{during} ran past its time budget of {budget:g} s; bounding the residual of "
+                    f"(4) takes long for this model (many or long residual components): give the stage more time "
+                    f"with {more}, or leave the certificate out (designer analyze --no-certificate, or the setting "
+                    "certify = false).")
+        else:
+            text = (f"the symbolic stage {stage!r}{during} ran past its time budget of {budget:g} s; the model is "
+                    "probably too large for an exact analysis (long or deeply nested expressions, many states): "
+                    f"simplify it, or give the stage more time with {more}.")
+        super().__init__(text, field=field, entry=entry)
         self.stage = stage
         self.budget = budget
         self.step = step

@@ -3,8 +3,6 @@ gcc, a demo that runs the closed loop without Python, and inputs that are the li
 
 from __future__ import annotations
 
-import os
-import re
 import shutil
 import subprocess
 

@@ -344,8 +344,10 @@ def test_long_taylor_series_are_not_truncated():
 def test_the_certificate_respects_the_time_budget(certified, monkeypatch):
     analysis, _ = certified["car-trailer-1"]
     monkeypatch.setenv("DESIGNER_BUDGET", "0.001")
-    with pytest.raises(BudgetExceeded, match=r"'certificate'.*time budget of 0\.001 s.*--budget"):
+    with pytest.raises(BudgetExceeded, match=r"^the certificate stage ran past its time budget of 0\.001 s; .*--budget "
+                                             r"SECONDS.*DESIGNER_BUDGET=600.*--no-certificate") as info:
         analysis_certificate(analysis)
+    assert "symbolic" not in str(info.value) and info.value.stage == "certificate"
 
 
 def test_the_certificate_shows_progress(certified, capsys):

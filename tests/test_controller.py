@@ -249,7 +249,7 @@ def test_the_missing_actuation_hint_works_when_followed(tmp_path):
     """The example the message gives, pasted into the model file, gives a controller."""
     import re
 
-    from designer import analyze, load_model
+    from designer import analyze
     from designer.errors import MissingActuation
 
     text = (

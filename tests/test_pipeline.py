@@ -7,7 +7,6 @@ implementation they check.
 
 from __future__ import annotations
 
-import itertools
 import json
 
 import pytest

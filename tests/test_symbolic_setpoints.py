@@ -1,9 +1,11 @@
 """Issue 14, items 1 and 2: the symbolic stages at any setpoint, and no verdict beyond what was
 computed.  The fast coefficient fields (``designer.symbolic._domains``) are compared with the slow
-reference path (SymPy's ``EX``, every zero decided by value) at random setpoints."""
+reference path (SymPy's ``EX``, every zero decided by value) at random setpoints, and what the
+user reads at a generic angle is written in ``sin`` and ``cos`` of it, equal to the field's values."""
 
 from __future__ import annotations
 
+import json
 import random
 from pathlib import Path
 
@@ -108,6 +110,11 @@ def _compare(model, fast_field=True):
     at = {q: sp.Rational(rng.randint(-50, 50), 100) for q in model.states} | dict(model.parameter_values)
     for zf, zs in zip(fast.coordinates.z_of_q, slow.coordinates.z_of_q):
         assert abs(sp.N((zf - zs).xreplace(at), 30)) < 1e-20
+    at_z = {z: sp.Rational(rng.randint(-50, 50), 100) for z in fast.coordinates.symbols}
+    at_z |= {v: sp.Rational(rng.randint(-50, 50), 100) for v in model.inputs} | dict(model.parameter_values)
+    for hf, hs in zip(fast.approximation.h, slow.approximation.h):
+        assert abs(sp.N((hf - hs).xreplace(at_z), 30)) < 1e-20
+    return fast
 
 
 @pytest.mark.parametrize("seed", [1, 2])
@@ -128,7 +135,79 @@ def test_fast_field_agrees_with_the_reference_at_random_rationals(seed):
 
 def test_rational_multiples_of_pi_and_sqrt3():
     m = load_model(MODELS / "unicycle-trailer-generic.toml").with_setpoint({"theta0": sp.pi / 6, "theta1": 0})
-    _compare(m, fast_field=False)  # pi/6 still takes the reference path (see the report of issue 14)
+    fast = _compare(m)  # pi of the point is dropped from the field: QQ<sqrt(3)>(d), exact zero tests
+    assert fast.lie_algebra.space.domain == sp.QQ.algebraic_field(sp.sqrt(3)).frac_field(sp.Symbol("d"))
+    assert fast.lie_algebra.space.field.faithful
+
+
+@pytest.mark.parametrize("seed, second", [(6, "pi"), (7, "float"), (8, "pi")])
+def test_fast_field_agrees_with_the_reference_at_random_multiples_of_pi(seed, second):
+    """With the symbolic parameter d: theta0 = k pi / q (q = 3, 4, 6, 12), theta1 another such angle
+    or a generic float."""
+    rng = random.Random(seed)
+
+    def angle():
+        return sp.Rational(rng.choice([-5, -3, -2, -1, 1, 2, 3, 5]), rng.choice([3, 4, 6, 12])) * sp.pi
+
+    def pick():
+        return angle() if second == "pi" else sp.Float(round(rng.uniform(-0.5, 0.5), 2))
+
+    theta0, theta1 = angle(), pick()
+    while abs(sp.N(theta0 - theta1)) >= 1.5:  # |theta0 - theta1| < pi/2: a regular point
+        theta0, theta1 = angle(), pick()
+    m = load_model(MODELS / "unicycle-trailer-generic.toml").with_setpoint({"theta0": theta0, "theta1": theta1})
+    _compare(m)
+
+
+def test_an_angle_whose_derivatives_sympy_writes_otherwise():
+    """pi/7: SymPy writes cos(pi/7 + 2 pi) as cos(15 pi/7) and sin(pi/7 + pi/2) as sin(5 pi/14); the
+    Taylor coefficients stay in sin(pi/7), cos(pi/7) (this setpoint failed with "cannot decide")."""
+    m = load_model(MODELS / "unicycle-trailer-generic.toml").with_setpoint({"theta0": sp.pi / 7, "theta1": 0})
+    _compare(m)
+
+
+def _internal(a):
+    """The values of the coefficient field, written with the numbers its generators stand for
+    (``tan(1/8)`` for the angle 1/4): what the stages computed, before it is made readable."""
+    pc, space = a.coordinates, a.lie_algebra.space
+    point = space.point
+    shift = dict(zip(space.xi, [q - p for q, p in zip(a.model.states, point)]))
+    z_of_q = [None] * a.model.n
+    for jc, jet in enumerate(pc.z_jets):
+        z_of_q[pc.construction_order[jc]] = space.real(jet.poly.as_expr().xreplace(shift))
+    frame = [[space.real(space.to_expr(c)) for c in X.value()] for X in a.lie_algebra.frame_jets]
+    q_of_z = [space.real(p + e) for p, e in zip(point, pc.xi_of_z)]
+    return z_of_q, frame, q_of_z
+
+
+def test_generic_angles_read_in_sin_and_cos():
+    from designer.certificate import analysis_certificate
+    from designer.products.proof import proof_sketch
+    from designer.products.report import format_report
+
+    m = load_model("car").with_setpoint({"theta": 0.25})
+    a = analyze(m)
+    z_of_q, frame, q_of_z = _internal(a)
+    assert any(e.has(sp.tan(sp.Rational(1, 8))) for e in z_of_q)  # the field's own form
+    rng = random.Random(9)
+    at = {q: sp.Rational(rng.randint(-50, 50), 100) for q in m.states} | dict(m.parameter_values)
+    at |= {z: sp.Rational(rng.randint(-50, 50), 100) for z in a.coordinates.symbols}
+    printed = [*a.coordinates.z_of_q, *[c for X in a.lie_algebra.frame_values for c in X], *a.coordinates.q_of_z]
+    for shown, inner in zip(printed, [*z_of_q, *[c for X in frame for c in X], *q_of_z], strict=True):
+        assert abs(sp.N((shown - inner).xreplace(at), 40)) < 1e-30, (shown, inner)
+    assert a.coordinates.z_of_q[3] == m.states[1] - m.states[0] * sp.sin(sp.Rational(1, 4)) / sp.cos(sp.Rational(1, 4))
+    assert a.lie_algebra.frame_values[0][:2] == (sp.cos(sp.Rational(1, 4)), sp.sin(sp.Rational(1, 4)))
+    assert a.approximation.h[0] == m.inputs[0] * sp.cos(sp.Rational(1, 4))
+
+    doc = a.to_dict(analysis_certificate(a, subdivisions=0))
+    text = json.dumps(doc)
+    report = format_report(doc)
+    latex = proof_sketch(a, analysis_certificate(a, subdivisions=0))
+    assert "sin(1/4)" in text and "cos(1/4)" in text and "cos(1/4)" in report
+    assert r"\cos{\left(\frac{1}{4} \right)}" in latex
+    for out in (text, report):
+        assert "tan(1/8)" not in out and "1/8" not in out
+    assert r"\frac{1}{8}" not in latex
 
 
 def test_jets_read_floats_as_their_decimals():

@@ -48,15 +48,14 @@ def manoeuvre_guesses(
     harmonics over the horizon ``T = N dt`` with random amplitudes: for the second-order
     extension (5), whose inputs are accelerations, the vehicle moves back and forth around
     the plan with bounded speed, and for a first-order model the inputs oscillate around it.
-    The inputs are clipped to their bounds.  Each plan
-    is rolled out by ``rollout(x, U)`` (the interval map of the NLP applied ``N`` times,
-    returning the states after ``x``, shape ``(N, n)``), so it satisfies the
-    dynamics; plans that leave a state bound are dropped (at most ``50 * count`` are drawn).
+    The inputs are clipped to their bounds.  Each plan is rolled out by ``rollout(x, U)``
+    (the interval map of the NLP applied ``N`` times, returning the states after ``x``, shape
+    ``(N, n)``), so it satisfies the dynamics; plans that leave a state bound are dropped (at
+    most ``50 * count`` are drawn).
     """
     m = u_bounds[0].size
     lo, hi = u_bounds
-    bounded = np.isfinite(lo) & np.isfinite(hi)
-    scale = np.where(bounded, np.minimum(1.0, (np.where(bounded, hi, 1) - np.where(bounded, lo, 0)) / 2), 1.0)
+    scale = np.minimum(1.0, (hi - lo) / 2)  # 1 for an unbounded input (hi - lo = inf)
     T = N * dt
     t = (np.arange(N) + 0.5) * dt
     harmonics = np.arange(1, _HARMONICS + 1)

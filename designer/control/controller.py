@@ -607,7 +607,7 @@ class MPCController:
         Returns ``(best, solves, iterations, seconds)``; ``best`` is ``(res, w, value,
         scale, status)`` of the lowest optimum below ``value``, or ``None``.
         """
-        n, m, N = self._layout
+        N = self.N
         if self._rollout is None:
             self._rollout = self.F.mapaccum(N)
         rollout = lambda x0, U: np.array(self._rollout(x0, U.T)[0]).T  # noqa: E731

@@ -149,7 +149,9 @@ class ControllerSettings:
     optimum found, warm one included, is applied and followed.  Where the guesses find nothing
     lower, the next tries wait 1, 2, 4, ... steps (until one does).  The problem (6) of a
     vehicle with trailers has local optima where it stands still short of the setpoint, at
-    which a warm-started solver stays; ``0`` solves once per step (the paper's controller)."""
+    which a warm-started solver stays; ``0`` solves once per step (the paper's controller).
+    The guesses' solves take the first solve's options, without ``time_limit``: a step that
+    restarts is not a real-time step (the run reports its time)."""
 
     restart_decrease: float = 0.1
     """The fraction ``a`` of the stage cost below which a step's decrease starts the

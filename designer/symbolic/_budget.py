@@ -5,7 +5,9 @@ should get an error that names the stage rather than a program that hangs for an
 Every stage of :mod:`designer.symbolic` runs inside :func:`time_budget` (the stage
 functions are decorated with :func:`symbolic_stage`), and the long loops call
 :func:`check_budget`.  Past the deadline, :class:`~designer.errors.BudgetExceeded` is
-raised, naming the stage, the budget and how to raise it.
+raised, naming the stage, the budget and how to raise it.  The certificate of (4)
+(:mod:`designer.certificate`) runs under the same budget as the stage ``"certificate"``; it is
+not symbolic, and its message says "the certificate stage" and how to leave it out.
 
 The budget is ``DESIGNER_BUDGET`` seconds (environment variable, read when a stage starts),
 or :data:`DEFAULT_BUDGET`.  Each stage called on its own gets the whole budget; a stage

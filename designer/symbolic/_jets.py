@@ -173,6 +173,8 @@ class JetSpace:
         candidates = []
         if coefficients is not None:
             candidates.append(coefficients)
+            if coefficients.parent is not None:
+                candidates.append(coefficients.parent)  # the same symbols, with the generators it dropped
         if numeric:
             candidates.append(CoefficientField(sp.RR))
         elif not reference_domain_only():
@@ -200,10 +202,12 @@ class JetSpace:
                 cf = CoefficientField(smaller)
         if polys is None and not reference_domain_only():
             # sin(1/4), sqrt(3)/2, exp(1/2): the exact field of _domains, from the constants of a
-            # first-order expansion (the higher orders bring no new constants)
+            # first-order expansion (the higher orders bring no new constants) and the point itself
+            # (pi/6 is the constant term of theta's jet, the argument of cos)
             R_ex, *gens_ex = ring(xi, sp.EX)
             low = _expand_fields(fields, states, point, R_ex, gens_ex, min(order, 1))
-            cand = coefficient_field([v.ex for X in low for c in X for v in c.values()] or [sp.Integer(1)], params)
+            constants = [v.ex for X in low for c in X for v in c.values()] + [p for p in point if p != 0]
+            cand = coefficient_field(constants or [sp.Integer(1)], params)
             if cand is not None:
                 R, *gens = ring(xi, cand.domain)
                 try:
@@ -211,9 +215,22 @@ class JetSpace:
                     cf = cand
                 except (CoercionFailed, ValueError):
                     polys = None
+        if polys is not None and cf.back and cf is not coefficients:
+            # a generator only the arguments needed (pi of pi/6) is dropped: QQ<sqrt(3)>(d), not
+            # QQ<sqrt(3)>(d, pi), and a faithful field decides zeros without evaluating them.  The
+            # generators of ``coefficients`` stay, so that its jets convert into this space.
+            used = cf.used_generators(v for X in polys for c in X for v in c.values())
+            smaller = cf.restricted(used | set(coefficients.back if coefficients is not None else ()))
+            if smaller is not cf:
+                R, *gens = ring(xi, smaller.domain)
+                polys = [[R.from_dict({m: smaller.from_sympy(cf.to_expr(v)) for m, v in c.items()}) for c in X]
+                         for X in polys]
+                cf = smaller
         if polys is None:
-            # the reference (slow) path: SymPy expressions, every zero decided by value
-            cf = CoefficientField(sp.EX, faithful=False)
+            # the reference (slow) path: SymPy expressions, every zero decided by value.  Jets of
+            # ``coefficients`` converted into it keep that field's symbols: ``back`` reads them
+            cf = CoefficientField(sp.EX, back=dict(coefficients.back) if coefficients is not None else {},
+                                  faithful=False)
             R, *gens = ring(xi, sp.EX)
             polys = _expand_fields(fields, states, point, R, gens, order)
         space = cls.__new__(cls)
@@ -231,9 +248,7 @@ class JetSpace:
         return Jet(self._from_expr(f.poly.as_expr()) if f.poly else self.ring.zero, f.precision)
 
     def _from_expr(self, expr: sp.Expr) -> PolyElement:
-        if self.field.forward:
-            expr = expr.xreplace(dict(self.field.forward))
-        return self.ring.from_expr(expr)
+        return self.field.poly_from_expr(self.ring, expr)
 
     def exact(self, expr: sp.Expr) -> Jet:
         """A polynomial in ``xi`` known exactly."""
@@ -257,6 +272,11 @@ class JetSpace:
     def real(self, expr: sp.Expr) -> sp.Expr:
         """``expr`` with the coefficient field's generator symbols as the numbers they stand for."""
         return self.field.real(expr)
+
+    def readable(self, expr: sp.Expr) -> sp.Expr:
+        """:meth:`real` in the functions of the model (``cos(1/4)``, not its half-angle form): what
+        the stages return for the user to read (:meth:`CoefficientField.readable`)."""
+        return self.field.readable(expr)
 
     def value_is_zero(self, c, parameter_values=None) -> bool:
         """Whether the coefficient ``c`` vanishes at the parameters' values (decided exactly)."""
@@ -390,10 +410,12 @@ def _derivatives_at(f, c: sp.Expr, order: int, cache: dict) -> list[sp.Expr]:
         )
 
     ks = range(order + 1)
-    if f is sp.sin:
-        out = [sp.sin(c + k * sp.pi / 2) / factorial(k) for k in ks]
-    elif f is sp.cos:
-        out = [sp.cos(c + k * sp.pi / 2) / factorial(k) for k in ks]
+    if f is sp.sin or f is sp.cos:
+        # the derivatives cycle through +-sin(c), +-cos(c); written so, they bring no new constants
+        # (SymPy writes sin(pi/7 + pi/2) as sin(5*pi/14) and cos(pi/7 + 2*pi) as cos(15*pi/7))
+        s, k_ = sp.sin(c), sp.cos(c)
+        cycle = (s, k_, -s, -k_) if f is sp.sin else (k_, -s, -k_, s)
+        out = [cycle[k % 4] / factorial(k) for k in ks]
     elif f is sp.exp:
         out = [sp.exp(c) / factorial(k) for k in ks]
     elif f is sp.sinh or f is sp.cosh:

@@ -18,7 +18,7 @@ from sympy.polys.rings import PolyElement, ring
 
 from ..errors import VerificationError
 from ._budget import check_budget, symbolic_stage
-from ._jets import EXACT, Jet, JetSpace, VectorJet
+from ._jets import Jet, JetSpace
 from .privileged import PrivilegedCoordinates
 from ._zero import is_zero
 
@@ -90,13 +90,31 @@ def vanishing_part(space: JetSpace, terms, params) -> bool:
     return all(space.value_is_zero(c, params) for _, c in terms)
 
 
+_XI_IN_Z: dict = {}  # (id of xi_of_z, domain) -> (xi_of_z, ring, polynomials): kept alive with its key
+
+
+def _xi_in_z(space: JetSpace, pc: PrivilegedCoordinates):
+    """``xi = q - p`` as polynomials in ``z`` over the jets' domain, converted once per coordinates
+    and domain (the approximation and the residual call :func:`weighted_terms` per field and
+    coordinate, and converting the expressions dominated at generic angles)."""
+    key = (id(pc.xi_of_z), space.domain)
+    hit = _XI_IN_Z.get(key)
+    if hit is not None and hit[0] is pc.xi_of_z:
+        return hit[1], hit[2]
+    Rz = ring(pc.symbols, space.domain)[0]
+    xi_z = [space.field.poly_from_expr(Rz, sp.expand(e)) if e != 0 else Rz.zero for e in pc.xi_of_z]
+    if len(_XI_IN_Z) > 8:
+        _XI_IN_Z.clear()
+    _XI_IN_Z[key] = (pc.xi_of_z, Rz, xi_z)
+    return Rz, xi_z
+
+
 def weighted_terms(space: JetSpace, pc: PrivilegedCoordinates, f: Jet, maxdeg: int) -> dict[int, list]:
     """``f(q(z))`` by weighted degree ``<= maxdeg``: ``{degree: [(monomial in z, coefficient)]}``."""
     if f.precision < maxdeg:
         raise VerificationError(f"jet precision {f.precision} is below the weighted degree {maxdeg} asked for")
-    Rz, *zg = ring(pc.symbols, space.domain)
+    Rz, xi_z = _xi_in_z(space, pc)
     wts = pc.weights
-    xi_z = [Rz.from_expr(sp.expand(e)) if e != 0 else Rz.zero for e in pc.xi_of_z]
     powers: dict[tuple[int, int], PolyElement] = {}
 
     def power(k: int, e: int) -> PolyElement:
@@ -148,7 +166,7 @@ def homogeneous_approximation(pc: PrivilegedCoordinates) -> HomogeneousApproxima
             parts = weighted_terms(space, pc, a, wj - 1)
             for d, terms in parts.items():
                 if d < wj - 1 and not vanishing_part(space, terms, params):
-                    e = sum(space.real(space.to_expr(c)) * sp.Mul(*[s**k for s, k in zip(pc.symbols, mo)])
+                    e = sum(space.readable(space.to_expr(c)) * sp.Mul(*[s**k for s, k in zip(pc.symbols, mo)])
                             for mo, c in terms)
                     raise VerificationError(
                         f"field X{i + 1}, coordinate z{j + 1}: a term {e} of weighted degree {d} < w - 1 = {wj - 1}; "
@@ -156,9 +174,14 @@ def homogeneous_approximation(pc: PrivilegedCoordinates) -> HomogeneousApproxima
                     )
             top = sum((space.to_expr(c) * sp.Mul(*[s**k for s, k in zip(pc.symbols, mo)])
                        for mo, c in parts.get(wj - 1, ())), sp.Integer(0))
-            # simplify in the field's own symbols (rational functions, no trigonometry), then
-            # write the numbers they stand for (t -> tan(1/8))
-            fields[i][j] = space.real(sp.simplify(top) if not space.field.back else sp.factor_terms(sp.expand(top)))
+            # top has its coefficients in the field's own symbols (rational functions, no
+            # trigonometry); only h, expanded below, is shown, so no simplify where it cannot help
+            if space.field.back:  # the numbers the symbols stand for, in the model's functions
+                fields[i][j] = sp.factor_terms(space.readable(top))
+            elif top.free_symbols - set(pc.symbols):  # parameters: simplify the rational coefficients
+                fields[i][j] = sp.simplify(top)
+            else:  # a polynomial with rational coefficients is simplest expanded
+                fields[i][j] = sp.expand(top)
     h = tuple(sp.expand(sum(v * fields[i][j] for i, v in enumerate(model.inputs))) for j in range(n))
     approx = HomogeneousApproximation(
         coordinates=pc,

@@ -377,7 +377,7 @@ def lie_algebra(model: Model, *, max_length: int | None = None, seed: int = 0) -
     while nearby is not None and len(nearby.growth) < r and nearby.growth[-1] < n:
         nearby.extend()
     generic = tuple(growth) if nearby is None else tuple(nearby.growth)
-    frame_values = tuple(tuple(space.real(space.to_expr(c)) for c in v) for v in vals)
+    frame_values = tuple(tuple(space.readable(space.to_expr(c)) for c in v) for v in vals)
     return LieAlgebra(
         model=model,
         growth_vector=tuple(growth),
@@ -413,7 +413,7 @@ def _not_generating(model: Model, growth, tried: int, *, budget=None, limit=None
                 f"of nonholonomy can exceed n): give it more time with --budget SECONDS (or DESIGNER_BUDGET, e.g. "
                 f"DESIGNER_BUDGET={max(2 * budget.budget, 600):g}).")
     return (f"{head}; the search stopped at max_length = {limit}. Longer brackets may still span R^{model.n}: "
-            "raise max_length (the [cost] setting), or leave it unset to search up to the time budget "
+            "raise max_length (--max-length K, or the [cost] setting), or leave it unset to search up to the time budget "
             "(--budget SECONDS).")
 
 

@@ -28,7 +28,7 @@ from sympy.polys.matrices import DomainMatrix
 
 from ..errors import VerificationError
 from ._budget import check_budget, symbolic_stage
-from ._jets import EXACT, Jet, JetSpace, VectorJet, _truncate
+from ._jets import Jet, JetSpace, VectorJet, _truncate
 from .lie_algebra import LieAlgebra, lie_algebra
 from ..model._model import Model
 
@@ -297,9 +297,9 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
     Binv = B.inv()
     xi_of_z = tuple(sp.expand(sum(Binv[k, j] * y_of_z[j] for j in range(n))) for k in range(n))
     point = space.point  # the setpoint as the jets have it (0.3 read as 3/10)
-    q_of_z = tuple(sp.expand(space.real(p + e)) for p, e in zip(point, xi_of_z))
+    q_of_z = tuple(sp.expand(space.readable(p + e)) for p, e in zip(point, xi_of_z))
     shift = {ys: sum(B[j, k] * (model.states[k] - point[k]) for k in range(n)) for j, ys in enumerate(ysyms)}
-    z_q_c = [sp.expand(space.real(e.xreplace(shift))) for e in z_y]
+    z_q_c = [sp.expand(space.readable(e.xreplace(shift))) for e in z_y]
     z_of_q = [None] * n
     weights = [0] * n
     out_orders = [0] * n
@@ -307,7 +307,7 @@ def privileged_coordinates(model_or_algebra: Model | LieAlgebra, *, symbols: Seq
         z_of_q[perm[j]] = z_q_c[j]
         weights[perm[j]] = w[j]
         out_orders[perm[j]] = orders[j]
-    B_out = space.real(sp.Matrix.vstack(*[B[perm.index(i), :] for i in range(n)]))
+    B_out = sp.Matrix.vstack(*[B[perm.index(i), :] for i in range(n)]).applyfunc(space.readable)
     return PrivilegedCoordinates(
         algebra=la,
         symbols=out_syms,
