@@ -135,6 +135,11 @@ def test_summary_and_files_keep_the_restarts(tmp_path):
     np.testing.assert_array_equal(back.restarted, [False, True, False])
     old = SimulationResult(**{**res.__dict__, "restarts": None, "restarted": None})
     assert old.summary()["restart_steps"] == 0
+    from designer.products.report import format_closed_loop
+
+    line = next(ln for ln in format_closed_loop(res).splitlines() if "restarts" in ln)
+    assert "at 2 steps" in line and "12 other initial guesses" in line and "found at 1 of 2" in line
+    assert not [ln for ln in format_closed_loop(old).splitlines() if "restarts" in ln]
 
 
 def test_fruitless_restarts_back_off(monkeypatch):

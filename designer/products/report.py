@@ -170,11 +170,13 @@ def format_closed_loop(result) -> str:
     lines.append(f"  failed solves: {s['failed_steps']} of {s['steps']}; solve time median "
                  f"{1e3 * (s['solve_time_median'] or 0):.1f} ms, max {1e3 * (s['solve_time_max'] or 0):.1f} ms")
     if s.get("restart_steps"):
-        lines.append(f"  restarts: {s['restart_steps']} steps did not decrease V enough and solved "
-                     f"{s['restart_solves']} other initial guesses; {s['restarted_steps']} of them found a lower optimum")
+        n = s["restart_steps"]
+        lines.append(f"  restarts: at {n} step{'s' if n != 1 else ''} whose value did not fall enough, "
+                     f"{s['restart_solves']} other initial guesses solved; a lower optimum found at "
+                     f"{s['restarted_steps']} of {n}")
     if s["step_time_max"] is not None:
         late = s["steps_over_dt"]
-        verdict = "every step within dt" if not late else f"{late} steps took longer than dt"
+        verdict = "every step within dt" if not late else f"{late} step{'s' if late != 1 else ''} took longer than dt"
         lines.append(f"  real time: first solve {1e3 * s['first_solve_time']:.1f} ms (from rest), then at most "
                      f"{1e3 * s['step_time_max']:.1f} ms per step against dt = {1e3 * result.dt:.0f} ms: {verdict}")
     if not s["settled"] and not s["interrupted"]:
