@@ -202,8 +202,9 @@ def test_options_of_the_new_solver_with_the_new_solver(capsys):
      "--solver-option mu_init=: 'mu_init' is not among the solver options to remove (they are: "
      "acceptable_compl_inf_tol, acceptable_constr_viol_tol, acceptable_dual_inf_tol, acceptable_iter, acceptable_tol)."),
     (["--solver", "sqpmethod", "--solver-option", "no_such_option=1"],
-     "--solver-option no_such_option: 'no_such_option' is not an option of sqpmethod; see "
-     "casadi.nlpsol_options('sqpmethod') for its options."),
+     "the solver option 'no_such_option' is not an option of sqpmethod; the solver options given are "
+     "['no_such_option']. Remove it (on the command line --solver-option no_such_option=) or give sqpmethod's "
+     "own options; a change of solver drops the options the model file states for its own."),
 ])
 def test_a_bad_option_is_one_line_before_any_work(capsys, argv, message):
     code, out, err = _run(capsys, "simulate", "car", *argv, "--no-progress")

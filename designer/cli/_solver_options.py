@@ -142,9 +142,6 @@ def check_solver_options(solver: str, edits: Mapping[str, object], settings) -> 
         except RuntimeError as exc:
             _raise_for_solver_option(exc, settings.replace(solver_options={**dict(settings.solver_options), **{key: value}}))
             text = str(exc)
-            if "Unknown option:" in text:  # sqpmethod's word for it, which the controller's check misses
-                raise SettingsError(f"--solver-option {key}: {key!r} is not an option of {solver}; see "
-                                    f"casadi.nlpsol_options({solver!r}) for its options.", field="solver_options") from None
             if "type mismatch" not in text and "Illegal type" not in text:
                 # the problem solves without the option: whatever else the solver says is about it
                 lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
