@@ -267,19 +267,10 @@ def _strip(text: str) -> str:
 def test_model_designer_in_jupyterlab(jupyterlab, browser, tmp_path):
     base, token, root, _ = jupyterlab
     wait = WebDriverWait(browser, WAIT)
-    code_cells = sum(cell.cell_type == "code" for cell in nbformat.read(root / NOTEBOOK, as_version=4).cells)
     built = (root / NOTEBOOK).read_text(encoding="utf-8")
     with _evidence_on_failure(browser, tmp_path) as step:
         step["name"] = "open the notebook and start its kernel"
-        browser.get(f"{base}/lab/tree/{NOTEBOOK}?token={token}")
-        wait.until(lambda d: len(d.find_elements(By.CSS_SELECTOR, ".jp-NotebookPanel .jp-CodeCell")) == code_cells)
-
-        def kernel_idle(d):
-            _accept_dialogs(d)
-            return d.find_elements(By.CSS_SELECTOR, ".jp-Notebook-ExecutionIndicator[data-status='idle']")
-
-        wait.until(kernel_idle)
-        cells = browser.find_elements(By.CSS_SELECTOR, ".jp-NotebookPanel .jp-CodeCell")
+        cells = _open_notebook(browser, base, token, root)
 
         step["name"] = "run the first code cell (the import and the car-trailer form)"
         _run_cell(browser, cells[0])
