@@ -171,6 +171,21 @@ class Solution:
     restarted: bool = False
 
 
+@dataclass(frozen=True)
+class _Attempt:
+    """One solver call of :meth:`MPCController.solve`: the solver's result, its plan ``w``,
+    the unscaled value, the objective scale, status, convergence, iterations and seconds."""
+
+    res: dict
+    w: np.ndarray
+    value: float
+    scale: float
+    status: str
+    success: bool
+    iterations: int
+    seconds: float
+
+
 class MPCController:
     """Model predictive controller solving (6) for a measured state.
 
@@ -521,32 +536,22 @@ class MPCController:
         warm = shifted is not None and s.warm_start != "none"
         dual = warm and s.warm_start == "primal-dual"
         w0 = shifted["w"] if warm else self._cold_guess(x)
-        scale = self._scale(w0)
-        args = {"x0": w0, "p": np.append(x, scale), "lbx": self._lbw, "ubx": self._ubw, "lbg": 0.0, "ubg": 0.0}
-        if dual:
-            ratio = scale / shifted["scale"]  # multipliers scale with the objective
-            args["lam_x0"] = shifted["lam_x"] * ratio
-            args["lam_g0"] = shifted["lam_g"] * ratio
-        solver, res, elapsed = self._call(warm, args)
-        stats = solver.stats()
-        status = str(stats.get("return_status", "unknown"))
-        success = bool(stats.get("success", False)) or status in _IPOPT_SUCCESS
-        iterations = int(stats.get("iter_count", -1))
-        w = np.array(res["x"]).ravel()
-        value = float(res["f"]) / scale
+        duals = (shifted["lam_x"], shifted["lam_g"], shifted["scale"]) if dual else None
+        found = self._attempt(x, w0, warm, duals)
+        iterations, elapsed = found.iterations, found.seconds
         restarts, restarted = 0, False
         waiting, self._restart_wait = self._restart_wait > 0, max(0, self._restart_wait - 1)
-        if shifted is not None and s.restarts and not waiting and not self._decreased(success, value):
-            plan = self._split(w if success else shifted["w"])[1]
-            best, restarts, its, seconds = self._restart(x, plan, value if success else math.inf)
+        if shifted is not None and s.restarts and not waiting and not self._decreased(found.success, found.value):
+            plan = self._split(found.w if found.success else shifted["w"])[1]
+            best, restarts, its, seconds = self._restart(x, plan, found.value if found.success else math.inf)
             iterations, elapsed = iterations + its, elapsed + seconds
             # where the guesses found nothing lower, the small decrease is the horizon's, not a
             # local optimum's: the next tries wait 1, 2, 4, ... steps, until one finds a lower one
             self._restart_backoff = 0 if best is not None else max(1, 2 * self._restart_backoff)
             self._restart_wait = self._restart_backoff
             if best is not None:
-                res, w, value, scale, status = best
-                success = restarted = True
+                found, restarted = best, True
+        res, w, value, scale, status, success = found.res, found.w, found.value, found.scale, found.status, found.success
         if success or (shifted is None and np.all(np.isfinite(w))):
             self._previous = {
                 "w": w,
@@ -561,7 +566,8 @@ class MPCController:
             w = shifted["w"]
             value = float(self._J_fun(w))
         X, U = self._split(w)
-        self._last_applied = (value, float(self.F(X[0], U[0])[1]))
+        if s.restarts:  # the next step's decrease is judged against this plan
+            self._last_applied = (value, float(self.F(X[0], U[0])[1]))
         return Solution(
             u=U[0].copy(),
             x_pred=X,
@@ -573,6 +579,29 @@ class MPCController:
             success=success,
             restarts=restarts,
             restarted=restarted,
+        )
+
+    def _attempt(self, x: np.ndarray, w0: np.ndarray, warm: bool, duals: tuple | None = None) -> "_Attempt":
+        """One solve of (6) from the measured state ``x`` and the initial guess ``w0`` (with
+        ``duals = (lam_x, lam_g, scale)``, the multipliers of a solve at that objective scale)."""
+        scale = self._scale(w0)
+        args = {"x0": w0, "p": np.append(x, scale), "lbx": self._lbw, "ubx": self._ubw, "lbg": 0.0, "ubg": 0.0}
+        if duals is not None:
+            lam_x, lam_g, old = duals
+            ratio = scale / old  # multipliers scale with the objective
+            args["lam_x0"], args["lam_g0"] = lam_x * ratio, lam_g * ratio
+        solver, res, seconds = self._call(warm, args)
+        stats = solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        return _Attempt(
+            res=res,
+            w=np.array(res["x"]).ravel(),
+            value=float(res["f"]) / scale,
+            scale=scale,
+            status=status,
+            success=bool(stats.get("success", False)) or status in _IPOPT_SUCCESS,
+            iterations=int(stats.get("iter_count", -1)),
+            seconds=seconds,
         )
 
     def _call(self, warm: bool, args: dict) -> tuple[ca.Function, dict, float]:
@@ -604,8 +633,8 @@ class MPCController:
         """Solve (6) from the ``restarts`` manoeuvre guesses of :func:`manoeuvre_guesses`
         around the inputs ``plan``.
 
-        Returns ``(best, solves, iterations, seconds)``; ``best`` is ``(res, w, value,
-        scale, status)`` of the lowest optimum below ``value``, or ``None``.
+        Returns ``(best, solves, iterations, seconds)``; ``best`` is the :class:`_Attempt`
+        of the lowest optimum below ``value``, or ``None``.
         """
         N = self.N
         if self._rollout is None:
@@ -615,18 +644,11 @@ class MPCController:
                                     (self.x_lb, self.x_ub), self.settings.restarts)
         best, iterations, seconds = None, 0, 0.0
         for X, U in guesses:
-            w0 = self._join(X, U)
-            scale = self._scale(w0)
-            args = {"x0": w0, "p": np.append(x, scale), "lbx": self._lbw, "ubx": self._ubw, "lbg": 0.0, "ubg": 0.0}
-            solver, res, elapsed = self._call(False, args)
-            stats = solver.stats()
-            iterations += int(stats.get("iter_count", 0))
-            seconds += elapsed
-            status = str(stats.get("return_status", "unknown"))
-            ok = bool(stats.get("success", False)) or status in _IPOPT_SUCCESS
-            v = float(res["f"]) / scale
-            if ok and math.isfinite(v) and v < (value if best is None else best[2]):
-                best = (res, np.array(res["x"]).ravel(), v, scale, status)
+            found = self._attempt(x, self._join(X, U), warm=False)
+            iterations += max(0, found.iterations)
+            seconds += found.seconds
+            if found.success and math.isfinite(found.value) and found.value < (value if best is None else best.value):
+                best = found
         return best, len(guesses), iterations, seconds
 
     def _scale(self, w0: np.ndarray) -> float:
