@@ -15,7 +15,13 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   ``eps_i = a^(r_i)`` with ``a =`` :data:`SIZE_SCALE` and the velocities and inputs 1: the
   cost keeps its homogeneity (all state terms scale alike) while moving becomes cheap
   against being away.  On the chained form of degree 3 this is what decided parking
-  (``a = 1, 0.3, 0.1, 0.03`` left it 0.54 to 0.006 m away; ``1e-3`` parked it).
+  (``a = 1, 0.3, 0.1, 0.03`` left it 0.54 to 0.006 m away; ``1e-3`` parked it).  From
+  :data:`DEEP` on, ``eps_i = kappa_i a^(r_i)``, ``kappa_i`` the pure displacement of ``z_i``
+  by a manoeuvre of unit speed and duration
+  (:func:`~designer.control._displacements.bracket_displacements`): undoing an offset of
+  ``z_i`` then costs what keeping it costs.  With ``kappa_i = 1`` the car with two trailers
+  (``kappa_6 = 1e-5``) stood still 0.5 m short of its setpoint: the manoeuvre cost
+  ``1 / kappa_6^2`` times more than the offset.
 * **Objective scaling.** The value falls by many orders of magnitude along a run: each
   solve's objective is divided by the cost of its initial guess and Ipopt's barrier is
   updated adaptively (theory note, Section 11), with the shifted primal warm start.
@@ -35,7 +41,14 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   (:mod:`designer.control._restarts`): the car with a trailer otherwise stands still
   0.5 m short of the setpoint, in a local optimum of (6) that the warm start never leaves.
 * **Input bounds.** None: the proposal does not invent actuator limits; bounds make the
-  horizon needed longer (state them in ``[controller]`` where they are known).
+  horizon needed longer (state them in ``[controller]`` where they are known).  From
+  :data:`DEEP` on, the speeds (the velocity states of the extension) get ``|v_j| <= 1 / dt``,
+  one length unit per sampling interval: the balanced cost drives fast, and between samples,
+  where no bound is enforced, a faster plant leaves the RK4 prediction (the car with two
+  trailers ran its steering past pi/2 and its plant integration failed).
+* **Warm start.** From :data:`DEEP` on, the shifted plan *and multipliers* at the barrier
+  parameter :data:`WARM_MU_INIT`, ending after :data:`DEEP_ACCEPTABLE_ITER` acceptable
+  iterations: 7 to 9 iterations per step for the car with two trailers instead of 50 to 230.
 
 A proposal never overrides a stated value: the library's paper vehicles keep the paper's.
 
@@ -56,6 +69,7 @@ from .symbolic.stage_cost import cost_degree
 
 __all__ = [
     "DEEP",
+    "DEEP_ACCEPTABLE_ITER",
     "SIZED",
     "HORIZON_TIME",
     "INTERVALS",
@@ -64,6 +78,7 @@ __all__ = [
     "RESTARTS",
     "RUN_TIME",
     "SIZE_SCALE",
+    "WARM_MU_INIT",
     "depth",
     "propose_settings",
 ]
@@ -85,6 +100,11 @@ IPOPT_ACCEPTABLE = {
     "acceptable_constr_viol_tol": 1e-2,
     "acceptable_compl_inf_tol": 1e-2,
 }
+
+#: From :data:`DEEP` on: the warm start's barrier parameter (with the shifted multipliers) and
+#: the acceptable iterations in a row that end a solve.
+WARM_MU_INIT = 1e-9
+DEEP_ACCEPTABLE_ITER = 5
 
 #: Proposed iteration limit per solve.
 MAX_ITERATIONS = 300
@@ -122,6 +142,33 @@ def _by_depth(table: dict[int, float], k: int) -> float:
     return table[top] + (k - top) * (table[top] - table[top - 1])
 
 
+def _displacement_scale(analysis) -> list[sp.Expr]:
+    """``kappa_i`` of :func:`~designer.control._displacements.bracket_displacements`, two
+    significant digits (a size, not a measurement); 1 where no manoeuvre moved ``z_i``."""
+    from .control._displacements import bracket_displacements
+
+    model = analysis.model
+    kappa = bracket_displacements(analysis.approximation, dict(model.parameters)).coefficients
+    return [sp.Integer(1) if c is None or c >= 1 else sp.Float(f"{c:.2g}") for c in kappa]
+
+
+def _kappa_text(scale) -> str:
+    return "kappa = " + ", ".join(f"{float(c):.2g}" for c in scale)
+
+
+def _speed_bounds(analysis, dt: float) -> dict[str, tuple[float, float]]:
+    """``|v_j| <= 1 / dt`` on the extension's velocity states the model leaves unbounded."""
+    model = analysis.model
+    bounded = {s.name for s, _ in analysis.control_model.state_bounds}
+    speed = 1.0 / float(dt)
+    names = [s.name for s in analysis.control_model.states[model.n:]]
+    return {name: (-speed, speed) for name in names if name not in bounded}
+
+
+def _speed_text(bounds) -> str:
+    return ", ".join(f"|{name}| <= {hi:g}" for name, (lo, hi) in bounds.items())
+
+
 def _weights(analysis) -> tuple[sp.Rational, ...]:
     ext = getattr(analysis, "extension", None)
     hp = ext.homogeneity if ext is not None else analysis.homogeneity
@@ -150,25 +197,38 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
         hp = ext.homogeneity if ext is not None else analysis.homogeneity
         n_kin = len(analysis.coordinates.symbols) if ext is not None else len(hp.states)
         r_states = list(hp.r)[:n_kin]
-        sizes = [SIZE_SCALE ** sp.Rational(r) for r in r_states] + [1] * (len(hp.r) - n_kin + len(hp.s))
-        changes["sizes"] = (
-            tuple(sizes),
-            f"states of weight r_i get the size {SIZE_SCALE}^r_i, velocities and inputs 1: moving is cheap "
-            f"against being away (degree of nonholonomy {k})",
-        )
+        scale = [sp.Integer(1)] * n_kin
+        why = (f"states of weight r_i get the size {SIZE_SCALE}^r_i, velocities and inputs 1: moving is cheap "
+               f"against being away (degree of nonholonomy {k})")
+        if k >= DEEP and ext is not None:
+            scale = _displacement_scale(analysis)
+            why = (f"states of weight r_i get the size kappa_i {SIZE_SCALE}^r_i, kappa_i the pure displacement of z_i "
+                   f"by a manoeuvre of unit speed and duration ({_kappa_text(scale)}): undoing an offset then costs "
+                   f"what keeping it costs; velocities and inputs 1 (degree of nonholonomy {k})")
+        sizes = [c * SIZE_SCALE ** sp.Rational(r) for c, r in zip(scale, r_states)]
+        sizes += [1] * (len(hp.r) - n_kin + len(hp.s))
+        changes["sizes"] = (tuple(sizes), why)
     if "objective_scale" not in stated:
         changes["objective_scale"] = ("value", "the value falls by many orders of magnitude along a run: each solve "
                                                "is scaled by the cost of its initial guess")
         if "mu_strategy" not in stated:
             changes["mu_strategy"] = ("adaptive", "with the scaled objective, Ipopt's adaptive barrier update")
-        if "warm_start" not in stated:
+        if "warm_start" not in stated and k >= DEEP and "warm_mu_init" not in stated:
+            changes["warm_start"] = ("primal-dual", "the previous plan and its multipliers shifted by one interval, "
+                                                    f"at the barrier parameter {WARM_MU_INIT:g}: 7 to 9 Ipopt iterations "
+                                                    "per step instead of 50 to 230 (the car with two trailers)")
+            changes["warm_mu_init"] = (WARM_MU_INIT, "a warm start near the previous optimum needs no large barrier")
+        elif "warm_start" not in stated:
             changes["warm_start"] = ("primal", "the previous plan shifted by one interval")
     if "solver_options" not in stated and settings.controller.solver == "ipopt":
-        changes["solver_options"] = (
-            dict(IPOPT_ACCEPTABLE),
-            "Ipopt's own 'acceptable' termination: near the setpoint, at the solver's accuracy, the solves end "
-            "there instead of failing on the iteration limit (the paper's car uses it too)",
-        )
+        options = dict(IPOPT_ACCEPTABLE)
+        why = ("Ipopt's own 'acceptable' termination: near the setpoint, at the solver's accuracy, the solves end "
+               "there instead of failing on the iteration limit (the paper's car uses it too)")
+        if k >= DEEP:
+            options["acceptable_iter"] = DEEP_ACCEPTABLE_ITER
+            why += (f"; after {DEEP_ACCEPTABLE_ITER} acceptable iterations instead of 15, since a warm-started solve "
+                    "is acceptable from its first iterations")
+        changes["solver_options"] = (options, why)
     if "max_iterations" not in stated:
         changes["max_iterations"] = (MAX_ITERATIONS, "solves near the setpoint, at the solver's accuracy, "
                                                      "would otherwise spend thousands of iterations")
@@ -188,6 +248,14 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
         if dt < T / N:
             why = f"{MAX_SAMPLING_TIME:g} s at most (T / N = {T / N:g} s would step over the manoeuvres)"
         changes["dt"] = (dt, why)
+    if "state_bounds" not in stated and k >= DEEP and getattr(analysis, "extension", None) is not None:
+        bounds = _speed_bounds(analysis, changes["dt"][0] if "dt" in changes else settings.controller.dt)
+        if bounds:
+            changes["state_bounds"] = (
+                bounds,
+                f"speeds of at most one length unit per sampling interval ({_speed_text(bounds)}): "
+                "the plant then follows the RK4 prediction between samples, where the bounds are not enforced",
+            )
     if "restarts" not in stated and k >= DEEP:
         changes["restarts"] = (
             RESTARTS,

@@ -1,8 +1,10 @@
 """Restarts: steps that do not decrease the value solve manoeuvre guesses too.
 
-The car with a trailer under its proposed settings stands still 0.5 m short of the setpoint
-in a local optimum of (6) (issue 9); the state below is where a closed loop of the old
-controller stalled.
+The car with a trailer under the settings proposed until 2026-12-17 (sizes ``a^(r_i)``, a
+primal warm start, no speed bounds: :data:`STALLING`) stands still 0.5 m short of the setpoint
+in a local optimum of (6) (issue 9); the state below is where a closed loop of that
+controller stalled.  (Under today's proposal, sizes from the pure displacements, its first
+solve already manoeuvres: tests/test_displacements.py.)
 """
 
 import importlib.util
@@ -10,13 +12,24 @@ import importlib.util
 import numpy as np
 import pytest
 
+from sympy import Rational
+
 from designer import SettingsError, design, load_model
+from designer.proposal import IPOPT_ACCEPTABLE
 from designer.control._restarts import manoeuvre_guesses
 from designer.control.settings import ControllerSettings
 from designer.control.simulation import SimulationResult
 from designer.products.codegen import write_controller_module
 
 STALL = np.array([0.4864, -0.0715, 0.1341, -0.0244, -0.2024, 0.0, 0.0])  # x, y, phi, theta0, theta1, v1, v2
+_A = Rational(1, 1000)
+STALLING = {
+    "certify": False,
+    "sizes": [_A, _A, _A**2, _A**3, _A**4, 1, 1, 1, 1],
+    "warm_start": "primal",
+    "state_bounds": {},
+    "solver_options": dict(IPOPT_ACCEPTABLE),
+}
 
 
 def _double_integrator(dt):
@@ -89,7 +102,7 @@ def test_proposed_for_deep_vehicles_only():
 
 
 def test_restart_leaves_the_local_optimum_of_standing_still(tmp_path):
-    d = design(load_model("car-trailer-1"), {"certify": False})  # restarts = 6, proposed
+    d = design(load_model("car-trailer-1"), STALLING)  # restarts = 6, proposed
     c = d.controller
     first = c.solve(STALL)
     # the first solve stays where it is: its plan is (nearly) the vehicle standing still
@@ -164,3 +177,29 @@ def test_fruitless_restarts_back_off(monkeypatch):
     for step in range(3):
         c.solve(x)
     assert tried == [1]
+
+
+def test_shifted_plan_is_kept_when_the_solve_ends_above_it(monkeypatch):
+    from dataclasses import replace
+
+    from designer.control.controller import KEPT_SHIFT_STATUS, MPCController
+
+    d = design(load_model("unicycle"), {"certify": False, "restarts": 1})
+    c = d.controller
+    first = c.solve([-0.3, 0.1, 0.0, 0.0, 0.0])
+    x1 = first.x_pred[1]
+    # the shifted plan rolled out from the predicted state is the plan's own tail: its cost is
+    # V minus the first interval's, plus the repeated last interval
+    kept = c._rolled_shift(x1, c._shifted(x1))
+    X, U = first.x_pred, first.u_pred
+    tail = c.value_of(np.vstack([X[1:], kept.w[-c.n:][None, :]]), np.vstack([U[1:], U[-1:]]))
+    assert kept.value == pytest.approx(tail, rel=1e-9)
+    assert kept.value < first.value
+    # a solve that ends above the plan it started from: the shifted plan is applied instead
+    real = MPCController._attempt
+    monkeypatch.setattr(MPCController, "_attempt",
+                        lambda self, *a, **k: replace(real(self, *a, **k), value=10 * first.value))
+    second = c.solve(x1)
+    assert second.kept_shift and second.status == KEPT_SHIFT_STATUS and second.success
+    assert second.value == pytest.approx(kept.value, rel=1e-9)
+    np.testing.assert_allclose(second.u, U[1])

@@ -34,7 +34,7 @@ import sys
 import threading
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Mapping, Sequence
 
 import casadi as ca
@@ -53,6 +53,8 @@ __all__ = ["ControllerSettings", "MPCController", "Solution", "build_controller"
 
 #: A measured state may cross a state bound by this much (relative) before solve() refuses it.
 _MEASURED_SLACK = 1e-6
+#: The status of a step that applied the shifted plan because the solve ended above it.
+KEPT_SHIFT_STATUS = "shifted plan (below the solve's)"
 _IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
 
@@ -157,6 +159,9 @@ class Solution:
     restarts: alternative initial guesses solved at this step (settings ``restarts``),
         whose iterations and time are included in ``iterations`` and ``solve_time``.
     restarted: the plan is one of those, lower than the warm-started solve's.
+    kept_shift: the solver ended above the plan it started from, and the previous plan
+        shifted by one interval (rolled out from ``x``, so feasible) is applied instead
+        (``status`` says so).
     """
 
     u: np.ndarray
@@ -169,6 +174,7 @@ class Solution:
     success: bool
     restarts: int = 0
     restarted: bool = False
+    kept_shift: bool = False
 
 
 @dataclass(frozen=True)
@@ -538,6 +544,15 @@ class MPCController:
         w0 = shifted["w"] if warm else self._cold_guess(x)
         duals = (shifted["lam_x"], shifted["lam_g"], shifted["scale"]) if dual else None
         found = self._attempt(x, w0, warm, duals)
+        # with restarts on, the shifted plan is a candidate too: the solver can end above the plan
+        # it started from (an "acceptable" point of large multipliers), and the shifted plan rolled
+        # out from the measured state is feasible, so applying the lower one keeps the decrease
+        # of suboptimal MPC (feasibility implies stability; Scokaert, Mayne and Rawlings 1999)
+        kept = self._rolled_shift(x, shifted) if shifted is not None and s.restarts else None
+        if kept is not None and found.success and kept.value < found.value:
+            found = replace(kept, iterations=found.iterations, seconds=found.seconds)
+        else:
+            kept = None
         iterations, elapsed = found.iterations, found.seconds
         restarts, restarted = 0, False
         waiting, self._restart_wait = self._restart_wait > 0, max(0, self._restart_wait - 1)
@@ -550,7 +565,7 @@ class MPCController:
             self._restart_backoff = 0 if best is not None else max(1, 2 * self._restart_backoff)
             self._restart_wait = self._restart_backoff
             if best is not None:
-                found, restarted = best, True
+                found, restarted, kept = best, True, None
         res, w, value, scale, status, success = found.res, found.w, found.value, found.scale, found.status, found.success
         if success or (shifted is None and np.all(np.isfinite(w))):
             self._previous = {
@@ -579,7 +594,25 @@ class MPCController:
             success=success,
             restarts=restarts,
             restarted=restarted,
+            kept_shift=kept is not None,
         )
+
+    def _rolled_shift(self, x: np.ndarray, shifted: dict) -> "_Attempt | None":
+        """The previous plan's inputs shifted by one interval, rolled out from the measured
+        state ``x`` through the NLP's interval map: a plan that satisfies the dynamics, with
+        its cost (6); ``None`` when it leaves a state bound."""
+        if self._rollout is None:
+            self._rollout = self.F.mapaccum(self.N)
+        U = self._split(shifted["w"])[1]
+        X = np.vstack([x, np.array(self._rollout(x, U.T)[0]).T])
+        slack = _MEASURED_SLACK
+        if not (np.all(np.isfinite(X)) and np.all(X[1:] >= self.x_lb - slack) and np.all(X[1:] <= self.x_ub + slack)):
+            return None
+        w = self._join(np.clip(X, self.x_lb, self.x_ub), U)
+        value = float(self._J_fun(w))
+        res = {"x": w, "f": value * shifted["scale"], "lam_x": shifted["lam_x"], "lam_g": shifted["lam_g"]}
+        return _Attempt(res=res, w=w, value=value, scale=shifted["scale"], status=KEPT_SHIFT_STATUS,
+                        success=True, iterations=0, seconds=0.0)
 
     def _attempt(self, x: np.ndarray, w0: np.ndarray, warm: bool, duals: tuple | None = None) -> "_Attempt":
         """One solve of (6) from the measured state ``x`` and the initial guess ``w0`` (with

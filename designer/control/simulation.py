@@ -31,7 +31,7 @@ import casadi as ca
 import numpy as np
 
 from ._transcription import rk4
-from .controller import MPCController, _SigintWatch
+from .controller import KEPT_SHIFT_STATUS, MPCController, _SigintWatch
 from ..errors import SettingsError
 
 __all__ = [
@@ -202,6 +202,7 @@ class SimulationResult:
             "restart_steps": int(np.count_nonzero(self.restarts)),
             "restart_solves": int(np.sum(self.restarts)),
             "restarted_steps": int(np.count_nonzero(self.restarted)),
+            "shift_kept_steps": sum(1 for st_ in self.status if st_ == KEPT_SHIFT_STATUS),
             "interrupted": self.interrupted,
         }
 

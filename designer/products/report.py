@@ -174,6 +174,10 @@ def format_closed_loop(result) -> str:
         lines.append(f"  restarts: at {n} step{'s' if n != 1 else ''} whose value did not fall enough, "
                      f"{s['restart_solves']} other initial guesses solved; a lower optimum found at "
                      f"{s['restarted_steps']} of {n}")
+    if s.get("shift_kept_steps"):
+        n = s["shift_kept_steps"]
+        lines.append(f"  shifted plan kept: at {n} step{'s' if n != 1 else ''} the solve ended above the previous plan "
+                     "shifted by one interval, which was applied instead")
     if s["step_time_max"] is not None:
         late = s["steps_over_dt"]
         verdict = "every step within dt" if not late else f"{late} step{'s' if late != 1 else ''} took longer than dt"

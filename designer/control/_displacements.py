@@ -1,0 +1,116 @@
+"""How far a unit manoeuvre moves each privileged coordinate: the characteristic sizes' scale.
+
+The homogeneous approximation ``zdot = h(z, v)`` (theory note, Section 5) moves a coordinate
+``z_i`` of weight ``r_i >= 2`` only through brackets: a closed manoeuvre of speed ``|v_j| <= 1``
+and duration ``t`` that brings every other coordinate back to 0 displaces ``z_i`` by at most
+``kappa_i t^(r_i)`` (the box of the ball-box theorem; the factor ``t^(r_i)`` is the dilation
+of Definition 2.1, so one number per coordinate says it all).  For the chained form of a car
+with two trailers ``kappa = (1, 1, 0.037, 0.0034, 3.2e-4, 1e-5)``: the pure displacements fall
+by one to two orders of magnitude per weight.
+
+Why this matters for the cost (7): with sizes ``eps_i = a^(r_i)`` a state whose ``z_6`` is off
+costs ``(z_6 / a^5)^2``, but undoing it needs a shunt of amplitude ``(z_6 / kappa_6)^(1/5)`` in
+``x``, which costs ``1 / kappa_6^2`` (10^10) times as much per second: standing still is the
+optimum of (6) for any horizon of practical length (the car with two trailers stalled 0.5 m
+short of its setpoint).  With ``eps_i = kappa_i a^(r_i)`` both are of one size, and the
+manoeuvre pays back within the horizon.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ._casadi import to_casadi_function
+
+__all__ = ["Displacements", "bracket_displacements"]
+
+#: Intervals of the unit manoeuvre (piecewise-constant speeds, RK4 per interval).
+INTERVALS = 32
+#: A coordinate counts as returned to 0 when it is within this of it.
+RETURN_TOLERANCE = 1e-8
+
+
+@dataclass(frozen=True)
+class Displacements:
+    """The pure displacement ``kappa_i`` of every privileged coordinate by a manoeuvre of
+    unit speed and unit duration on the homogeneous approximation.
+
+    Attributes
+    ----------
+    weights: ``r_i`` of the coordinates.
+    coefficients: ``kappa_i`` (1 for the coordinates of weight 1, which the inputs move
+        directly; ``None`` where no manoeuvre tried moved the coordinate).
+    """
+
+    weights: tuple[int, ...]
+    coefficients: tuple[float | None, ...]
+
+
+def bracket_displacements(approximation, parameter_values=None) -> Displacements:
+    """``kappa_i``: the largest ``|z_i(1)|`` over speeds ``|v_j| <= 1`` on ``[0, 1]`` from
+    ``z(0) = 0`` with every other coordinate back at 0 at ``t = 1``, for the homogeneous
+    approximation ``h`` (theory note, Section 5); one small NLP per coordinate and sign,
+    solved from sinusoidal manoeuvres (the classical bracket-generating inputs: one speed at
+    frequency 1, another at frequencies up to the weight).
+
+    The result is a lower estimate of the box of the ball-box theorem (a local optimum of a
+    non-convex problem), which is all a characteristic size needs."""
+    z = list(approximation.states)
+    v = list(approximation.inputs)
+    n, m = len(z), len(v)
+    r = _weights(approximation)
+    h = to_casadi_function(list(approximation.h), [z, v], "h", parameter_values=parameter_values)
+    zdot = lambda x, u: h(x, u)  # noqa: E731  (a Function call, named for the RK4 below)
+    U = ca.SX.sym("U", m, INTERVALS)
+    x = ca.SX.zeros(n)
+    dt = 1.0 / INTERVALS
+    for k in range(INTERVALS):
+        u = U[:, k]
+        k1 = zdot(x, u)
+        k2 = zdot(x + dt / 2 * k1, u)
+        k3 = zdot(x + dt / 2 * k2, u)
+        k4 = zdot(x + dt * k3, u)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    t = (np.arange(INTERVALS) + 0.5) / INTERVALS
+    out: list[float | None] = []
+    for i in range(n):
+        if r[i] <= 1:
+            out.append(1.0)
+            continue
+        others = ca.vertcat(*[x[j] for j in range(n) if j != i])
+        best = 0.0
+        # the dilation by -1 (z_k -> (-1)^(r_k) z_k, v -> -v) maps manoeuvres to manoeuvres:
+        # for an odd weight, the largest -z_i is the largest z_i
+        for sign in (1.0,) if r[i] % 2 else (1.0, -1.0):
+            solver = ca.nlpsol("kappa", "ipopt", {"x": ca.vec(U), "f": -sign * x[i], "g": others},
+                               {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                                "ipopt.max_iter": 200, "ipopt.tol": 1e-10})
+            for guess in _manoeuvres(m, r[i], t):
+                res = solver(x0=ca.vec(guess), lbx=-1, ubx=1, lbg=0, ubg=0)
+                g = np.abs(np.array(res["g"]).ravel())
+                if g.size and g.max() > RETURN_TOLERANCE:
+                    continue
+                best = max(best, -float(res["f"]))
+        out.append(best if best > 0 else None)
+    return Displacements(weights=tuple(r), coefficients=tuple(out))
+
+
+def _weights(approximation) -> list[int]:
+    w = approximation.coordinates.weights
+    return [int(x) for x in w]
+
+
+def _manoeuvres(m: int, weight: int, t: np.ndarray):
+    """Sinusoidal speed profiles: speed j at frequency 1, speed k at 1..weight."""
+    for j in range(m):
+        for k in range(m):
+            if j == k:
+                continue
+            for f in range(1, weight + 1):
+                g = np.zeros((m, t.size))
+                g[j] = np.sin(2 * np.pi * t)
+                g[k] = np.cos(2 * np.pi * f * t)
+                yield g

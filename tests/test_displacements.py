@@ -1,0 +1,91 @@
+"""Pure bracket displacements and the sizes and speed bounds proposed from them.
+
+The values are checked against the isoperimetric problem they solve: for the unicycle's
+approximation ``ydot = v1 theta`` a closed manoeuvre moves ``y`` by the area its ``(x, theta)``
+path encloses; with ``|v1|, |v2| <= 1`` for unit time the largest area is the square turned by
+45 degrees travelled at full speed in both coordinates, ``1/8``; Brockett's integrator moves
+``x3`` by twice the area, ``1/4``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from designer import analyze, design, load_model
+from designer.control._displacements import bracket_displacements
+
+
+def _kappa(name: str):
+    model = load_model(name)
+    return bracket_displacements(analyze(model).approximation, dict(model.parameters))
+
+
+def test_unicycle_moves_y_by_the_largest_enclosed_area():
+    d = _kappa("unicycle")
+    assert d.weights == (1, 2, 1)
+    assert d.coefficients[0] == 1.0 and d.coefficients[2] == 1.0
+    assert d.coefficients[1] == pytest.approx(1 / 8, rel=1e-4)
+
+
+def test_brockett_moves_x3_by_twice_the_area():
+    d = _kappa("brockett")
+    assert d.coefficients == pytest.approx((1.0, 1.0, 1 / 4), rel=1e-4)
+
+
+def test_deeper_coordinates_move_less():
+    d = _kappa("car-trailer-1")
+    assert d.weights == (1, 1, 2, 3, 4)
+    kappa = d.coefficients
+    assert all(k is not None and k > 0 for k in kappa)
+    # every weight further down, the pure displacement drops by an order of magnitude or more
+    assert kappa[2] < 0.1 and kappa[3] < kappa[2] / 5 and kappa[4] < kappa[3] / 5
+
+
+def test_deep_vehicle_gets_displacement_sizes_and_speed_bounds():
+    d = design(load_model("car-trailer-1"), {"certify": False})
+    sizes = d.settings.analysis.sizes
+    a = sp.Rational(1, 1000)
+    assert sizes[:2] == (a, a)
+    kappa = _kappa("car-trailer-1").coefficients
+    for size, k, r in zip(sizes[2:5], kappa[2:], (2, 3, 4)):
+        assert float(size) == pytest.approx(k * float(a) ** r, rel=0.06)  # two significant digits
+    assert d.settings.origin("sizes").origin == "proposed"
+    assert "pure displacement" in d.settings.origin("sizes").why
+    dt = d.settings.controller.dt
+    bounds = dict(d.settings.controller.state_bounds)
+    assert bounds == {"v1": (-1 / dt, 1 / dt), "v2": (-1 / dt, 1 / dt)}
+    assert d.settings.origin("state_bounds").origin == "proposed"
+    # the controller enforces them, beside the model's own steering bound
+    c = d.controller
+    names = [s.name for s in d.analysis.control_model.states]
+    assert c.x_ub[names.index("v1")] == pytest.approx(1 / dt)
+    assert c.x_ub[names.index("phi")] == pytest.approx(float(sp.pi / 3))
+
+
+def test_stated_bounds_and_sizes_win():
+    stated = {"certify": False, "state_bounds": {"v1": [-0.5, 0.5]}, "sizes": [1] * 9}
+    d = design(load_model("car-trailer-1"), stated)
+    assert dict(d.settings.controller.state_bounds) == {"v1": (-0.5, 0.5)}
+    assert d.settings.origin("state_bounds").origin == "argument"
+    assert all(s == 1 for s in d.settings.analysis.sizes)
+
+
+def test_shallow_vehicles_keep_their_sizes():
+    d = design(load_model("chained-4"), {"certify": False})  # degree of nonholonomy 3
+    a = sp.Rational(1, 1000)
+    assert d.settings.analysis.sizes[:4] == (a, a, a**2, a**3)
+    assert d.settings.controller.state_bounds == ()
+
+
+def test_the_balanced_cost_leaves_the_old_stall_at_once():
+    # where the car with a trailer stood still under sizes a^(r_i) (tests/test_restarts.py),
+    # the first solve under the proposed sizes already drives: far below standing still
+    stall = np.array([0.4864, -0.0715, 0.1341, -0.0244, -0.2024, 0.0, 0.0])
+    c = design(load_model("car-trailer-1"), {"certify": False}).controller
+    first = c.solve(stall)
+    still = c.value_of(np.tile(stall, (c.N + 1, 1)), np.zeros((c.N, c.m)))
+    assert first.success and first.value < 0.1 * still
+    assert np.ptp(first.x_pred[:, 0]) > 0.5
+    assert np.all(np.abs(first.x_pred[:, 5:7]) <= 1 / c.settings.dt + 1e-6)  # within the speed bounds
