@@ -16,7 +16,7 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   cost keeps its homogeneity (all state terms scale alike) while moving becomes cheap
   against being away.  On the chained form of degree 3 this is what decided parking
   (``a = 1, 0.3, 0.1, 0.03`` left it 0.54 to 0.006 m away; ``1e-3`` parked it).  From
-  :data:`DEEP` on, ``eps_i = kappa_i a^(r_i)``, ``kappa_i`` the pure displacement of ``z_i``
+  :data:`BALANCED` on, ``eps_i = kappa_i a^(r_i)``, ``kappa_i`` the pure displacement of ``z_i``
   by a manoeuvre of unit speed and duration
   (:func:`~designer.control._displacements.bracket_displacements`): undoing an offset of
   ``z_i`` then costs what keeping it costs.  With ``kappa_i = 1`` the car with two trailers
@@ -42,11 +42,11 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   0.5 m short of the setpoint, in a local optimum of (6) that the warm start never leaves.
 * **Input bounds.** None: the proposal does not invent actuator limits; bounds make the
   horizon needed longer (state them in ``[controller]`` where they are known).  From
-  :data:`DEEP` on, the speeds (the velocity states of the extension) get ``|v_j| <= 1 / dt``,
+  :data:`BALANCED` on, the speeds (the velocity states of the extension) get ``|v_j| <= 1 / dt``,
   one length unit per sampling interval: the balanced cost drives fast, and between samples,
   where no bound is enforced, a faster plant leaves the RK4 prediction (the car with two
   trailers ran its steering past pi/2 and its plant integration failed).
-* **Warm start.** From :data:`DEEP` on, the shifted plan *and multipliers* at the barrier
+* **Warm start.** From :data:`BALANCED` on, the shifted plan *and multipliers* at the barrier
   parameter :data:`WARM_MU_INIT`, ending after :data:`DEEP_ACCEPTABLE_ITER` acceptable
   iterations: 7 to 9 iterations per step for the car with two trailers instead of 50 to 230.
 
@@ -68,6 +68,7 @@ from .settings import DesignSettings
 from .symbolic.stage_cost import cost_degree
 
 __all__ = [
+    "BALANCED",
     "DEEP",
     "DEEP_ACCEPTABLE_ITER",
     "SIZED",
@@ -86,6 +87,13 @@ __all__ = [
 #: From this degree of nonholonomy on, the cost degree ``2 max(r, s)`` is proposed.
 DEEP = 4
 
+#: From this degree of nonholonomy on, the balanced cost: sizes ``kappa_i a^(r_i)`` from the
+#: pure displacements, speed bounds and a primal-dual warm start.  Degree 4 keeps ``a^(r_i)``:
+#: the car with a trailer and the chained form of 5 states park with them and the value falls
+#: at every step, while under the balanced cost they reach the setpoint sooner but the value
+#: rises in the end game (measured 2026-12-17, docs/choosing-settings.md).
+BALANCED = 5
+
 #: From this degree of nonholonomy on, characteristic sizes ``a^(r_i)`` are proposed.
 SIZED = 3
 #: The length scale ``a`` of those sizes.
@@ -101,7 +109,7 @@ IPOPT_ACCEPTABLE = {
     "acceptable_compl_inf_tol": 1e-2,
 }
 
-#: From :data:`DEEP` on: the warm start's barrier parameter (with the shifted multipliers) and
+#: From :data:`BALANCED` on: the warm start's barrier parameter (with the shifted multipliers) and
 #: the acceptable iterations in a row that end a solve.
 WARM_MU_INIT = 1e-9
 DEEP_ACCEPTABLE_ITER = 5
@@ -200,7 +208,7 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
         scale = [sp.Integer(1)] * n_kin
         why = (f"states of weight r_i get the size {SIZE_SCALE}^r_i, velocities and inputs 1: moving is cheap "
                f"against being away (degree of nonholonomy {k})")
-        if k >= DEEP and ext is not None:
+        if k >= BALANCED and ext is not None:
             scale = _displacement_scale(analysis)
             why = (f"states of weight r_i get the size kappa_i {SIZE_SCALE}^r_i, kappa_i the pure displacement of z_i "
                    f"by a manoeuvre of unit speed and duration ({_kappa_text(scale)}): undoing an offset then costs "
@@ -213,7 +221,7 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
                                                "is scaled by the cost of its initial guess")
         if "mu_strategy" not in stated:
             changes["mu_strategy"] = ("adaptive", "with the scaled objective, Ipopt's adaptive barrier update")
-        if "warm_start" not in stated and k >= DEEP and "warm_mu_init" not in stated:
+        if "warm_start" not in stated and k >= BALANCED and "warm_mu_init" not in stated:
             changes["warm_start"] = ("primal-dual", "the previous plan and its multipliers shifted by one interval, "
                                                     f"at the barrier parameter {WARM_MU_INIT:g}: 7 to 9 Ipopt iterations "
                                                     "per step instead of 50 to 230 (the car with two trailers)")
@@ -224,7 +232,7 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
         options = dict(IPOPT_ACCEPTABLE)
         why = ("Ipopt's own 'acceptable' termination: near the setpoint, at the solver's accuracy, the solves end "
                "there instead of failing on the iteration limit (the paper's car uses it too)")
-        if k >= DEEP:
+        if k >= BALANCED:
             options["acceptable_iter"] = DEEP_ACCEPTABLE_ITER
             why += (f"; after {DEEP_ACCEPTABLE_ITER} acceptable iterations instead of 15, since a warm-started solve "
                     "is acceptable from its first iterations")
@@ -248,7 +256,7 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
         if dt < T / N:
             why = f"{MAX_SAMPLING_TIME:g} s at most (T / N = {T / N:g} s would step over the manoeuvres)"
         changes["dt"] = (dt, why)
-    if "state_bounds" not in stated and k >= DEEP and getattr(analysis, "extension", None) is not None:
+    if "state_bounds" not in stated and k >= BALANCED and getattr(analysis, "extension", None) is not None:
         bounds = _speed_bounds(analysis, changes["dt"][0] if "dt" in changes else settings.controller.dt)
         if bounds:
             changes["state_bounds"] = (

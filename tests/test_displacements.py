@@ -43,13 +43,13 @@ def test_deeper_coordinates_move_less():
     assert kappa[2] < 0.1 and kappa[3] < kappa[2] / 5 and kappa[4] < kappa[3] / 5
 
 
-def test_deep_vehicle_gets_displacement_sizes_and_speed_bounds():
-    d = design(load_model("car-trailer-1"), {"certify": False})
+def test_deepest_vehicle_gets_displacement_sizes_and_speed_bounds():
+    d = design(load_model("car-trailer-2"), {"certify": False})  # degree of nonholonomy 5
     sizes = d.settings.analysis.sizes
     a = sp.Rational(1, 1000)
     assert sizes[:2] == (a, a)
-    kappa = _kappa("car-trailer-1").coefficients
-    for size, k, r in zip(sizes[2:5], kappa[2:], (2, 3, 4)):
+    kappa = _kappa("car-trailer-2").coefficients
+    for size, k, r in zip(sizes[2:6], kappa[2:], (2, 3, 4, 5)):
         assert float(size) == pytest.approx(k * float(a) ** r, rel=0.06)  # two significant digits
     assert d.settings.origin("sizes").origin == "proposed"
     assert "pure displacement" in d.settings.origin("sizes").why
@@ -57,11 +57,20 @@ def test_deep_vehicle_gets_displacement_sizes_and_speed_bounds():
     bounds = dict(d.settings.controller.state_bounds)
     assert bounds == {"v1": (-1 / dt, 1 / dt), "v2": (-1 / dt, 1 / dt)}
     assert d.settings.origin("state_bounds").origin == "proposed"
+    assert d.settings.controller.warm_start == "primal-dual"
     # the controller enforces them, beside the model's own steering bound
     c = d.controller
     names = [s.name for s in d.analysis.control_model.states]
     assert c.x_ub[names.index("v1")] == pytest.approx(1 / dt)
     assert c.x_ub[names.index("phi")] == pytest.approx(float(sp.pi / 3))
+
+
+def _balanced(name: str) -> dict:
+    """The balanced cost's settings stated for a vehicle below degree 5."""
+    d = _kappa(name)
+    a = 1e-3
+    sizes = [k * a**r for k, r in zip(d.coefficients, d.weights)] + [1] * 4
+    return {"certify": False, "sizes": sizes, "state_bounds": {"v1": [-1, 1], "v2": [-1, 1]}}
 
 
 def test_stated_bounds_and_sizes_win():
@@ -72,18 +81,19 @@ def test_stated_bounds_and_sizes_win():
     assert all(s == 1 for s in d.settings.analysis.sizes)
 
 
-def test_shallow_vehicles_keep_their_sizes():
-    d = design(load_model("chained-4"), {"certify": False})  # degree of nonholonomy 3
+@pytest.mark.parametrize("name, n", [("chained-4", 4), ("car-trailer-1", 5)])
+def test_shallower_vehicles_keep_their_sizes(name, n):
+    d = design(load_model(name), {"certify": False})  # degree of nonholonomy 3 and 4
     a = sp.Rational(1, 1000)
-    assert d.settings.analysis.sizes[:4] == (a, a, a**2, a**3)
+    assert d.settings.analysis.sizes[:n] == tuple(a**r for r in d.analysis.coordinates.weights)
     assert d.settings.controller.state_bounds == ()
 
 
 def test_the_balanced_cost_leaves_the_old_stall_at_once():
     # where the car with a trailer stood still under sizes a^(r_i) (tests/test_restarts.py),
-    # the first solve under the proposed sizes already drives: far below standing still
+    # the first solve under the balanced sizes already drives: far below standing still
     stall = np.array([0.4864, -0.0715, 0.1341, -0.0244, -0.2024, 0.0, 0.0])
-    c = design(load_model("car-trailer-1"), {"certify": False}).controller
+    c = design(load_model("car-trailer-1"), _balanced("car-trailer-1")).controller
     first = c.solve(stall)
     still = c.value_of(np.tile(stall, (c.N + 1, 1)), np.zeros((c.N, c.m)))
     assert first.success and first.value < 0.1 * still
