@@ -6,6 +6,8 @@ Run (from the repository root, on a quiet machine)::
     nice python benchmarks/closed_loop.py --vehicle diffdrive --duration 40
     nice python benchmarks/closed_loop.py --vehicle car --duration 2 --only options
     nice python benchmarks/closed_loop.py --vehicle car --only first-solve
+    nice python benchmarks/closed_loop.py --vehicle car --only profile --steps 20
+    nice python benchmarks/closed_loop.py --vehicle car --only profile --solver fatrop
 
 For each vehicle it prints
 
@@ -23,11 +25,20 @@ the compiled stage functions (``designer/control/_stages.py``, what the controll
 with Ipopt's derivatives of the mapped compiled interval map (the NLP without the stage
 functions), the same problem otherwise.  It prints CPU and wall time, iterations and the
 optimal value of each (several runs with ``--repeat``, the fastest CPU time kept).
+
+``--only profile`` runs the first ``--steps`` steps of the closed loop (the controller's own
+interval map as the plant) and splits each solve's time per iteration into the NLP's function
+evaluations (CasADi's ``stats()``: ``t_proc_nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g``,
+``nlp_hess_l``, with their call counts) and the solver's own work (the rest: Ipopt with MUMPS,
+or fatrop's Riccati recursion, ``compute_sd_time``), as CPU time, so that a loaded machine
+distorts it less.  ``--solver`` and ``--solver-option KEY=VALUE`` change the scenario's settings
+as on the command line of ``designer``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import sys
 import time
@@ -126,15 +137,85 @@ def first_solve(name: str, structured: bool, repeat: int = 1) -> dict:
     return best
 
 
+_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
+
+
+def profile(name: str, steps: int, **changes) -> list[dict]:
+    """Per-iteration CPU time of the first ``steps`` solves of scenario ``name``, split into the
+    NLP's function evaluations and the solver's own work (module docstring)."""
+    import numpy as np
+
+    d = design(load_model(SCENARIOS[name].name), {**changes, "certify": False})
+    ctl = d.controller
+    names = [v.name for v in d.control_model.states]
+    x = ctl.setpoint.copy()
+    for key, value in d.start:
+        x[names.index(key)] = value
+    rows = []
+    for k in range(steps):
+        cpu = time.process_time()
+        sol = ctl.solve(x)
+        cpu = time.process_time() - cpu
+        stats = ctl._solvers["warm" if k and ctl.settings.warm_start != "none" else "cold"].stats()
+        its = max(1, sol.iterations)
+        fun = {f: stats.get(f"t_proc_{f}", 0.0) / its for f in _FUNCTIONS}
+        calls = {f: stats.get(f"n_call_{f}", 0) / its for f in _FUNCTIONS}
+        rows.append({"step": k, "iterations": sol.iterations, "status": sol.status, "cpu": cpu, "wall": sol.solve_time,
+                     "functions": fun, "calls": calls, "solver": cpu / its - sum(fun.values()),
+                     "riccati": stats.get("fatrop", {}).get("compute_sd_time", 0.0) / its})
+        x = np.array(ctl.F(x, sol.u)[0]).ravel()
+    return rows
+
+
+def _print_profile(rows: list[dict]) -> None:
+    import numpy as np
+
+    def med(key, sub=None):
+        return float(np.median([r[key][sub] if sub else r[key] for r in rows]))
+
+    for r in rows:
+        print(f"  step {r['step']:3d}  {r['status'][:26]:<26} iterations {r['iterations']:4d}  CPU {1e3 * r['cpu']:8.1f} ms  "
+              f"wall {1e3 * r['wall']:8.1f} ms  per iteration: functions {1e3 * sum(r['functions'].values()):6.2f} ms, "
+              f"solver {1e3 * r['solver']:6.2f} ms", flush=True)
+    print("  median per iteration (CPU ms, calls per iteration):  " + "  ".join(
+        f"{f[4:]} {1e3 * med('functions', f):.2f} ({med('calls', f):.1f})" for f in _FUNCTIONS)
+        + f"  solver {1e3 * med('solver'):.2f}" + (f" (fatrop's Riccati {1e3 * med('riccati'):.2f})" if med("riccati") else ""))
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--vehicle", choices=(*SCENARIOS, "all"), default="all")
     p.add_argument("--duration", type=float, default=5.0, help="simulated seconds per row")
-    p.add_argument("--only", choices=("dt", "options", "both", "first-solve"), default="both")
+    p.add_argument("--only", choices=("dt", "options", "both", "first-solve", "profile"), default="both")
+    p.add_argument("--steps", type=int, default=10, help="profile: closed-loop steps")
+    p.add_argument("--solver", choices=("ipopt", "fatrop", "sqpmethod"), help="profile: another solver")
+    p.add_argument("--solver-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="profile: a solver option (numbers are read as numbers)")
     p.add_argument("--repeat", type=int, default=3, help="first-solve: solves per variant (the fastest is shown)")
     args = p.parse_args(argv)
     print(f"casadi {ca.__version__}, python {platform.python_version()}, {platform.machine()}, {_cpu()}")
     names = list(SCENARIOS) if args.vehicle == "all" else [args.vehicle]
+    if args.only == "profile":
+        changes: dict = {}
+        if args.solver:
+            changes["solver"] = args.solver
+        if args.solver_option:
+            options = {}
+            for item in args.solver_option:
+                key, _, value = item.partition("=")
+                try:
+                    options[key] = int(value) if value.lstrip("-").isdigit() else float(value)
+                except ValueError:
+                    options[key] = value
+            changes["solver_options"] = options
+        for name in names:
+            base = design_settings(load_model(SCENARIOS[name].name)).controller
+            if "solver_options" in changes and changes.get("solver", base.solver) == base.solver:
+                # the options given are added to the scenario's own (a new solver starts without them)
+                changes["solver_options"] = {**dict(base.solver_options), **options}
+            print(f"\n{name}: the first {args.steps} steps, {changes or 'the scenario settings'} (load {os.getloadavg()[0]:.2f})")
+            _print_profile(profile(name, args.steps, **changes))
+        return 0
     if args.only == "first-solve":
         names = [n for n in names if design_settings(load_model(SCENARIOS[n].name)).controller.jit]
         for name in names:

@@ -46,9 +46,9 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   one length unit per sampling interval: the balanced cost drives fast, and between samples,
   where no bound is enforced, a faster plant leaves the RK4 prediction (the car with two
   trailers ran its steering past pi/2 and its plant integration failed).
-* **Warm start.** From :data:`BALANCED` on, the shifted plan *and multipliers* at the barrier
-  parameter :data:`WARM_MU_INIT`, ending after :data:`DEEP_ACCEPTABLE_ITER` acceptable
-  iterations: 7 to 9 iterations per step for the car with two trailers instead of 50 to 230.
+* **Warm start.** From :data:`BALANCED` on, the shifted plan *and multipliers* (Ipopt's
+  adaptive barrier update starts from their small complementarity), ending after
+  :data:`DEEP_ACCEPTABLE_ITER` acceptable iterations: 7 to 9 iterations per step for the car with two trailers instead of 50 to 230.
 
 A proposal never overrides a stated value: the library's paper vehicles keep the paper's.
 
@@ -79,7 +79,6 @@ __all__ = [
     "RESTARTS",
     "RUN_TIME",
     "SIZE_SCALE",
-    "WARM_MU_INIT",
     "depth",
     "propose_settings",
 ]
@@ -109,9 +108,7 @@ IPOPT_ACCEPTABLE = {
     "acceptable_compl_inf_tol": 1e-2,
 }
 
-#: From :data:`BALANCED` on: the warm start's barrier parameter (with the shifted multipliers) and
-#: the acceptable iterations in a row that end a solve.
-WARM_MU_INIT = 1e-9
+#: From :data:`BALANCED` on: the acceptable iterations in a row that end a solve.
 DEEP_ACCEPTABLE_ITER = 5
 
 #: Proposed iteration limit per solve.
@@ -221,11 +218,12 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
                                                "is scaled by the cost of its initial guess")
         if "mu_strategy" not in stated:
             changes["mu_strategy"] = ("adaptive", "with the scaled objective, Ipopt's adaptive barrier update")
-        if "warm_start" not in stated and k >= BALANCED and "warm_mu_init" not in stated:
-            changes["warm_start"] = ("primal-dual", "the previous plan and its multipliers shifted by one interval, "
-                                                    f"at the barrier parameter {WARM_MU_INIT:g}: 7 to 9 Ipopt iterations "
-                                                    "per step instead of 50 to 230 (the car with two trailers)")
-            changes["warm_mu_init"] = (WARM_MU_INIT, "a warm start near the previous optimum needs no large barrier")
+        if "warm_start" not in stated and k >= BALANCED:
+            # no warm_mu_init: Ipopt's adaptive update starts from the complementarity of the
+            # shifted solution, which is already small (mu_init is read by the monotone one only)
+            changes["warm_start"] = ("primal-dual", "the previous plan and its multipliers shifted by one interval: "
+                                                    "7 to 9 Ipopt iterations per step instead of 50 to 230 (the car "
+                                                    "with two trailers)")
         elif "warm_start" not in stated:
             changes["warm_start"] = ("primal", "the previous plan shifted by one interval")
     if "solver_options" not in stated and settings.controller.solver == "ipopt":

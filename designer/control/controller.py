@@ -548,17 +548,18 @@ class MPCController:
         # it started from (an "acceptable" point of large multipliers), and the shifted plan rolled
         # out from the measured state is feasible, so applying the lower one keeps the decrease
         # of suboptimal MPC (feasibility implies stability; Scokaert, Mayne and Rawlings 1999)
-        kept = self._rolled_shift(x, shifted) if shifted is not None and s.restarts else None
-        if kept is not None and found.success and kept.value < found.value:
+        rolled = self._rolled_shift(x, shifted) if shifted is not None and s.restarts else None
+        kept = rolled if rolled is not None and found.success and rolled.value < found.value else None
+        if kept is not None:
             found = replace(kept, iterations=found.iterations, seconds=found.seconds)
-        else:
-            kept = None
         iterations, elapsed = found.iterations, found.seconds
         restarts, restarted = 0, False
         waiting, self._restart_wait = self._restart_wait > 0, max(0, self._restart_wait - 1)
         if shifted is not None and s.restarts and not waiting and not self._decreased(found.success, found.value):
             plan = self._split(found.w if found.success else shifted["w"])[1]
-            best, restarts, its, seconds = self._restart(x, plan, found.value if found.success else math.inf)
+            # a failed solve still has the shifted plan to beat: a manoeuvre guess above it is no remedy
+            bar = found.value if found.success else (rolled.value if rolled is not None else math.inf)
+            best, restarts, its, seconds = self._restart(x, plan, bar)
             iterations, elapsed = iterations + its, elapsed + seconds
             # where the guesses found nothing lower, the small decrease is the horizon's, not a
             # local optimum's: the next tries wait 1, 2, 4, ... steps, until one finds a lower one
@@ -576,9 +577,9 @@ class MPCController:
             }
         elif shifted is None:  # a failed first solve with no usable iterate: the next one starts cold
             self._previous = None
-        else:  # follow the previous plan, shifted; it is also the next initial guess
-            self._previous = shifted
-            w = shifted["w"]
+        else:  # follow the previous plan, shifted (rolled out from x where that was done); also the next guess
+            self._previous = shifted if rolled is None else {**shifted, "w": rolled.w}
+            w = self._previous["w"]
             value = float(self._J_fun(w))
         X, U = self._split(w)
         if s.restarts:  # the next step's decrease is judged against this plan

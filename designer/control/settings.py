@@ -123,8 +123,13 @@ class ControllerSettings:
     (also the shifted multipliers, which Ipopt uses; fatrop takes the primal part only)."""
 
     warm_mu_init: float | None = None
-    """Initial barrier parameter of the warm-started solves (Ipopt with ``"primal-dual"``
-    warm start, and fatrop); ``None`` keeps the solver's default (0.1 for Ipopt)."""
+    """Initial barrier parameter of the warm-started solves (Ipopt's ``mu_init`` whatever the
+    warm start, most useful with ``"primal-dual"``; fatrop's, with its bound push at 1e-9);
+    ``None`` keeps the solver's default (0.1 for Ipopt).  Ipopt reads ``mu_init`` only with
+    ``mu_strategy="monotone"``: its adaptive update takes the first barrier parameter from
+    the complementarity of the initial point, so with ``"adaptive"`` this setting has no
+    effect (the car's run with 1e-3 repeats the one without it to the last digit,
+    docs/paper-results.md)."""
 
     jit: bool = False
     """Compile the interval map ``F`` of one sampling interval and its derivatives to C with

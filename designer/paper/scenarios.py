@@ -71,14 +71,14 @@ SCENARIOS: dict[str, Scenario] = {
 
 CAR_FAST: Mapping[str, Any] = {
     "warm_start": "primal-dual",
-    "warm_mu_init": 1e-9,
     "tolerance": 1e-10,
     "solver_options": (),
 }
 """Changes to the car's settings: tight "acceptable" levels and a primal-dual warm start
-at a small barrier parameter, about 6 Ipopt iterations per step instead of 49, but the car
-parks at 136.10 s instead of the paper's 125.72 s (+8.3 %, measured 2026-12-17;
-docs/paper-results.md)."""
+(Ipopt's adaptive barrier update then starts from the small complementarity of the shifted
+solution; a ``warm_mu_init`` would have no effect with it), about 6 Ipopt iterations per step
+instead of 49, but the car parks at 136.10 s instead of the paper's 125.72 s (+8.3 %,
+measured 2026-12-17; docs/paper-results.md)."""
 
 
 def run_scenario(
