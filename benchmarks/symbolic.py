@@ -10,8 +10,10 @@ The certificate of (4) is timed separately (its own column): targets 10 s for th
 20 s for the car with one trailer (these were timing assertions of the unit tests once).
 Issue 14's cases: the chained form with 20 states, the car with 5 trailers, the degree-8
 perpendicular trailers, a generic system with 12 states and 3 inputs (``generic_entries``,
-benchmarks/models/generic-12x3.toml, analysis and certificate together under 60 s), and the car
-with two trailers at generic float angles.
+benchmarks/models/generic-12x3.toml), and the car with two trailers at generic float angles;
+for the car with 5 trailers (30 s), the perpendicular trailers (20 s) and the generic system
+(60 s) the target is the analysis and the certificate together (columns ``total/s``, the
+certified ``M`` over the largest value the certificate attained, and why its refinement stopped).
 
 Options: ``--repeat K`` (best of K runs, default 1), ``--only NAME`` (substring filter).
 """
@@ -127,9 +129,21 @@ def generic_model(n: int = 12, m: int = 3):
     return model_from_toml(generic_toml(n, m))
 
 
-#: Targets of the certificate stage, seconds.
-CERTIFICATE_TARGETS = {"car": 10.0, "car-trailer-1": 20.0, "car-trailer-5 (benchmarks/models)": 30.0,
-                       "generic 12 states, 3 inputs (benchmarks/models)": 60.0}
+#: Targets of the certificate stage alone, seconds.
+CERTIFICATE_TARGETS = {"car": 10.0, "car-trailer-1": 20.0}
+
+#: Issue 14: analysis and certificate together (what `designer analyze MODEL --json` computes), seconds.
+TOTAL_TARGETS = {"car-trailer-5 (benchmarks/models)": 30.0, "generic 12 states, 3 inputs (benchmarks/models)": 60.0,
+                 "3-trailer perpendicular (Laumond, degree 8)": 20.0}
+
+
+def _why(stopped: str) -> str:
+    """The reason of ``ResidualCertificate.stopped`` in a few words."""
+    for key, short in (("diminishing", "diminishing returns"), ("CPU", "CPU time"), ("whole budget", "pieces spent"),
+                       ("within 1.25", "within 1.25"), ("split", "pieces too small")):
+        if key in stopped:
+            return short
+    return "converged" if not stopped else stopped[:30]
 
 
 def cases():
@@ -178,7 +192,8 @@ def main() -> int:
         print(f"wrote {GENERIC}")
         return 0
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}, sympy {sp.__version__}")
-    print(f"{'model':46s} {'time/s':>8s} {'target':>7s} {'cert/s':>7s}  growth vector (degree)   slowest stage")
+    print(f"{'model':46s} {'time/s':>8s} {'target':>7s} {'cert/s':>7s} {'total/s':>8s}  growth vector (degree)   "
+          "slowest stage")
     ok = True
     for name, model, target in cases():
         if args.only and args.only not in name:
@@ -190,20 +205,29 @@ def main() -> int:
                 best = (a, dt, stages)
         a, dt, stages = best
         slow = max(stages, key=lambda s: s[1])
-        cert_time = ""
-        if name in CERTIFICATE_TARGETS:
+        cert_time, total, extra = "", "", ""
+        if name in CERTIFICATE_TARGETS or name in TOTAL_TARGETS:
             from designer.certificate import analysis_certificate
 
             start = time.perf_counter()
-            analysis_certificate(a)
+            cert = analysis_certificate(a, progress=False)
             seconds = time.perf_counter() - start
-            ok &= seconds < CERTIFICATE_TARGETS[name]
-            cert_time = f"{seconds:.2f}" + ("" if seconds < CERTIFICATE_TARGETS[name] else "!")
+            cert_time = f"{seconds:.2f}"
+            if name in CERTIFICATE_TARGETS:
+                ok &= seconds < CERTIFICATE_TARGETS[name]
+                cert_time += "" if seconds < CERTIFICATE_TARGETS[name] else "!"
+            if name in TOTAL_TARGETS:
+                met = dt + seconds < TOTAL_TARGETS[name]
+                ok &= met
+                total = f"{dt + seconds:.2f}" + ("" if met else "!")
+            attained = max((x for x in cert.lower if x is not None), default=0.0)
+            extra = f"  M {cert.M:.4g} / attained {attained:.4g}, {_why(cert.stopped)}" if cert.M else ""
         flag = "" if target is None else ("ok" if dt < target else "SLOW")
         ok &= flag != "SLOW"
         gv = f"{a.growth_vector} ({a.lie_algebra.degree_of_nonholonomy})"
         tgt = "" if target is None else f"<{target:.0f}"
-        print(f"{name:46s} {dt:8.2f} {tgt:>7s} {cert_time:>7s}  {gv:24s} {slow[0]} {slow[1]:.2f} s {flag}", flush=True)
+        print(f"{name:46s} {dt:8.2f} {tgt:>7s} {cert_time:>7s} {total:>8s}  {gv:24s} {slow[0]} {slow[1]:.2f} s {flag}"
+              + extra, flush=True)
     return 0 if ok else 1
 
 

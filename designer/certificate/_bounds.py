@@ -14,12 +14,18 @@ for ``M_i >= sup |g|``.  The supremum is bounded by interval branch and bound ov
   (with their gradients) and over the ball ``[0, b1]`` for the remainder.  The cancellation
   of the orders below ``K`` is exact here, which no evaluation of ``f / b^K`` at ``b > 0``
   achieves;
-  Used for ``b1 <= TAYLOR_UPTO`` only, unless it is no wider than the direct form beyond;
-* the *direct form* (where ``b0 >= DIRECT_FROM``, intersected with the Taylor form): ``f / b^K``
+  Used for ``b0 = 0`` and ``b1 <= TAYLOR_UPTO`` only, unless it is no wider than the direct form
+  beyond;
+* the *direct form* (wherever ``b0 > 0``, intersected with the Taylor form): ``f / b^K``
   in natural and in centred form in ``(b, x)`` (the mean-value form with interval gradients),
   and in Hansen's form (successive mean values: the derivative in ``b`` along ``x = xc``, the
   one in ``x_k`` over a box where only ``x_1 .. x_k`` are intervals), far tighter where the
   terms of the residual cancel.
+
+Where both forms apply, a Taylor form whose bound on a piece is more than ``DOMINANCE`` times
+the direct form's is not computed again on that piece's parts (for a generic 12-state system the
+direct form is 10^8 times tighter from ``b = 1/8`` on; for the car with 5 trailers the Taylor form
+is 10^5 times tighter on ``[1/8, 1/4]``, and the direct form 10^6 times tighter on ``[7/8, 1]``).
 
 ``sup |g| = max(sup g, sup -g)``: a piece whose enclosure of ``g`` contains zero becomes two
 one-sided pieces (for ``g`` and for ``-g``), each bounded by one end of the enclosure.  A
@@ -57,12 +63,21 @@ the value, as the weights raise the Taylor coefficients of ``b -> R_i(b^e x)``).
 
 TAYLOR_FAR = 2.0
 
-DIRECT_FROM = Fraction(1, 4)
+TAYLOR, DIRECT = 1, 2
+"""The forms of a piece (bits of :attr:`_Piece.forms`)."""
+
+DOMINANCE = 8.0
+"""A Taylor form whose bound on a piece exceeds the direct form's by this factor is not computed on
+the piece's parts (the intersection gains nothing worth its evaluation there).  The direct form is
+always kept: the Lagrange remainder over ``[0, b1]`` does not shrink with the box, so only the
+direct form tightens as a piece with ``b0 > 0`` shrinks."""
+
+CACHE_SIZE = 4096
+"""Boxes whose Taylor coefficients :meth:`_ComponentBound._taylor` keeps for their pieces' halves in ``b``."""
 
 HANSEN = True
 """Intersect the direct form with Hansen's successive mean-value form (one more gradient run per
 free variable; about half the pieces for the trailers)."""
-"""Pieces ``[b0, b1]`` with ``b0`` from this on use the direct form (where both apply, the two intersected)."""
 
 
 def _lo(x) -> float:
@@ -84,6 +99,15 @@ def _meet(a, b):
     return a.intersection(b)
 
 
+def _one_sided(g, sign: int) -> float:
+    """The bound an enclosure ``g`` gives a piece of this sign (``inf`` for a non-finite ball)."""
+    if sign > 0:
+        return _hi(g)
+    if sign < 0:
+        return -_lo(g)
+    return max(-_lo(g), _hi(g))
+
+
 def _horner(coeffs, x):
     acc = coeffs[-1]
     for c in reversed(coeffs[:-1]):
@@ -94,11 +118,12 @@ def _horner(coeffs, x):
 class _Piece:
     """``[b0, b1] x box`` with the sign bounded (``+1``: ``sup g``, ``-1``: ``sup -g``, ``0``: ``sup |g|``)."""
 
-    __slots__ = ("b0", "b1", "box", "sign", "lo", "hi", "grads", "smear")
+    __slots__ = ("b0", "b1", "box", "sign", "lo", "hi", "grads", "smear", "forms")
 
-    def __init__(self, b0, b1, box, sign, lo, hi, grads, smear):
+    def __init__(self, b0, b1, box, sign, lo, hi, grads, smear, forms=TAYLOR | DIRECT):
         self.b0, self.b1, self.box, self.sign = b0, b1, box, sign
         self.lo, self.hi, self.grads, self.smear = lo, hi, grads, smear
+        self.forms = forms  # the forms worth computing on the parts of this piece
 
     @property
     def bound(self) -> float:
@@ -133,9 +158,9 @@ class _ComponentBound:
         d = len(self.variables)
         self.free = [k for k in range(d) if any(r[k][0] != r[k][1] for r in self.roots)]
         self.prog = _Program(expr, self.variables)
-        partials = [sp.diff(expr, self.variables[k]) for k in self.free]
-        self.both = _Program([expr, *partials], self.variables)
-        self.partials = [_Program(d, self.variables) for d in partials]
+        # f and its partials in one program (their common subexpressions once), and each partial alone
+        self.both = self.prog.with_partials(self.free)
+        self.partials = [self.prog.with_partials([k], value=False) for k in self.free]
         self.sops = _Ops(series=True)
         self.pops = _Ops(series=False)
         self.zero = _point(Fraction(0))
@@ -149,8 +174,9 @@ class _ComponentBound:
         self.aside = 0.0  # the largest bound of a piece set aside (below the attained value)
         self.frozen: list[_Piece] = []  # pieces too small to split
         self.taylor_far = False  # the Taylor form beyond TAYLOR_UPTO too (decided in start)
+        self.memo: dict = {}  # Taylor coefficients per box (and remainders per box and b1), see _taylor
         self.odd = all(all(r[k][0] == -r[k][1] for k in self.free) for r in self.roots) and _is_odd(
-            expr, [self.variables[k] for k in self.free])
+            expr, [self.variables[k] for k in self.free], self.prog)
 
     # -- ball arithmetic ----------------------------------------------------------------------
     def _jets(self, prog: _Program, t0, xs, length: int, extra: int = 0) -> list[list]:
@@ -203,8 +229,11 @@ class _ComponentBound:
         X = [_ball(lo, hi) for lo, hi in box]
         xc = [(lo + hi) / 2 for lo, hi in box]
         half = [_ball(-(box[k][1] - box[k][0]) / 2, (box[k][1] - box[k][0]) / 2) for k in self.free]
-        nat = self._jets(self.both, self.zero, X, L)
-        cpt = self._jets(self.prog, self.zero, [_point(v) for v in xc], L)[0]
+        # the coefficients at b = 0 depend on the box only, the remainder on the box and b1: a piece
+        # halved in b reuses them (a third of the splits of the trailers are in b)
+        near = self._cached(("near", box), lambda: (self._jets(self.both, self.zero, X, L),
+                                                    self._jets(self.prog, self.zero, [_point(v) for v in xc], L)[0]))
+        nat, cpt = near
         coef = []
         for m in range(P):
             j = K + m
@@ -212,14 +241,26 @@ class _ComponentBound:
             for i in range(len(self.free)):
                 cen = cen + nat[1 + i][j] * half[i]
             coef.append(_meet(nat[0][j], cen))
+        B = _ball(b0, b1)
         if b1 > 0:
-            far = self._jets(self.both, _ball(Fraction(0), b1), X, L)
-            rem = [f[K + P] for f in far]
+            # the coefficients over the ball [0, b1] from order K on: c_{K+p}(xi) is the Lagrange
+            # remainder of the Taylor form of order p, for every p <= P; the orders are intersected
+            # (a lower one wins where the higher coefficients grow faster than 1/b1, as the large
+            # residuals' do)
+            far = self._cached(("far", box, b1),
+                               lambda: [f[K:K + P + 1] for f in self._jets(self.both, _ball(Fraction(0), b1), X, L)])
+            g, grads = None, [None] * len(self.free)
+            for p in range(P + 1):
+                gp = _horner(coef[:p] + [far[0][p]], B)
+                g = gp if g is None else _meet(g, gp)
+                for i in range(len(self.free)):
+                    gr = _horner([nat[1 + i][K + m] for m in range(p)] + [far[1 + i][p]], B)
+                    grads[i] = gr if grads[i] is None else _meet(grads[i], gr)
+            rem = [f[P] for f in far]
         else:
             rem = [self.flint.arb(0)] * (1 + len(self.free))
-        B = _ball(b0, b1)
-        g = _horner(coef + [rem[0]], B)
-        grads = [_horner([nat[1 + i][K + m] for m in range(P)] + [rem[1 + i]], B) for i in range(len(self.free))]
+            g = _horner(coef + [rem[0]], B)
+            grads = [_horner([nat[1 + i][K + m] for m in range(P)] + [rem[1 + i]], B) for i in range(len(self.free))]
         smear = [_hi(abs(gr * h)) for gr, h in zip(grads, half)]
         if b1 > b0:
             # the b-derivative of the Taylor polynomial over the piece, times its half width
@@ -229,6 +270,14 @@ class _ComponentBound:
             smear.append(0.0)
         self._confirm(b1, xc)
         return g, grads, None, smear
+
+    def _cached(self, key, make):
+        value = self.memo.get(key)
+        if value is None:
+            if len(self.memo) >= CACHE_SIZE:
+                self.memo.clear()  # a bounded memory; the recent pieces' halves come next anyway
+            value = self.memo[key] = make()
+        return value
 
     def _direct(self, b0, b1, box):
         K = self.K
@@ -274,12 +323,22 @@ class _ComponentBound:
         smear = [_hi(abs(gr * h)) for gr, h in zip(grads, half)] + [_hi(abs(db * hb))]
         return _meet(nat, cen), grads, db, smear
 
-    def _evaluate(self, b0, b1, box, sign: int, cap: float = math.inf) -> _Piece:
+    def _evaluate(self, b0, b1, box, sign: int, cap: float = math.inf, allowed: int = TAYLOR | DIRECT) -> _Piece:
+        taylor = b0 == 0 or b1 <= TAYLOR_UPTO or self.taylor_far
+        direct = b0 > 0
+        if taylor and direct and allowed != TAYLOR | DIRECT:
+            taylor, direct = bool(allowed & TAYLOR), bool(allowed & DIRECT)
         forms = []
-        if b1 <= TAYLOR_UPTO or b0 < DIRECT_FROM or self.taylor_far:
+        if taylor:
             forms.append(self._taylor(b0, b1, box))
-        if b0 >= DIRECT_FROM:
+        if direct:
             forms.append(self._direct(b0, b1, box))
+        keep = allowed  # with one form computed, the choice made before stands
+        if len(forms) == 2:
+            # a form far looser than the other on this piece will be on its parts as well
+            bt, bd = _one_sided(forms[0][0], sign), _one_sided(forms[1][0], sign)
+            # (the direct form is never dropped: it alone tightens as a piece with b0 > 0 shrinks)
+            keep = DIRECT if bt > DOMINANCE * bd else TAYLOR | DIRECT
         g, grads, db, smear = forms[0]
         for g2, grads2, db2, smear2 in forms[1:]:
             # both forms enclose the same values: keep the intersection
@@ -288,7 +347,7 @@ class _ComponentBound:
             db = db2
             smear = [min(a, b) for a, b in zip(smear, smear2)]
         glist = [(_lo(x), _hi(x)) for x in grads] + [(_lo(db), _hi(db)) if db is not None else (-math.inf, math.inf)]
-        piece = _Piece(b0, b1, box, sign, _lo(g), _hi(g), glist, smear)
+        piece = _Piece(b0, b1, box, sign, _lo(g), _hi(g), glist, smear, keep)
         if piece.bound > cap:  # a piece is bounded by the bound of the piece it came from
             if sign > 0:
                 piece.hi = cap
@@ -306,10 +365,10 @@ class _ComponentBound:
             heapq.heappush(self.heap, (-u, next(self.counter), piece))
 
     # -- branch and bound ---------------------------------------------------------------------
-    def start(self, hint: tuple[float, Sequence[float]] | None = None) -> "_ComponentBound":
-        """Evaluate the first pieces; ``hint = (b, x)`` is a point where ``|g|`` is large (from ``_search``)."""
-        if hint is not None:
-            b, x = hint
+    def start(self, hints: Sequence[tuple[float, Sequence[float]]] = ()) -> "_ComponentBound":
+        """Evaluate the first pieces; ``hints`` are points ``(b, x)`` where ``|g|`` is large (from
+        ``_search``), each confirmed in ball arithmetic (the largest confirmed value is kept)."""
+        for b, x in hints:
             self._confirm(Fraction(b).limit_denominator(2**20) or Fraction(1, 2**20),
                           [Fraction(v).limit_denominator(2**20) for v in x])
         for root in self.roots:
@@ -343,7 +402,7 @@ class _ComponentBound:
             increasing = glo >= 0
             b0, b1 = (b1, b1) if increasing == (p.sign > 0) else (b0, b0)
             changed = True
-        return _Piece(b0, b1, tuple(box), p.sign, p.lo, p.hi, p.grads, p.smear) if changed else None
+        return _Piece(b0, b1, tuple(box), p.sign, p.lo, p.hi, p.grads, p.smear, p.forms) if changed else None
 
     def _split(self, p: _Piece) -> list[tuple] | None:
         """The two halves of ``p`` along the coordinate that costs its enclosure most."""
@@ -394,11 +453,11 @@ class _ComponentBound:
                 else:
                     # an odd g on a box symmetric in the free coordinates: sup -g = sup g there
                     for s in (1,) if self.odd else (1, -1):
-                        self._push(_Piece(p.b0, p.b1, p.box, s, p.lo, p.hi, p.grads, p.smear))
+                        self._push(_Piece(p.b0, p.b1, p.box, s, p.lo, p.hi, p.grads, p.smear, p.forms))
                 continue
             face = self._collapse(p)
             if face is not None:
-                self._push(self._evaluate(face.b0, face.b1, face.box, p.sign, cap=u))
+                self._push(self._evaluate(face.b0, face.b1, face.box, p.sign, cap=u, allowed=p.forms))
                 spent += 1
                 self.tick(1)
                 continue
@@ -407,7 +466,7 @@ class _ComponentBound:
                 self.frozen.append(p)
                 continue
             for b0, b1, box in halves:
-                self._push(self._evaluate(b0, b1, box, p.sign, cap=u))
+                self._push(self._evaluate(b0, b1, box, p.sign, cap=u, allowed=p.forms))
                 spent += 1
                 self.tick(1)
         return spent
@@ -455,29 +514,54 @@ def _check_lower_coefficients(expr, variables, exponents, K: int, seed: int = 7)
                 )
 
 
-def _is_odd(expr: sp.Expr, variables: Sequence[sp.Symbol]) -> bool:
+def _is_odd(expr: sp.Expr, variables: Sequence[sp.Symbol], prog: _Program | None = None) -> bool:
     """Whether ``expr(-x) = -expr(x)`` in ``variables`` (the others held), proved symbolically.
 
-    A numerical test at a few points first; ``False`` whenever the symbolic check does not
-    reduce to zero, which only costs speed.
+    A test at a few rational points in ball arithmetic first (``prog``, the program of ``expr``
+    over its variables; a sum ``f(x) + f(-x)`` whose ball excludes zero disproves oddness);
+    ``False`` whenever the symbolic check does not reduce to zero, which only costs speed.
     """
     if not variables:
         return False
     rng = np.random.default_rng(3)
-    others = sorted(expr.free_symbols - set(variables), key=str)
-    fn = sp.lambdify([*variables, *others], expr, modules="numpy")
+    prog = prog or _Program(expr, sorted(expr.free_symbols, key=str))
+    ops = _Ops(series=False)
+    flip = [v in set(variables) for v in prog.variables]
     for _ in range(3):
-        x = rng.uniform(-1, 1, len(variables))
-        y = rng.uniform(-1, 1, len(others))
-        with np.errstate(all="ignore"):
-            if not np.isclose(fn(*x, *y), -fn(*(-x), *y), rtol=1e-9, atol=1e-12):
-                return False
+        x = [Fraction(int(rng.integers(-97, 98)), 97) for _ in prog.variables]
+        here = prog.run([_point(v) for v in x], ops)
+        there = prog.run([_point(-v if f else v) for v, f in zip(x, flip)], ops)
+        if not (here + there).contains(0):
+            return False
     flipped = expr.xreplace({v: -v for v in variables})
     return sp.expand(flipped + expr) == 0
 
 
 MAX_VERTICES = 16
 """At most this many vertex boxes per component (``2^m`` for ``m`` affine variables)."""
+
+
+def _degree(expr: sp.Expr, variables: set, memo: dict | None = None) -> float:
+    """An upper bound of the total degree of ``expr`` in ``variables`` read off its tree (``inf``
+    where they sit inside a function or a negative power); exact for the sums of products the
+    residuals are, and cheap where ``sympy.diff`` of a large residual takes seconds."""
+    memo = {} if memo is None else memo
+    if expr in memo:
+        return memo[expr]
+    if expr in variables:
+        deg = 1.0
+    elif not expr.args:
+        deg = 0.0
+    elif expr.is_Add:
+        deg = max(_degree(a, variables, memo) for a in expr.args)
+    elif expr.is_Mul:
+        deg = sum(_degree(a, variables, memo) for a in expr.args)
+    elif expr.is_Pow and expr.args[1].is_Integer and expr.args[1] > 0:
+        deg = int(expr.args[1]) * _degree(expr.args[0], variables, memo)
+    else:
+        deg = 0.0 if all(_degree(a, variables, memo) == 0 for a in expr.args) else math.inf
+    memo[expr] = deg
+    return deg
 
 
 def _vertex_roots(expr: sp.Expr, variables: Sequence[sp.Symbol], rho: Fraction, prefer: Sequence[int] = ()) -> list:
@@ -491,9 +575,8 @@ def _vertex_roots(expr: sp.Expr, variables: Sequence[sp.Symbol], rho: Fraction, 
     order = list(prefer) + [k for k in range(len(variables)) if k not in prefer]
     chosen: list[int] = []
     for k in order:
-        v = variables[k]
-        first = sp.diff(expr, v)
-        if v in first.free_symbols or any(sp.diff(first, variables[j]) != 0 for j in chosen):
+        # jointly affine in the chosen variables and this one (no square, no product of two of them)
+        if _degree(expr, {variables[j] for j in (*chosen, k)}) > 1:
             continue
         if 2 ** len(chosen) >= MAX_VERTICES:
             break

@@ -24,7 +24,7 @@ from ._bounds import _check_lower_coefficients, _ComponentBound, _vertex_roots
 from ._exact import _exact, _fraction_above, _positive
 from ._format import SIGNIFICANT_DIGITS, _round_up
 from ._result import ResidualCertificate
-from ._search import ratio_function, search_maximum
+from ._search import A_TRUSTED, ratio_function, search_candidates
 
 
 DEFAULT_CELLS = 8
@@ -39,6 +39,29 @@ CHUNK = 64
 GOOD_ENOUGH = 0.25
 """Past ``subdivisions`` pieces in all, refinement stops once ``M`` is within ``1 + GOOD_ENOUGH`` of
 the largest value attained (the rest of the budget only serves a looser bound)."""
+
+ROUNDS = 4
+"""A round of the diminishing-returns test is ``subdivisions // ROUNDS`` pieces (at least ``CHUNK``)."""
+
+PROJECTED_GOAL = 1.5
+"""Past ``subdivisions`` pieces in all, refinement stops after a round once ``M``, projected to the
+end of the budget, stays above ``PROJECTED_GOAL`` times the largest value attained (issue 14's goal
+for the library models: 1.5 times the sampled supremum).
+
+The projection is a power law, ``M ~ n^-p`` in the pieces ``n`` spent, with ``p`` from the last
+round: bisection in ``d`` free coordinates narrows the pieces near the top like ``n^(-1/d)``, and
+the law predicted the end of the old, whole budget to within 5 % (the car with 5 trailers: 26.9
+projected after 4336 of 8000 pieces, 27.8 reached; the car with 3 trailers 6.7 after 3000 of 6000,
+7.01 reached).  So a refinement that cannot get there is stopped early (the car with 5 trailers
+after 2500 pieces, the 3-trailer system at its degree-8 point after 1300, where the goal is 30
+times away), and one that can is not (the car with 3 trailers: 1.43 times its sampled supremum)."""
+
+CPU_PER_PIECE = 0.02
+"""The certificate's CPU time is capped at ``subdivisions * CPU_PER_PIECE`` seconds (20 s by default):
+past it, refinement stops after the pass over every component.  A piece costs 0.3 ms (the car) to
+6 ms (a generic 12-state system, whose 12 components in 15 variables would take its budget of
+12000 pieces to a minute); the time of the process (``time.process_time``), not the wall clock,
+so that other jobs on the machine do not change the bound."""
 
 DEFAULT_RTOL = 0.01
 """Refinement stops once the certified bound is within ``1 + DEFAULT_RTOL`` of a value attained at a point."""
@@ -86,9 +109,17 @@ def residual_certificate(
         Numeric values of the model's parameters (``analysis.model.parameter_values``);
         needed when the components contain parameters.
     subdivisions:
-        Budget of pieces evaluated, per nonzero component (>= 0), shared: after a short pass
-        over every component the pieces go to the component with the largest bound, the one
-        that sets ``M``.  Spent or not, the bound is rigorous; a larger budget makes it tighter.
+        Budget of pieces evaluated (>= 0).  After a short pass over every component the pieces
+        go to the component with the largest bound, the one that sets ``M``.  The first
+        ``subdivisions`` pieces in all are spent unless ``M`` comes within ``1 + rtol`` of the
+        largest value attained; past them refinement stops at ``1 + GOOD_ENOUGH`` (1.25) of
+        it, or by diminishing returns (``PROJECTED_GOAL``: when ``M``, projected from the
+        last round of ``subdivisions // 4`` pieces to the end of the budget, stays above 1.5
+        times it).  The budget: ``subdivisions`` pieces per nonzero component, and
+        ``subdivisions * CPU_PER_PIECE`` seconds of CPU time (20 s by default) after the first
+        pass over every component.  Spent or not, the bound is rigorous; a larger budget makes
+        it tighter, and the result says why the refinement stopped
+        (``ResidualCertificate.stopped``).
     cells:
         Number of first pieces of ``alpha``'s range ``[0, 1]`` (1 to 256).
     rtol:
@@ -116,6 +147,7 @@ def residual_certificate(
         If a lower Taylor coefficient is not zero or the box cannot be bounded.
     """
     started = time.perf_counter()
+    cpu_started = time.process_time()
     if not (isinstance(subdivisions, int) and subdivisions >= 0):
         raise SettingsError(f"subdivisions must be a non-negative integer, got {subdivisions!r}.")
     if not (isinstance(cells, int) and 1 <= cells <= 256):
@@ -196,7 +228,7 @@ def residual_certificate(
         jobs.append((i, c, vs, ex, Kb, K))
     if not jobs:
         return _result(rho_q, eta_q, 0.0, M_list, K_list, low_list, cells, subdivisions, adm, subs, 0, residual,
-                       time.perf_counter() - started)
+                       time.perf_counter() - started, "")
     from tqdm.auto import tqdm
 
     bar = tqdm(total=len(jobs) * subdivisions, desc="certificate", unit="box", leave=False,
@@ -209,31 +241,14 @@ def residual_certificate(
                 bar.set_postfix_str(f"R{i + 1}: start")
                 fn = sp.lambdify(vs, c, modules="numpy")
                 w_float = [float(weights[variables.index(v)]) for v in vs]
-                _, x, a = search_maximum(ratio_function(fn, w_float, float(K)), len(vs), float(rho_f), seed=i)
+                found = search_candidates(ratio_function(fn, w_float, float(K)), len(vs), float(rho_f), seed=i,
+                                          a_min=A_TRUSTED)
                 prefer = [k for k, v in enumerate(vs) if v in inputs]
                 roots = _vertex_roots(c, vs, rho_f, prefer)
                 w = _ComponentBound(c, vs, ex, Kb, rho_f, roots, cells=cells, tick=bar.update)
-                workers[i] = w.start(hint=(a ** (1 / q), x))
-            # a short pass over every component, then the budget where it lowers M = max_i M_i: always
-            # the component with the largest bound, until that bound is within 1 + rtol of the largest
-            # value attained anywhere (which M cannot go below) or the pieces are spent
-            first = min(subdivisions, max(8, subdivisions // 8))
-            total = len(workers) * subdivisions
-            spent = 0
-            for i, w in workers.items():
-                bar.set_postfix_str(f"R{i + 1}: M_i <= {w.estimate():.4g}, attained {w.lower:.4g}")
-                spent += w.refine(first, rtol, check=check_budget)
-            while spent < total:
-                target = max(w.lower for w in workers.values())
-                i, w = max(workers.items(), key=lambda item: item[1].estimate())
-                if w.estimate() <= target * (1 + (rtol if spent < subdivisions else max(rtol, GOOD_ENOUGH))) or not w.heap:
-                    break
-                bar.set_postfix_str(f"R{i + 1}: M_i <= {w.estimate():.4g}, attained {target:.4g}")
-                step = w.refine(min(CHUNK, total - spent), rtol, target=target, check=check_budget)
-                if step == 0:
-                    break
-                spent += step
-            bar.update(max(0, total - spent))
+                workers[i] = w.start(hints=[(a ** (1 / q), x) for _, x, a in found])
+            spent, stopped = _refine(workers, subdivisions, rtol, bar, cpu_started + subdivisions * CPU_PER_PIECE)
+            bar.update(max(0, len(workers) * subdivisions - spent))
     finally:
         bar.close()
     evaluations = 0
@@ -243,11 +258,69 @@ def residual_certificate(
         evaluations += w.evaluations
     M = max(m for m in M_list if m is not None)
     return _result(rho_q, eta_q, M, M_list, K_list, low_list, cells, subdivisions, adm, subs, evaluations, residual,
-                   time.perf_counter() - started)
+                   time.perf_counter() - started, stopped)
+
+
+def _refine(workers: dict, subdivisions: int, rtol: float, bar, cpu_deadline: float) -> tuple[int, str]:
+    """Spend the budget of pieces over the components (``residual_certificate``, ``subdivisions``).
+
+    Returns the pieces spent and why refinement stopped before ``M`` came within ``1 + rtol``
+    of the largest value attained (``""`` when it did).
+    """
+    # a short pass over every component, then the pieces where they lower M = max_i M_i: always the
+    # component with the largest bound, since the others cannot lower M before it does
+    first = min(subdivisions, max(8, subdivisions // 8))
+    total = len(workers) * subdivisions
+    spent = 0
+    for i, w in workers.items():
+        bar.set_postfix_str(f"R{i + 1}: M_i <= {w.estimate():.4g}, attained {w.lower:.4g}")
+        spent += w.refine(first, rtol, check=check_budget)
+    round_len = max(CHUNK, subdivisions // ROUNDS)
+    mark: tuple[int, float] | None = None  # (pieces, M) at the start of the current round
+    while True:
+        target = max(w.lower for w in workers.values())
+        i, w = max(workers.items(), key=lambda item: item[1].estimate())
+        M = w.estimate()
+        if M <= target * (1 + rtol):
+            return spent, ""
+        ratio = f"M = {M:.4g} is {M / target:.3g} times the largest value attained, {target:.4g}" if target > 0 else (
+            f"M = {M:.4g}")
+        more = f"a larger subdivisions (now {subdivisions}; --subdivisions N) refines further"
+        if not w.heap:
+            return spent, (f"stopped refining after {spent} pieces: the pieces of R_{i + 1} are too small to split; "
+                           f"{ratio}")
+        if spent >= total:
+            return spent, (f"stopped refining after {spent} pieces, the whole budget ({subdivisions} per component); "
+                           f"{ratio}; {more}")
+        if time.process_time() > cpu_deadline:
+            return spent, (f"stopped refining after {spent} pieces, at the CPU time budget of {subdivisions} x "
+                           f"{1000 * CPU_PER_PIECE:g} ms = {subdivisions * CPU_PER_PIECE:g} s; {ratio}; {more}")
+        if spent >= subdivisions:
+            if M <= target * (1 + max(rtol, GOOD_ENOUGH)):
+                return spent, (f"stopped refining after {spent} pieces: within {1 + GOOD_ENOUGH:g} times the largest "
+                               f"value attained ({ratio}); {more}")
+            if mark is None or not math.isfinite(mark[1]):
+                mark = (spent, M)  # (an unbounded piece is refined until it is bounded; no rate before that)
+            elif spent - mark[0] >= round_len:
+                power = math.log(mark[1] / M) / math.log(spent / mark[0]) if 0 < M < mark[1] else 0.0
+                projected = M * (total / spent) ** -power
+                if projected > target * PROJECTED_GOAL:
+                    return spent, (f"stopped refining after {spent} pieces, by diminishing returns: the last "
+                                   f"{spent - mark[0]} lowered M by {100 * (1 - M / mark[1]):.2g}%, and at that rate "
+                                   f"(M ~ pieces^-{power:.2g}) the whole budget of {total} would leave it at about "
+                                   f"{projected:.3g}, above {PROJECTED_GOAL:g} times the largest value attained; "
+                                   f"{ratio}; {more}")
+                mark = (spent, M)
+        bar.set_postfix_str(f"R{i + 1}: M_i <= {M:.4g}, attained {target:.4g}")
+        step = w.refine(min(CHUNK, total - spent), rtol, target=target, check=check_budget)
+        if step == 0:
+            # nothing left to split below the target (every piece above it is frozen)
+            return spent, f"stopped refining after {spent} pieces: no piece of R_{i + 1} can be split further; {ratio}"
+        spent += step
 
 
 def _result(rho_q, eta_q, M, M_list, K_list, low_list, cells, subdivisions, adm, subs, evaluations, residual,
-            seconds) -> ResidualCertificate:
+            seconds, stopped) -> ResidualCertificate:
     method = (
         f"Taylor's theorem in alpha (Lagrange remainder) and centred forms with python-flint arb ball "
         f"arithmetic over alpha in [0, 1] and the box |z_k|, |v_l| <= {rho_q}, by branch and bound (monotonicity "
@@ -267,6 +340,7 @@ def _result(rho_q, eta_q, M, M_list, K_list, low_list, cells, subdivisions, adm,
         evaluations=evaluations,
         residual=residual,
         seconds=seconds,
+        stopped=stopped,
     )
 
 

@@ -62,6 +62,9 @@ class _Program:
     """
 
     def __init__(self, expr, variables: Sequence[sp.Symbol]):
+        # constants become balls once, here: converting a SymPy Rational on every run (hashing it
+        # to find a cached ball) took an eighth of the certificate's time on large residuals
+        flint = _flint()
         self.expr = expr
         self.variables = tuple(variables)
         self.code: list[tuple[str, Any, tuple[int, ...]]] = []
@@ -74,13 +77,13 @@ class _Program:
             if e in slots:
                 instr = ("var", slots[e], ())
             elif e.is_Rational:
-                instr = ("const", sp.Rational(e), ())
+                instr = ("const", _arb_rational(sp.Rational(e)), ())
             elif e is sp.pi:
-                instr = ("pi", None, ())
+                instr = ("const", flint.arb.pi(), ())
             elif e is sp.E:
-                instr = ("e", None, ())
+                instr = ("const", flint.arb.const_e(), ())
             elif e.is_Float:
-                instr = ("const", sp.Rational(str(e)), ())
+                instr = ("const", _arb_rational(sp.Rational(str(e))), ())
             elif e.is_Symbol:
                 raise SettingsError(
                     f"the residual contains the symbol {e} without a numeric value; pass "
@@ -123,27 +126,133 @@ class _Program:
         self.results = [visit(sp.sympify(e)) for e in (expr if self.many else [expr])]
         self.result = self.results[0]
 
+    def with_partials(self, slots: Sequence[int], value: bool = True) -> "_Program":
+        """A program for ``[f, df/dx_k for k in slots]`` (without ``f`` if not ``value``), ``f`` this
+        program's (first) result.
+
+        Forward differentiation of the straight-line code: each instruction gets one for its
+        partial in ``x_k``, by the rules of the whitelisted functions.  Evaluated in ball
+        arithmetic, these enclose the partials like any expression for them; the symbolic
+        partials (``sympy.diff``) of a residual of 2000 operations in 15 variables took seconds
+        each.  An ``Abs`` or ``log`` argument is nonzero (positive) on the box, which the
+        admissible radius ensures.
+        """
+        code = list(self.code)
+        seen: dict[tuple, int] = {}
+        consts: dict[sp.Rational, int] = {}
+
+        def emit(op: str, data, args: tuple) -> int:
+            key = (op, data, args)
+            if key not in seen:
+                code.append((op, data, args))
+                seen[key] = len(code) - 1
+            return seen[key]
+
+        def const(q) -> int:
+            q = sp.Rational(q)
+            if q not in consts:
+                code.append(("const", _arb_rational(q), ()))
+                consts[q] = len(code) - 1
+            return consts[q]
+
+        def mul(*args) -> int:
+            return emit("mul", None, tuple(args)) if len(args) > 1 else args[0]
+
+        def add(*args) -> int:
+            return emit("add", None, tuple(args)) if len(args) > 1 else args[0]
+
+        def neg(a: int) -> int:
+            return mul(const(-1), a)
+
+        def inv(a: int) -> int:
+            return emit("powi", -1, (a,))
+
+        results = [self.result] if value else []
+        n = len(self.code)
+        for k in slots:
+            d: list[int | None] = []
+            for i, (op, data, args) in enumerate(self.code[:n]):
+                ds = [d[a] for a in args]
+                x = args[0] if args else None
+                dx = ds[0] if ds else None
+                if op == "var":
+                    out = const(1) if data == k else None
+                elif op == "const" or all(t is None for t in ds):
+                    out = None
+                elif op == "add":
+                    out = add(*[t for t in ds if t is not None])
+                elif op == "mul":
+                    out = add(*[mul(*args[:j], *args[j + 1:], t) for j, t in enumerate(ds) if t is not None])
+                elif op == "powi":
+                    m = data
+                    if m == 0:
+                        out = None
+                    else:
+                        out = mul(const(m), dx) if m == 1 else mul(const(m), emit("powi", m - 1, (x,)), dx)
+                elif op == "sqrt":
+                    out = mul(const(sp.Rational(1, 2)), emit("rsqrt", None, (x,)), dx)
+                elif op == "rsqrt":
+                    out = mul(const(sp.Rational(-1, 2)), emit("powi", 3, (i,)), dx)
+                elif op == "exp":
+                    out = mul(i, dx)
+                elif op == "log":
+                    out = mul(inv(x), dx)
+                elif op == "sin":
+                    out = mul(emit("cos", None, (x,)), dx)
+                elif op == "cos":
+                    out = mul(const(-1), emit("sin", None, (x,)), dx)
+                elif op == "tan":
+                    out = mul(add(const(1), emit("powi", 2, (i,))), dx)
+                elif op == "tanh":
+                    out = mul(add(const(1), neg(emit("powi", 2, (i,)))), dx)
+                elif op == "atan":
+                    out = mul(inv(add(const(1), emit("powi", 2, (x,)))), dx)
+                elif op == "sinh":
+                    out = mul(emit("cosh", None, (x,)), dx)
+                elif op == "cosh":
+                    out = mul(emit("sinh", None, (x,)), dx)
+                elif op == "abs":
+                    out = mul(x, inv(i), dx)  # d|x| = x / |x| dx, the argument nonzero on the box
+                elif op == "atan2":
+                    yy, xx = args
+                    dy, dxx = ds
+                    num = add(*([mul(xx, dy)] if dy is not None else []), *([neg(mul(yy, dxx))] if dxx is not None else []))
+                    out = mul(num, inv(add(emit("powi", 2, (xx,)), emit("powi", 2, (yy,)))))
+                elif op == "powg":  # a^b = exp(b log a): its derivative a^b (b' log a + b a' / a)
+                    a_, b_ = args
+                    da, db = ds
+                    parts = ([mul(db, emit("log", None, (a_,)))] if db is not None else []) + (
+                        [mul(b_, da, inv(a_))] if da is not None else [])
+                    out = mul(i, add(*parts))
+                else:  # pragma: no cover - every whitelisted instruction is above
+                    raise SettingsError(f"cannot differentiate the instruction {op!r} of the certificate's program.")
+                d.append(out)
+            r = d[self.result]
+            results.append(const(0) if r is None else r)
+        prog = object.__new__(_Program)
+        prog.expr, prog.variables, prog.code = self.expr, self.variables, code
+        # a list of values, as for a list of expressions; a single partial alone is one value
+        prog.many, prog.results, prog.result = value or len(slots) != 1, results, results[0]
+        return prog
+
     def run(self, values: Sequence[Any], ops: "_Ops") -> Any:
         regs: list[Any] = []
         for op, data, args in self.code:
-            if op == "var":
-                regs.append(values[data])
-            elif op == "const":
-                regs.append(ops.const(data))
-            elif op == "pi":
-                regs.append(ops.pi())
-            elif op == "e":
-                regs.append(ops.e())
+            # the most frequent instructions first (products, then sums)
+            if op == "mul":
+                acc = regs[args[0]]
+                for a in args[1:]:
+                    acc = acc * regs[a]
+                regs.append(acc)
             elif op == "add":
                 acc = regs[args[0]]
                 for a in args[1:]:
                     acc = acc + regs[a]
                 regs.append(acc)
-            elif op == "mul":
-                acc = regs[args[0]]
-                for a in args[1:]:
-                    acc = acc * regs[a]
-                regs.append(acc)
+            elif op == "const":  # a ball made when the program was compiled (arb_series accepts it)
+                regs.append(data)
+            elif op == "var":
+                regs.append(values[data])
             elif op == "powi":
                 regs.append(ops.powi(regs[args[0]], data))
             elif op == "powg":
@@ -281,7 +390,7 @@ class _Ops:
         vx, vy = self._value(x), self._value(y)
         if not self.series:
             if vx > 0 or vy > 0 or vy < 0:
-                return y.atan2(x)
+                return self.flint.arb.atan2(y, x)
             return self.flint.arb.nan()
         pi = self.pi()
         if vx > 0:
@@ -291,6 +400,12 @@ class _Ops:
         if vy < 0:
             return -pi / 2 - (x * y.inv()).atan()
         return self._nan_like(x)
+
+
+def _arb_rational(q: sp.Rational):
+    """The ball of an exact rational (a point when it is dyadic and fits, else a tight ball)."""
+    flint = _flint()
+    return flint.arb(flint.fmpq(int(q.p), int(q.q)))
 
 
 def _ball(lo: Fraction, hi: Fraction):

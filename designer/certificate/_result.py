@@ -35,6 +35,9 @@ class ResidualCertificate:
     evaluations: ball-arithmetic evaluations spent.
     residual: the residual certified (not compared, not printed).
     seconds: wall time of the certificate (not compared).
+    stopped: why refinement stopped before ``M`` came within ``1 + rtol`` of the largest value
+        attained (``"stopped refining after N pieces: ..."``, naming ``subdivisions``, the budget
+        that refines further), or ``""`` when it did; the bound is rigorous either way.
     """
 
     rho: sp.Expr
@@ -50,6 +53,7 @@ class ResidualCertificate:
     evaluations: int = 0
     residual: Any = field(default=None, compare=False, repr=False)
     seconds: float = field(default=0.0, compare=False, repr=False)
+    stopped: str = ""
 
     def bound(self, i: int) -> float | None:
         """The constant that bounds component ``i`` (0-based): ``M_i``."""
@@ -82,7 +86,9 @@ def certificate_to_dict(cert: ResidualCertificate) -> dict:
     (``K_i = r_i + tau + eta``, ``null`` where ``R_i = 0``), ``attained`` (the largest
     ``|R_i| / alpha^K_i`` met, a lower bound on the best possible ``M_i``) and
     ``admissible_radius`` (``null`` when no singularity limits ``rho``) with its
-    ``admissible_reason``, and ``seconds`` (the certificate's wall time).
+    ``admissible_reason``, ``seconds`` (the certificate's wall time) and ``stopped`` (why the
+    refinement stopped while ``M`` was still above ``1 + rtol`` times the largest value attained,
+    naming the budget ``subdivisions`` that would tighten it; ``""`` when it did not).
 
     Examples
     --------
@@ -106,4 +112,5 @@ def certificate_to_dict(cert: ResidualCertificate) -> dict:
         "admissible_radius": float(adm.bound) if adm.is_finite else None,
         "admissible_reason": adm.reason,
         "seconds": round(cert.seconds, 3),
+        "stopped": cert.stopped,
     }
