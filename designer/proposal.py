@@ -147,18 +147,23 @@ def _by_depth(table: dict[int, float], k: int) -> float:
     return table[top] + (k - top) * (table[top] - table[top - 1])
 
 
-def _displacement_scale(analysis) -> list[sp.Expr]:
+def _displacement_scale(analysis) -> tuple[list[sp.Expr], tuple[bool, ...]]:
     """``kappa_i`` of :func:`~designer.control._displacements.bracket_displacements`, two
     significant digits (a size, not a measurement); 1 where no manoeuvre moved ``z_i``."""
     from .control._displacements import bracket_displacements
 
     model = analysis.model
-    kappa = bracket_displacements(analysis.approximation, dict(model.parameters)).coefficients
-    return [sp.Integer(1) if c is None or c >= 1 else sp.Float(f"{c:.2g}") for c in kappa]
+    found = bracket_displacements(analysis.approximation, dict(model.parameters))
+    scale = [sp.Integer(1) if c is None or c >= 1 else sp.Float(f"{c:.2g}") for c in found.coefficients]
+    return scale, found.estimated
 
 
-def _kappa_text(scale) -> str:
-    return "kappa = " + ", ".join(f"{float(c):.2g}" for c in scale)
+def _kappa_text(scale, estimated=()) -> str:
+    text = "kappa = " + ", ".join(f"{float(c):.2g}" for c in scale)
+    if any(estimated):
+        text += (f"; {sum(estimated)} of the deepest extrapolated from the lower weights, the time budget of the "
+                 "pure displacements having ended")
+    return text
 
 
 def _speed_bounds(analysis, dt: float) -> dict[str, tuple[float, float]]:
@@ -206,9 +211,9 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
         why = (f"states of weight r_i get the size {SIZE_SCALE}^r_i, velocities and inputs 1: moving is cheap "
                f"against being away (degree of nonholonomy {k})")
         if k >= BALANCED and ext is not None:
-            scale = _displacement_scale(analysis)
+            scale, estimated = _displacement_scale(analysis)
             why = (f"states of weight r_i get the size kappa_i {SIZE_SCALE}^r_i, kappa_i the pure displacement of z_i "
-                   f"by a manoeuvre of unit speed and duration ({_kappa_text(scale)}): undoing an offset then costs "
+                   f"by a manoeuvre of unit speed and duration ({_kappa_text(scale, estimated)}): undoing an offset then costs "
                    f"what keeping it costs; velocities and inputs 1 (degree of nonholonomy {k})")
         sizes = [c * SIZE_SCALE ** sp.Rational(r) for c, r in zip(scale, r_states)]
         sizes += [1] * (len(hp.r) - n_kin + len(hp.s))

@@ -14,7 +14,7 @@ import pytest
 import sympy as sp
 
 from designer import analyze, design, load_model
-from designer.control._displacements import bracket_displacements
+from designer.control._displacements import _extrapolated, bracket_displacements
 
 
 def _kappa(name: str):
@@ -99,3 +99,20 @@ def test_the_balanced_cost_leaves_the_old_stall_at_once():
     assert first.success and first.value < 0.1 * still
     assert np.ptp(first.x_pred[:, 0]) > 0.5
     assert np.all(np.abs(first.x_pred[:, 5:7]) <= 1 / c.settings.dt + 1e-6)  # within the speed bounds
+
+
+def test_past_the_time_budget_the_deepest_are_extrapolated():
+    model = load_model("car-trailer-2")
+    approx = analyze(model).approximation
+    full = bracket_displacements(approx, dict(model.parameters))
+    short = bracket_displacements(approx, dict(model.parameters), time_budget=0.0)
+    assert not any(full.estimated)
+    # nothing solved but the weight-1 coordinates: kappa falls by the default factor per weight
+    assert short.estimated == (False, False, True, True, True, True)
+    assert short.coefficients[2:] == pytest.approx([0.1, 0.01, 1e-3, 1e-4])
+    # where some are solved, the extrapolation continues their decay per weight: from the car's
+    # solved weights 1 to 3, weights 4 and 5 within a factor 2 of their solved values
+    r, kappa = list(full.weights), list(full.coefficients[:4]) + [None, None]
+    estimated = [False] * 4 + [True, True]
+    for w, ref in ((4, full.coefficients[4]), (5, full.coefficients[5])):
+        assert 0.5 < _extrapolated(r, kappa, estimated, w) / ref < 2

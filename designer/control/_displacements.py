@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import time
+
 import casadi as ca
 import numpy as np
 
@@ -31,6 +33,8 @@ __all__ = ["Displacements", "bracket_displacements"]
 INTERVALS = 32
 #: A coordinate counts as returned to 0 when it is within this of it.
 RETURN_TOLERANCE = 1e-8
+#: Wall time for all coordinates, seconds; the coordinates left then are estimated.
+TIME_BUDGET = 5.0
 
 
 @dataclass(frozen=True)
@@ -43,13 +47,16 @@ class Displacements:
     weights: ``r_i`` of the coordinates.
     coefficients: ``kappa_i`` (1 for the coordinates of weight 1, which the inputs move
         directly; ``None`` where no manoeuvre tried moved the coordinate).
+    estimated: per coordinate, whether ``kappa_i`` was extrapolated from the lower weights
+        (geometrically, per weight) because the time budget ended before its NLPs.
     """
 
     weights: tuple[int, ...]
     coefficients: tuple[float | None, ...]
+    estimated: tuple[bool, ...] = ()
 
 
-def bracket_displacements(approximation, parameter_values=None) -> Displacements:
+def bracket_displacements(approximation, parameter_values=None, time_budget: float = TIME_BUDGET) -> Displacements:
     """``kappa_i``: the largest ``|z_i(1)|`` over speeds ``|v_j| <= 1`` on ``[0, 1]`` from
     ``z(0) = 0`` with every other coordinate back at 0 at ``t = 1``, for the homogeneous
     approximation ``h`` (theory note, Section 5); one small NLP per coordinate and sign,
@@ -57,7 +64,9 @@ def bracket_displacements(approximation, parameter_values=None) -> Displacements
     frequency 1, another at frequencies up to the weight).
 
     The result is a lower estimate of the box of the ball-box theorem (a local optimum of a
-    non-convex problem), which is all a characteristic size needs."""
+    non-convex problem), which is all a characteristic size needs.  The coordinates are
+    solved by increasing weight within ``time_budget`` seconds; those left (a degree of
+    nonholonomy of 8 has dozens of NLPs) are extrapolated from the lower weights."""
     z = list(approximation.states)
     v = list(approximation.inputs)
     n, m = len(z), len(v)
@@ -75,10 +84,14 @@ def bracket_displacements(approximation, parameter_values=None) -> Displacements
         k4 = zdot(x + dt * k3, u)
         x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     t = (np.arange(INTERVALS) + 0.5) / INTERVALS
-    out: list[float | None] = []
-    for i in range(n):
+    out: list[float | None] = [1.0 if w <= 1 else None for w in r]
+    estimated = [False] * n
+    deadline = time.monotonic() + time_budget
+    for i in sorted(range(n), key=lambda k: r[k]):
         if r[i] <= 1:
-            out.append(1.0)
+            continue
+        if time.monotonic() > deadline:
+            out[i], estimated[i] = _extrapolated(r, out, estimated, r[i]), True
             continue
         others = ca.vertcat(*[x[j] for j in range(n) if j != i])
         best = 0.0
@@ -94,8 +107,18 @@ def bracket_displacements(approximation, parameter_values=None) -> Displacements
                 if g.size and g.max() > RETURN_TOLERANCE:
                     continue
                 best = max(best, -float(res["f"]))
-        out.append(best if best > 0 else None)
-    return Displacements(weights=tuple(r), coefficients=tuple(out))
+        out[i] = best if best > 0 else None
+    return Displacements(weights=tuple(r), coefficients=tuple(out), estimated=tuple(estimated))
+
+
+def _extrapolated(r: list[int], kappa: list, estimated: list[bool], weight: int) -> float:
+    """``kappa`` at ``weight`` from the solved coordinates: the geometric mean factor per
+    weight between the solved weights, continued from the deepest solved one."""
+    solved = [(w, k) for w, k, e in zip(r, kappa, estimated) if k is not None and not e]
+    top_w = max(w for w, _ in solved)
+    top_k = max(k for w, k in solved if w == top_w)
+    factor = top_k ** (1.0 / (top_w - 1)) if top_w > 1 else 0.1  # kappa = 1 at weight 1
+    return top_k * factor ** (weight - top_w)
 
 
 def _weights(approximation) -> list[int]:
