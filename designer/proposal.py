@@ -60,6 +60,7 @@ A proposal never overrides a stated value: the library's paper vehicles keep the
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import sympy as sp
@@ -147,14 +148,20 @@ def _by_depth(table: dict[int, float], k: int) -> float:
     return table[top] + (k - top) * (table[top] - table[top - 1])
 
 
-def _displacement_scale(analysis) -> tuple[list[sp.Expr], tuple[bool, ...]]:
-    """``kappa_i`` of :func:`~designer.control._displacements.bracket_displacements`, two
-    significant digits (a size, not a measurement); 1 where no manoeuvre moved ``z_i``."""
+def _displacement_scale(analysis, d: int) -> tuple[list[sp.Expr], tuple[bool, ...]]:
+    """``kappa_i`` of :func:`~designer.control._displacements.bracket_displacements` for the
+    cost degree ``d`` (a size, not a measurement: rounded to a power ``10^(r_i k_i / d)``), 1
+    where no manoeuvre moved ``z_i``."""
     from .control._displacements import bracket_displacements
 
     model = analysis.model
     found = bracket_displacements(analysis.approximation, dict(model.parameters))
-    scale = [sp.Integer(1) if c is None or c >= 1 else sp.Float(f"{c:.2g}") for c in found.coefficients]
+    # rounded to kappa_i = 10^(r_i k_i / d), k_i an integer: the cost weights
+    # (kappa_i a^(r_i))^(-d / r_i) = 10^(-k_i) a^(-d) stay powers of ten whatever d / r_i
+    scale = []
+    for c, r in zip(found.coefficients, found.weights):
+        k = 0 if c is None or c >= 1 else round(d * math.log10(c) / r)
+        scale.append(sp.Integer(10) ** sp.Rational(r * k, d))
     return scale, found.estimated
 
 
@@ -211,7 +218,8 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
         why = (f"states of weight r_i get the size {SIZE_SCALE}^r_i, velocities and inputs 1: moving is cheap "
                f"against being away (degree of nonholonomy {k})")
         if k >= BALANCED and ext is not None:
-            scale, estimated = _displacement_scale(analysis)
+            d = changes["d"][0] if "d" in changes else (settings.analysis.d or cost_degree(weights, settings.analysis.d_rule))
+            scale, estimated = _displacement_scale(analysis, int(d))
             why = (f"states of weight r_i get the size kappa_i {SIZE_SCALE}^r_i, kappa_i the pure displacement of z_i "
                    f"by a manoeuvre of unit speed and duration ({_kappa_text(scale, estimated)}): undoing an offset then costs "
                    f"what keeping it costs; velocities and inputs 1 (degree of nonholonomy {k})")

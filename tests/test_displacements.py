@@ -50,7 +50,7 @@ def test_deepest_vehicle_gets_displacement_sizes_and_speed_bounds():
     assert sizes[:2] == (a, a)
     kappa = _kappa("car-trailer-2").coefficients
     for size, k, r in zip(sizes[2:6], kappa[2:], (2, 3, 4, 5)):
-        assert float(size) == pytest.approx(k * float(a) ** r, rel=0.06)  # two significant digits
+        assert 10 ** -0.5 <= float(size) / (k * float(a) ** r) <= 10 ** 0.5  # kappa rounded to 10^(r k / d), d = 10
     assert d.settings.origin("sizes").origin == "proposed"
     assert "pure displacement" in d.settings.origin("sizes").why
     dt = d.settings.controller.dt

@@ -13,6 +13,8 @@ import shutil
 import subprocess
 
 import pytest
+
+from designer.products._latex import tex_listing
 import sympy as sp
 
 from designer import analyze, load_model
@@ -104,7 +106,8 @@ def test_the_pdf_shows_weights_constants_and_cost(compiled, name):
         if m is not None:
             assert format_constant(m) in text
     cost = controlled_cost(analysis)
-    assert squeeze(f"l = {cost.expression}") in flat
+    # as listed: a number of more than 40 digits keeps its first 24 and last 12 (tex_listing)
+    assert squeeze(tex_listing(f"l = {cost.expression}")) in flat
     assert f"d={cost.d}" in flat
     assert "What the user must still verify" in text
     assert "Global asymptotic null controllability" in text.replace("\n", " ")
