@@ -13,11 +13,10 @@ import shutil
 import subprocess
 
 import pytest
-
-from designer.products._latex import tex_listing
 import sympy as sp
 
 from designer import analyze, load_model
+from designer.products._latex import tex_listing
 from designer.certificate import analysis_certificate, format_constant
 from designer.cli import main
 from designer.control.controller import ControllerSettings

@@ -50,6 +50,8 @@ def add_analysis_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--eta", default=None, help="exponent eta of (4) (default: the residual's, the largest possible)")
     g.add_argument("--budget", type=float, default=None, metavar="SECONDS",
                    help="time budget of each symbolic stage (default 300 s, or DESIGNER_BUDGET)")
+    g.add_argument("--subdivisions", type=int, default=None, metavar="N",
+                   help="box pieces per residual component for the certificate (default 1000): more refine its bound")
 
 
 def add_controller_arguments(p: argparse.ArgumentParser) -> None:

@@ -28,9 +28,6 @@ def add_parser(sub) -> None:
     add_force_argument(p)
     p.add_argument("--pdf", action="store_true", help="compile with pdflatex (needs TeX Live)")
     add_analysis_arguments(p)
-    p.add_argument(
-        "--subdivisions", type=int, default=None, help="box pieces per residual component for the certificate"
-    )
     add_controller_arguments(p)
     p.set_defaults(func=run)
 

@@ -52,6 +52,8 @@ def format_report(doc: dict) -> str:
         add(f"  certified (interval arithmetic): rho = {cert['rho_exact']}, eta = {cert['eta']}, M = {cert['M']:.4g}, "
             f"M_i = {_vec('0' if m is None else f'{m:.4g}' for m in cert['components'])}"
             + (f", {cert['seconds']:.2f} s" if cert.get("seconds") is not None else ""))
+        if cert.get("stopped"):
+            add(f"  refinement stopped: {cert['stopped']}")
     if "candidates" in doc and doc["candidates"]:
         add("")
         add("Candidates (best first)")
