@@ -20,3 +20,16 @@ def diffdrive_model() -> Model:
         G=sp.Matrix([[sp.cos(th), 0], [sp.sin(th), 0], [0, 1]]),
         actuation=Actuation(D=(1 / m, 1 / J), inputs=(u1, u2)),
     )
+
+
+@pytest.fixture()
+def sine_tail_residual():
+    """``R = v (sin z - z + z^3/6 - z^5/120 + z^7/5040)``, order 10: ``|R| / a^10`` tends to
+    its supremum ``1/9!`` as ``a -> 0``, where floats cancel to noise (a residual with a known
+    supremum for the certificate's tests)."""
+    from types import SimpleNamespace
+
+    z, v = sp.symbols("z v")
+    tail = sp.sin(z) - z + z**3 / 6 - z**5 / 120 + z**7 / 5040
+    return SimpleNamespace(states=(z,), inputs=(v,), components=(v * tail,), orders=(10,), r=(1,), s=(1,),
+                           tau=0, eta=9)

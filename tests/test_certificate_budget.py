@@ -120,13 +120,10 @@ def test_a_spent_budget_is_stated_with_the_option_that_tightens_it():
     assert tight.stopped == "" and float(sp.E - 2) <= tight.M <= cert.M
 
 
-def test_the_attained_value_is_found_where_floats_cancel_at_small_alpha():
+def test_the_attained_value_is_found_where_floats_cancel_at_small_alpha(sine_tail_residual):
     # |R| / a^10 tends to its supremum 1/9! as a -> 0, where the floats are noise: the search for
     # large values stays where they are trustworthy and its point is confirmed in ball arithmetic
-    z, v = sp.symbols("z v")
-    tail = sp.sin(z) - z + z**3 / 6 - z**5 / 120 + z**7 / 5040
-    residual = SimpleNamespace(states=(z,), inputs=(v,), components=(v * tail,), orders=(10,), r=(1,), s=(1,),
-                               tau=0, eta=9)
+    residual = sine_tail_residual
     cert = residual_certificate(residual, progress=False)
     true = 1 / 362880
     assert 0.99 * true <= cert.lower[0] <= true <= cert.M <= 1.01 * true

@@ -11,10 +11,8 @@ floats are re-checked with mpmath where rounding dominates (small ``alpha``, lon
 from __future__ import annotations
 
 from dataclasses import replace
-from types import SimpleNamespace
 
 import pytest
-import sympy as sp
 
 from designer import analyze, load_model
 from designer.certificate import analysis_certificate, residual_certificate, sample_violations
@@ -56,14 +54,11 @@ def test_the_dense_sampler_catches_a_constant_just_below_the_supremum(dense, nam
     assert not sample_violations(a.residual, small, n_points=10**4, seed=11).ok
 
 
-def test_rounding_noise_at_small_alpha_is_not_a_violation():
+def test_rounding_noise_at_small_alpha_is_not_a_violation(sine_tail_residual):
     # R = v (sin z - z + z^3/6 - z^5/120 + z^7/5040) = v z^9/9! - ...: |R| / a^10 tends to its
     # supremum |v z^9|/9! <= 1/9! as a -> 0, but in floats at a = 10^-3 the terms cancel to noise of 1e-19, i.e. 1e11 after
     # the division by a^10; the mpmath re-check must discard it
-    z, v = sp.symbols("z v")
-    tail = sp.sin(z) - z + z**3 / 6 - z**5 / 120 + z**7 / 5040
-    residual = SimpleNamespace(states=(z,), inputs=(v,), components=(v * tail,), orders=(10,), r=(1,), s=(1,),
-                               tau=0, eta=9)
+    residual = sine_tail_residual
     cert = residual_certificate(residual, progress=False)
     true = 1 / 362880
     assert true <= cert.M <= 1.01 * true
