@@ -168,8 +168,8 @@ def _displacement_scale(analysis, d: int) -> tuple[list[sp.Expr], tuple[bool, ..
 def _kappa_text(scale, estimated=()) -> str:
     text = "kappa = " + ", ".join(f"{float(c):.2g}" for c in scale)
     if any(estimated):
-        text += (f"; {sum(estimated)} of the deepest extrapolated from the lower weights, the time budget of the "
-                 "pure displacements having ended")
+        text += (f"; {sum(estimated)} of the deepest extrapolated from the lower weights, past the "
+                 "pure displacements' budget of NLP solves")
     return text
 
 

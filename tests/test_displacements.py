@@ -101,15 +101,17 @@ def test_the_balanced_cost_leaves_the_old_stall_at_once():
     assert np.all(np.abs(first.x_pred[:, 5:7]) <= 1 / c.settings.dt + 1e-6)  # within the speed bounds
 
 
-def test_past_the_time_budget_the_deepest_are_extrapolated():
+def test_past_the_solve_budget_the_deepest_are_extrapolated():
     model = load_model("car-trailer-2")
     approx = analyze(model).approximation
     full = bracket_displacements(approx, dict(model.parameters))
-    short = bracket_displacements(approx, dict(model.parameters), time_budget=0.0)
+    short = bracket_displacements(approx, dict(model.parameters), solve_budget=0)
     assert not any(full.estimated)
     # nothing solved but the weight-1 coordinates: kappa falls by the default factor per weight
     assert short.estimated == (False, False, True, True, True, True)
     assert short.coefficients[2:] == pytest.approx([0.1, 0.01, 1e-3, 1e-4])
+    # a count of solves, not seconds: weights 2 to 4 take 8 + 6 + 16 solves, weight 5 ten more
+    assert bracket_displacements(approx, dict(model.parameters), solve_budget=39).estimated == (False,) * 5 + (True,)
     # where some are solved, the extrapolation continues their decay per weight: from the car's
     # solved weights 1 to 3, weights 4 and 5 within a factor 2 of their solved values
     r, kappa = list(full.weights), list(full.coefficients[:4]) + [None, None]

@@ -20,8 +20,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import time
-
 import casadi as ca
 import numpy as np
 
@@ -33,8 +31,10 @@ __all__ = ["Displacements", "bracket_displacements"]
 INTERVALS = 32
 #: A coordinate counts as returned to 0 when it is within this of it.
 RETURN_TOLERANCE = 1e-8
-#: Wall time for all coordinates, seconds; the coordinates left then are estimated.
-TIME_BUDGET = 5.0
+#: NLP solves for all coordinates (the car with two trailers needs 40); the coordinates whose
+#: solves no longer fit are extrapolated.  A count, not seconds: the same model gets the same
+#: sizes on any machine and under any load.
+SOLVE_BUDGET = 48
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ class Displacements:
     estimated: tuple[bool, ...] = ()
 
 
-def bracket_displacements(approximation, parameter_values=None, time_budget: float = TIME_BUDGET) -> Displacements:
+def bracket_displacements(approximation, parameter_values=None, solve_budget: int = SOLVE_BUDGET) -> Displacements:
     """``kappa_i``: the largest ``|z_i(1)|`` over speeds ``|v_j| <= 1`` on ``[0, 1]`` from
     ``z(0) = 0`` with every other coordinate back at 0 at ``t = 1``, for the homogeneous
     approximation ``h`` (theory note, Section 5); one small NLP per coordinate and sign,
@@ -65,8 +65,9 @@ def bracket_displacements(approximation, parameter_values=None, time_budget: flo
 
     The result is a lower estimate of the box of the ball-box theorem (a local optimum of a
     non-convex problem), which is all a characteristic size needs.  The coordinates are
-    solved by increasing weight within ``time_budget`` seconds; those left (a degree of
-    nonholonomy of 8 has dozens of NLPs) are extrapolated from the lower weights."""
+    solved by increasing weight within ``solve_budget`` NLP solves; those whose solves no
+    longer fit (a degree of nonholonomy of 8 needs hundreds) are extrapolated from the lower
+    weights."""
     z = list(approximation.states)
     v = list(approximation.inputs)
     n, m = len(z), len(v)
@@ -86,18 +87,21 @@ def bracket_displacements(approximation, parameter_values=None, time_budget: flo
     t = (np.arange(INTERVALS) + 0.5) / INTERVALS
     out: list[float | None] = [1.0 if w <= 1 else None for w in r]
     estimated = [False] * n
-    deadline = time.monotonic() + time_budget
+    left = solve_budget
     for i in sorted(range(n), key=lambda k: r[k]):
         if r[i] <= 1:
             continue
-        if time.monotonic() > deadline:
-            out[i], estimated[i] = _extrapolated(r, out, estimated, r[i]), True
-            continue
-        others = ca.vertcat(*[x[j] for j in range(n) if j != i])
-        best = 0.0
         # the dilation by -1 (z_k -> (-1)^(r_k) z_k, v -> -v) maps manoeuvres to manoeuvres:
         # for an odd weight, the largest -z_i is the largest z_i
-        for sign in (1.0,) if r[i] % 2 else (1.0, -1.0):
+        signs = (1.0,) if r[i] % 2 else (1.0, -1.0)
+        solves = len(signs) * m * (m - 1) * r[i]
+        if solves > left:
+            out[i], estimated[i] = _extrapolated(r, out, estimated, r[i]), True
+            continue
+        left -= solves
+        others = ca.vertcat(*[x[j] for j in range(n) if j != i])
+        best = 0.0
+        for sign in signs:
             solver = ca.nlpsol("kappa", "ipopt", {"x": ca.vec(U), "f": -sign * x[i], "g": others},
                                {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
                                 "ipopt.max_iter": 200, "ipopt.tol": 1e-10})
