@@ -153,3 +153,33 @@ def test_cli_bad_input_is_one_line_and_exit_code_2(argv, match, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith("designer: error: ")
     assert re.search(match, err)
+
+
+def _interrupting(error):
+    """An ``on_step`` that presses Ctrl-C at step 3 and lets ``error`` surface, as CasADi's
+    numpy conversion does when the interrupt lands inside it."""
+    import os
+    import signal
+
+    def on_step(k, t, x, V):
+        if k == 3:
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+            except KeyboardInterrupt:
+                raise error from None
+    return on_step
+
+
+def test_a_ctrl_c_seen_as_a_system_error_stops_and_keeps_the_run():
+    from designer import design, load_model
+
+    d = design(load_model("unicycle"), {"certify": False, "duration": 2})
+    err = SystemError("<function DM.__array__> returned a result with an exception set")
+    res = d.simulate(progress=False, on_step=_interrupting(err))
+    assert res.interrupted and res.u.shape[0] == 3
+    # without a Ctrl-C the same error is a real failure and propagates
+    def broken(k, t, x, V):
+        if k == 3:
+            raise SystemError("something else")
+    with pytest.raises(SystemError, match="something else"):
+        d.simulate(progress=False, on_step=broken)

@@ -567,6 +567,12 @@ def simulate(
                 break
     except KeyboardInterrupt:
         interrupted = True
+    except SystemError:
+        # a Ctrl-C that lands while CasADi converts a result to numpy surfaces as "DM.__array__
+        # returned a result with an exception set": still the user's interrupt, not a failure
+        if not sigint.caught:
+            raise
+        interrupted = True
     finally:
         sigint.__exit__(None, None, None)
         bar.close()
