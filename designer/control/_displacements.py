@@ -24,6 +24,7 @@ import casadi as ca
 import numpy as np
 
 from ._casadi import to_casadi_function
+from ._transcription import rk4
 
 __all__ = ["Displacements", "bracket_displacements"]
 
@@ -73,17 +74,10 @@ def bracket_displacements(approximation, parameter_values=None, solve_budget: in
     n, m = len(z), len(v)
     r = _weights(approximation)
     h = to_casadi_function(list(approximation.h), [z, v], "h", parameter_values=parameter_values)
-    zdot = lambda x, u: h(x, u)  # noqa: E731  (a Function call, named for the RK4 below)
     U = ca.SX.sym("U", m, INTERVALS)
     x = ca.SX.zeros(n)
-    dt = 1.0 / INTERVALS
     for k in range(INTERVALS):
-        u = U[:, k]
-        k1 = zdot(x, u)
-        k2 = zdot(x + dt / 2 * k1, u)
-        k3 = zdot(x + dt / 2 * k2, u)
-        k4 = zdot(x + dt * k3, u)
-        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x, _ = rk4(h, x, U[:, k], 1.0 / INTERVALS, 1)
     t = (np.arange(INTERVALS) + 0.5) / INTERVALS
     out: list[float | None] = [1.0 if w <= 1 else None for w in r]
     estimated = [False] * n

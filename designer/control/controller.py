@@ -602,10 +602,8 @@ class MPCController:
         """The previous plan's inputs shifted by one interval, rolled out from the measured
         state ``x`` through the NLP's interval map: a plan that satisfies the dynamics, with
         its cost (6); ``None`` when it leaves a state bound."""
-        if self._rollout is None:
-            self._rollout = self.F.mapaccum(self.N)
         U = self._split(shifted["w"])[1]
-        X = np.vstack([x, np.array(self._rollout(x, U.T)[0]).T])
+        X = np.vstack([x, self._states_after(x, U)])
         slack = _MEASURED_SLACK
         if not (np.all(np.isfinite(X)) and np.all(X[1:] >= self.x_lb - slack) and np.all(X[1:] <= self.x_ub + slack)):
             return None
@@ -670,11 +668,7 @@ class MPCController:
         Returns ``(best, solves, iterations, seconds)``; ``best`` is the :class:`_Attempt`
         of the lowest optimum below ``value``, or ``None``.
         """
-        N = self.N
-        if self._rollout is None:
-            self._rollout = self.F.mapaccum(N)
-        rollout = lambda x0, U: np.array(self._rollout(x0, U.T)[0]).T  # noqa: E731
-        guesses = manoeuvre_guesses(x, plan, rollout, N, self.settings.dt, (self.u_lb, self.u_ub),
+        guesses = manoeuvre_guesses(x, plan, self._states_after, self.N, self.settings.dt, (self.u_lb, self.u_ub),
                                     (self.x_lb, self.x_ub), self.settings.restarts)
         best, iterations, seconds = None, 0, 0.0
         for X, U in guesses:
@@ -684,6 +678,13 @@ class MPCController:
             if found.success and math.isfinite(found.value) and found.value < (value if best is None else best.value):
                 best = found
         return best, len(guesses), iterations, seconds
+
+    def _states_after(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """The states after ``x0`` under the inputs ``U`` (``(N, m)``), through the NLP's own
+        interval map: shape ``(N, n)``."""
+        if self._rollout is None:
+            self._rollout = self.F.mapaccum(self.N)
+        return np.array(self._rollout(x0, U.T)[0]).T
 
     def _scale(self, w0: np.ndarray) -> float:
         if self.settings.objective_scale != "value":
