@@ -9,6 +9,8 @@ path encloses; with ``|v1|, |v2| <= 1`` for unit time the largest area is the sq
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import sympy as sp
@@ -39,8 +41,18 @@ def test_deeper_coordinates_move_less():
     assert d.weights == (1, 1, 2, 3, 4)
     kappa = d.coefficients
     assert all(k is not None and k > 0 for k in kappa)
+    # the weight-2 coordinate with the speeds' coordinates back at 0 is the unicycle's area
+    assert kappa[2] == pytest.approx(1 / 8, rel=1e-4)
     # every weight further down, the pure displacement drops by an order of magnitude or more
-    assert kappa[2] < 0.1 and kappa[3] < kappa[2] / 5 and kappa[4] < kappa[3] / 5
+    assert kappa[3] < kappa[2] / 5 and kappa[4] < kappa[3] / 5
+
+
+def test_deeper_states_leave_the_lighter_displacements_alone():
+    # the approximation is triangular by weight, and the coordinates deeper than z_i are free:
+    # a second trailer behind the car changes none of the first trailer's kappa
+    one, two = _kappa("car-trailer-1"), _kappa("car-trailer-2")
+    assert two.weights[:5] == one.weights
+    assert two.coefficients[:5] == pytest.approx(one.coefficients, rel=1e-6)
 
 
 def test_deepest_vehicle_gets_displacement_sizes_and_speed_bounds():
@@ -107,13 +119,13 @@ def test_past_the_solve_budget_the_deepest_are_extrapolated():
     full = bracket_displacements(approx, dict(model.parameters))
     short = bracket_displacements(approx, dict(model.parameters), solve_budget=0)
     assert not any(full.estimated)
-    # nothing solved but the weight-1 coordinates: kappa falls by the default factor per weight
+    # nothing solved but the weight-1 coordinates: kappa_r = q^(r - 1) / r! with q = 1/4
     assert short.estimated == (False, False, True, True, True, True)
-    assert short.coefficients[2:] == pytest.approx([0.1, 0.01, 1e-3, 1e-4])
+    assert short.coefficients[2:] == pytest.approx([0.25 ** (w - 1) / math.factorial(w) for w in (2, 3, 4, 5)])
     # a count of solves, not seconds: weights 2 to 4 take 8 + 6 + 16 solves, weight 5 ten more
     assert bracket_displacements(approx, dict(model.parameters), solve_budget=39).estimated == (False,) * 5 + (True,)
-    # where some are solved, the extrapolation continues their decay per weight: from the car's
-    # solved weights 1 to 3, weights 4 and 5 within a factor 2 of their solved values
+    # where some are solved, the extrapolation continues their decay: from the car's solved
+    # weights 1 to 3, weights 4 and 5 within a factor 2 of their solved values
     r, kappa = list(full.weights), list(full.coefficients[:4]) + [None, None]
     estimated = [False] * 4 + [True, True]
     for w, ref in ((4, full.coefficients[4]), (5, full.coefficients[5])):
