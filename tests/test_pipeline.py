@@ -267,24 +267,44 @@ def _unipotent_map(states, coeffs):
     return new
 
 
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.integers(-2, 2), min_size=20, max_size=20))
-def test_random_polynomial_change_of_coordinates(coeffs):
-    base = load_model("car")
+def _transformed(base: Model, coeffs) -> Model:
+    """``base`` in the coordinates ``p = q + P(q)`` of :func:`_unipotent_map`."""
     qs = base.states
+    n = len(qs)
     phi_map = _unipotent_map(qs, coeffs)
-    # inverse by back substitution
-    qn = sp.symbols("p1:5")
-    inv: list = []
-    for k in range(4):
+    qn = sp.symbols(f"p1:{n + 1}")
+    inv: list = []  # by back substitution: p_k depends on q_1..q_k only
+    for k in range(n):
         inv.append(sp.expand(qn[k] - (phi_map[k] - qs[k]).xreplace(dict(zip(qs[:k], inv)))))
     J = sp.Matrix(phi_map).jacobian(qs)
     Gn = (J * base.G).xreplace(dict(zip(qs, inv)))
-    m = Model("car-transformed", qn, base.inputs, parameters=base.parameters, G=Gn)
+    return Model(f"{base.name}-transformed", qn, base.inputs, parameters=base.parameters, G=Gn)
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.integers(-2, 2), min_size=20, max_size=20))
+def test_random_polynomial_change_of_coordinates(coeffs):
+    m = _transformed(load_model("car"), coeffs)
     la = lie_algebra(m)
     assert la.growth_vector == (2, 3, 4)
     pc = check_verified(m)
     assert sorted(pc.weights) == [1, 1, 2, 3]
+
+
+@pytest.mark.parametrize("name, growth, weights", [
+    ("chained-4", (2, 3, 4), [1, 1, 2, 3]),
+    ("chained-5", (2, 3, 4, 5), [1, 1, 2, 3, 4]),
+    # the trailer's trigonometric fields of polynomials: 27 s per example
+    pytest.param("car-trailer-1", (2, 3, 4, 5), [1, 1, 2, 3, 4], marks=pytest.mark.slow),
+])
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(coeffs=st.lists(st.integers(-2, 2), min_size=20, max_size=20))
+def test_chained_and_trailer_weights_survive_a_change_of_coordinates(name, growth, weights, coeffs):
+    # the growth vector and the weights are invariants of the distribution at the setpoint;
+    # check_verified also checks each computed coordinate's order by Lie derivatives
+    m = _transformed(load_model(name), coeffs)
+    assert lie_algebra(m).growth_vector == growth
+    assert sorted(check_verified(m).weights) == weights
 
 
 # ---------------------------------------------------------------- options and errors
