@@ -203,3 +203,79 @@ def test_shifted_plan_is_kept_when_the_solve_ends_above_it(monkeypatch):
     assert second.kept_shift and second.status == KEPT_SHIFT_STATUS and second.success
     assert second.value == pytest.approx(kept.value, rel=1e-9)
     np.testing.assert_allclose(second.u, U[1])
+
+
+def test_a_failed_solves_iterate_is_applied_where_it_is_below_the_shifted_plan(monkeypatch):
+    from dataclasses import replace
+
+    from designer.control.controller import ITERATE_APPLIED, KEPT_SHIFT_STATUS, MPCController
+
+    d = design(load_model("unicycle"), {"certify": False, "restarts": 1})
+    c = d.controller
+    x0 = [-0.3, 0.1, 0.0, 0.0, 0.0]
+    first = c.solve(x0)
+    x1 = first.x_pred[1]
+    shifted = c._rolled_shift(x1, c._shifted(x1))
+    real = MPCController._attempt
+    optimum = real(c, x1, c._shifted(x1)["w"], True)  # what a converged solve from x1 finds
+    assert optimum.success and optimum.value < shifted.value
+
+    def failing(iterate):
+        def attempt(self, *a, **k):
+            return replace(real(self, *a, **k), w=iterate, status="Maximum_Iterations_Exceeded", success=False)
+        return attempt
+
+    # the solve "fails" at an iterate near its optimum: that plan, rolled out from x1, is applied
+    monkeypatch.setattr(MPCController, "_attempt", failing(optimum.w))
+    c.reset()
+    c.solve(x0)
+    got = c.solve(x1)
+    assert not got.success and got.status == "Maximum_Iterations_Exceeded" + ITERATE_APPLIED
+    assert got.value == pytest.approx(optimum.value, rel=1e-6) and got.value < shifted.value
+    np.testing.assert_allclose(got.u, c._split(optimum.w)[1][0])
+    np.testing.assert_allclose(got.x_pred[1:], c._states_after(x1, got.u_pred))  # it satisfies the dynamics
+    # an iterate above the shifted plan (standing still): the shifted plan is applied
+    still = c._join(np.tile(x1, (c.N + 1, 1)), np.zeros((c.N, c.m)))
+    monkeypatch.setattr(MPCController, "_attempt", real)
+    c.reset()
+    c.solve(x0)
+    monkeypatch.setattr(MPCController, "_attempt", failing(still))
+    got = c.solve(x1)
+    assert not got.success and got.status == "Maximum_Iterations_Exceeded"
+    assert got.value == pytest.approx(shifted.value, rel=1e-9)
+    np.testing.assert_allclose(got.u, first.u_pred[1])
+    assert KEPT_SHIFT_STATUS not in got.status
+
+
+def test_the_generated_module_applies_a_failed_solves_iterate_too(tmp_path):
+    from designer.control.controller import ITERATE_APPLIED
+
+    d = design(load_model("unicycle"), {"certify": False, "restarts": 1})
+    path = write_controller_module(d.controller, tmp_path / "uni.py")
+    spec = importlib.util.spec_from_file_location("uni", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.ITERATE_APPLIED == ITERATE_APPLIED
+    ctrl = module.Controller()
+    x0 = np.array([-0.3, 0.1, 0.0, 0.0, 0.0])
+    ctrl.step(x0)
+    x1 = ctrl.last_plan[0][1]
+    real = ctrl._solver
+
+    class Failing:  # the converged optimum, reported as the iteration limit
+        def __init__(self, solver):
+            self.solver = solver
+
+        def __call__(self, **kw):
+            return self.solver(**kw)
+
+        def stats(self):
+            return {"return_status": "Maximum_Iterations_Exceeded", "success": False}
+
+    ctrl._solver = lambda warm: Failing(real(warm))
+    u = ctrl.step(x1, allow_failure=True)
+    assert not ctrl.last_success and ctrl.last_status == "Maximum_Iterations_Exceeded" + ITERATE_APPLIED
+    # the same input as the library's converged solve from x1
+    c = d.controller
+    c.solve(x0)
+    np.testing.assert_allclose(u, c.solve(x1).u, atol=1e-6)

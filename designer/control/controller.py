@@ -55,6 +55,8 @@ __all__ = ["ControllerSettings", "MPCController", "Solution", "build_controller"
 _MEASURED_SLACK = 1e-6
 #: The status of a step that applied the shifted plan because the solve ended above it.
 KEPT_SHIFT_STATUS = "shifted plan (below the solve's)"
+#: Appended to a failed solve's status when its last iterate, rolled out, was applied.
+ITERATE_APPLIED = "; its last iterate, rolled out, applied (below the shifted plan)"
 _IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
 
@@ -552,13 +554,20 @@ class MPCController:
         kept = rolled if rolled is not None and found.success and rolled.value < found.value else None
         if kept is not None:
             found = replace(kept, iterations=found.iterations, seconds=found.seconds)
+        # a failed solve's last iterate, rolled out from x, satisfies the dynamics as well: near
+        # the setpoint the solves end on the iteration limit at plans below the shifted one
+        fallback = rolled
+        if not found.success and rolled is not None:
+            last = self._rolled(x, self._split(found.w)[1], found.scale, found.res, found.status + ITERATE_APPLIED)
+            if last is not None and last.value < rolled.value:
+                fallback = last
         iterations, elapsed = found.iterations, found.seconds
         restarts, restarted = 0, False
         waiting, self._restart_wait = self._restart_wait > 0, max(0, self._restart_wait - 1)
         if shifted is not None and s.restarts and not waiting and not self._decreased(found.success, found.value):
             plan = self._split(found.w if found.success else shifted["w"])[1]
-            # a failed solve still has the shifted plan to beat: a manoeuvre guess above it is no remedy
-            bar = found.value if found.success else (rolled.value if rolled is not None else math.inf)
+            # a failed solve still has its fallback to beat: a manoeuvre guess above it is no remedy
+            bar = found.value if found.success else (fallback.value if fallback is not None else math.inf)
             best, restarts, its, seconds = self._restart(x, plan, bar)
             iterations, elapsed = iterations + its, elapsed + seconds
             # where the guesses found nothing lower, the small decrease is the horizon's, not a
@@ -577,10 +586,15 @@ class MPCController:
             }
         elif shifted is None:  # a failed first solve with no usable iterate: the next one starts cold
             self._previous = None
-        else:  # follow the previous plan, shifted (rolled out from x where that was done); also the next guess
-            self._previous = shifted if rolled is None else {**shifted, "w": rolled.w}
+        else:  # the fallback: the previous plan shifted (rolled out from x where that was done) or
+            # the failed solve's rolled-out iterate; also the next guess
+            self._previous = shifted if fallback is None else {
+                "w": fallback.w, "lam_x": np.array(fallback.res["lam_x"]).ravel(),
+                "lam_g": np.array(fallback.res["lam_g"]).ravel(), "scale": fallback.scale}
             w = self._previous["w"]
             value = float(self._J_fun(w))
+            if fallback is not None and fallback.status.endswith(ITERATE_APPLIED):
+                status = fallback.status
         X, U = self._split(w)
         if s.restarts:  # the next step's decrease is judged against this plan
             self._last_applied = (value, float(self.F(X[0], U[0])[1]))
@@ -602,15 +616,19 @@ class MPCController:
         """The previous plan's inputs shifted by one interval, rolled out from the measured
         state ``x`` through the NLP's interval map: a plan that satisfies the dynamics, with
         its cost (6); ``None`` when it leaves a state bound."""
-        U = self._split(shifted["w"])[1]
+        return self._rolled(x, self._split(shifted["w"])[1], shifted["scale"], shifted, KEPT_SHIFT_STATUS)
+
+    def _rolled(self, x: np.ndarray, U: np.ndarray, scale: float, duals, status: str) -> "_Attempt | None":
+        """The inputs ``U`` rolled out from ``x`` as an :class:`_Attempt` (``duals`` holds the
+        ``lam_x`` and ``lam_g`` to warm-start from), ``None`` when it leaves a state bound."""
         X = np.vstack([x, self._states_after(x, U)])
         slack = _MEASURED_SLACK
         if not (np.all(np.isfinite(X)) and np.all(X[1:] >= self.x_lb - slack) and np.all(X[1:] <= self.x_ub + slack)):
             return None
         w = self._join(np.clip(X, self.x_lb, self.x_ub), U)
         value = float(self._J_fun(w))
-        res = {"x": w, "f": value * shifted["scale"], "lam_x": shifted["lam_x"], "lam_g": shifted["lam_g"]}
-        return _Attempt(res=res, w=w, value=value, scale=shifted["scale"], status=KEPT_SHIFT_STATUS,
+        res = {"x": w, "f": value * scale, "lam_x": duals["lam_x"], "lam_g": duals["lam_g"]}
+        return _Attempt(res=res, w=w, value=value, scale=scale, status=status,
                         success=True, iterations=0, seconds=0.0)
 
     def _attempt(self, x: np.ndarray, w0: np.ndarray, warm: bool, duals: tuple | None = None) -> "_Attempt":
