@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -22,6 +23,31 @@ KEYS = {
     "solve_time_max",
     "failed_steps",
 }
+
+
+def test_value_rises_are_judged_step_by_step():
+    from designer.control.simulation import SimulationResult, value_rises
+    from designer.products.report import format_closed_loop
+
+    # a mixed-exponent cost's end game: 10^4 times the value before, 10^-20 of V(0)
+    V = np.array([1e40, 1e30, 1e20, 1e24, 1e16, 1e16 * (1 + 1e-9), 1e12])
+    assert value_rises(V) == (1, pytest.approx(1e4), 2)
+    assert value_rises(np.array([3.0, 2.0, 1.0])) == (0, None, None)
+    assert value_rises(np.array([0.0, 1e-30])) == (1, math.inf, 0)  # from exactly 0, any rise is one
+    K = V.size - 1
+    res = SimulationResult(
+        t=np.arange(K + 1.0), x=np.zeros((K + 1, 1)), u=np.zeros((K, 1)), V=V,
+        iterations=np.ones(K, int), solve_time=np.ones(K), success=np.ones(K, bool), status=("ok",) * K,
+        fine_t=np.arange(K + 1.0), fine_x=np.zeros((K + 1, 1)), first_accuracy_time=None, accuracy=(),
+        state_names=("x",), input_names=("u",), setpoint=np.zeros(1), wall_time=1.0,
+    )
+    rise, _ = res.value_increase()
+    assert rise < 1e-9  # the paper's sense of Figure 1 would call this falling
+    s = res.summary()
+    assert not res.value_falls and not s["value_falls"]
+    assert (s["value_rise_steps"], s["value_rise_time"]) == (1, 3.0)
+    line = next(ln for ln in format_closed_loop(res).splitlines() if "value function" in ln)
+    assert "ROSE at 1 of 6 steps" in line and "factor 1e+04" in line and "below 1e-09 V(0)" in line
 
 
 def test_value_increase_is_relative_to_the_first_value():

@@ -37,6 +37,7 @@ from ..errors import SettingsError
 __all__ = [
     "LENGTH_TOLERANCE",
     "VALUE_RISE_TOLERANCE",
+    "VALUE_STEP_TOLERANCE",
     "ANGLE_TOLERANCE",
     "SimulationResult",
     "default_accuracy",
@@ -45,6 +46,7 @@ __all__ = [
     "settling_time",
     "simulate",
     "value_increase",
+    "value_rises",
 ]
 
 #: Default tolerance of a length (and of a velocity of the extension), metres: 1 mm.
@@ -55,6 +57,11 @@ ANGLE_TOLERANCE = math.pi / 180
 #: Largest rise of the value function between two steps, relative to V(0), still read as
 #: falling: a rise below that is round-off at the level the value has fallen to.
 VALUE_RISE_TOLERANCE = 1e-9
+#: Largest rise of the value between two steps, relative to the value before it, still read
+#: as falling: the solver's relative accuracy.  The mixed-exponent costs (7) of the deeper
+#: vehicles fall by 30 orders of magnitude and more, so a rise of 10^4 times the value in the
+#: end game is far below ``1e-9 V(0)``: "fell at every step" is judged step by step.
+VALUE_STEP_TOLERANCE = 1e-6
 
 
 def default_tolerances(model) -> tuple[tuple[str, float], ...]:
@@ -162,11 +169,17 @@ class SimulationResult:
         (:func:`value_increase` of :attr:`V`)."""
         return value_increase(self.V)
 
+    def value_rises(self) -> tuple[int, float | None, int | None]:
+        """The steps at which the value rose (:func:`value_rises` of :attr:`V`)."""
+        return value_rises(self.V)
+
     @property
     def value_falls(self) -> bool:
-        """No rise of the value above :data:`VALUE_RISE_TOLERANCE` ``V(0)`` anywhere in the run."""
-        rise, _ = self.value_increase()
-        return rise is None or rise <= VALUE_RISE_TOLERANCE
+        """The value fell at every step: no step ends above ``1 +``
+        :data:`VALUE_STEP_TOLERANCE` times the value before it (relaxed dynamic programming,
+        step by step; the paper's looser sense, no rise above :data:`VALUE_RISE_TOLERANCE`
+        ``V(0)``, is :meth:`value_increase`)."""
+        return self.value_rises()[0] == 0
 
     # -- summaries ------------------------------------------------------------
     @property
@@ -186,6 +199,9 @@ class SimulationResult:
             "out_of_tolerance": {k: {"deviation": d, "tolerance": tol} for k, (d, tol) in self.out_of_tolerance().items()},
             "value_increase_max": self.value_increase()[0],
             "value_falls": self.value_falls,
+            "value_rise_steps": self.value_rises()[0],
+            "value_rise_factor_max": self.value_rises()[1],
+            "value_rise_time": None if self.value_rises()[2] is None else float(self.t[self.value_rises()[2] + 1]),
             "final_value": float(self.V[-1]) if self.V.size else None,
             "final_state": dict(zip(self.state_names, map(float, self.x[-1]))) if self.x.size else {},
             "wall_time": self.wall_time,
@@ -349,6 +365,34 @@ def value_increase(V: np.ndarray) -> tuple[float | None, int | None]:
     rise = np.diff(V) / V[0]
     k = int(np.argmax(rise))
     return float(rise[k]), k
+
+
+def value_rises(V: np.ndarray, tolerance: float = VALUE_STEP_TOLERANCE) -> tuple[int, float | None, int | None]:
+    """The steps at which the value rose against the value before it.
+
+    Returns
+    -------
+    count, factor, k
+        How many ``k`` have ``V[k+1] > (1 + tolerance) V[k]``, the largest ratio
+        ``V[k+1] / V[k]`` among them and its ``k``; ``(0, None, None)`` where there is none.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> value_rises(np.array([1e40, 1e20, 1e24, 1e10, 1e10 * (1 + 1e-9)]))
+    (1, 10000.0, 1)
+    """
+    V = np.asarray(V, dtype=float)
+    if V.size < 2:
+        return 0, None, None
+    before, after = V[:-1], V[1:]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(before > 0, after / before, np.where(after > before, np.inf, 1.0))
+    up = np.nonzero(ratio > 1 + tolerance)[0]
+    if not up.size:
+        return 0, None, None
+    k = int(up[np.argmax(ratio[up])])
+    return int(up.size), float(ratio[k]), k
 
 
 def first_accuracy_time(

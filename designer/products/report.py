@@ -168,7 +168,14 @@ def format_closed_loop(result) -> str:
     elif s["value_falls"]:
         lines.append("  value function fell at every step")
     else:
-        lines.append(f"  value function ROSE: by up to {rise:.2e} V(0) in one step")
+        n = s["value_rise_steps"]
+        line = (f"  value function ROSE at {n} of {max(0, result.V.size - 1)} steps, by up to a factor "
+                f"{s['value_rise_factor_max']:.3g} in one step (at t = {s['value_rise_time']:.2f} s)")
+        from ..control.simulation import VALUE_RISE_TOLERANCE
+
+        if rise <= VALUE_RISE_TOLERANCE:
+            line += f"; each rise below {VALUE_RISE_TOLERANCE:g} V(0)"
+        lines.append(line)
     lines.append(f"  failed solves: {s['failed_steps']} of {s['steps']}; solve time median "
                  f"{1e3 * (s['solve_time_median'] or 0):.1f} ms, max {1e3 * (s['solve_time_max'] or 0):.1f} ms")
     if s.get("restart_steps"):
