@@ -279,3 +279,38 @@ def test_the_generated_module_applies_a_failed_solves_iterate_too(tmp_path):
     c = d.controller
     c.solve(x0)
     np.testing.assert_allclose(u, c.solve(x1).u, atol=1e-6)
+
+
+def test_the_shifted_plan_may_brake_in_its_new_last_interval(tmp_path):
+    from designer.control.controller import brake_map
+
+    d = design(load_model("diffdrive"), {"certify": False, "restarts": 1, "horizon": 10})
+    c = d.controller
+    brake = brake_map(d.analysis.control_model)
+    assert brake.states == (3, 4)  # v1, v2 of the extension, d/dt v = D u
+    assert brake_map(design(load_model("boat"), {"certify": False}).analysis.control_model) is None  # drift
+    x = np.array([0.1, -0.2, 0.3, 0.4, -0.5])
+    u = brake.input(x, c.settings.dt)
+    np.testing.assert_allclose(np.array(c.F(x, u)[0]).ravel()[3:], 0.0, atol=1e-12)  # stopped in one interval
+    # a plan still driving at its end: braking its new last interval costs less than repeating it
+    first = c.solve([-0.3, 0.1, 0.0, 0.0, 0.0])
+    x1 = first.x_pred[1]
+    shifted = c._shifted(x1)
+    U = c._split(shifted["w"])[1]
+    U[-1] = [2.0, -2.0]
+    shifted["w"] = c._join(c._split(shifted["w"])[0], U)
+    repeated = c._rolled(x1, U, shifted["scale"], shifted, "repeated")
+    kept = c._rolled_shift(x1, shifted)
+    assert kept.value < repeated.value
+    # it ends slower (at rest where the input bounds allow the braking input)
+    assert np.linalg.norm(kept.w[-c.n:][3:]) < np.linalg.norm(repeated.w[-c.n:][3:])
+    # the generated module chooses the same tail
+    path = write_controller_module(c, tmp_path / "dd.py")
+    spec = importlib.util.spec_from_file_location("dd", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.BRAKE_STATES == [3, 4]
+    ctrl = module.Controller()
+    res, value, _, _ = ctrl._rolled_shift(x1, shifted)
+    assert value == pytest.approx(kept.value, rel=1e-9)
+    np.testing.assert_allclose(np.array(res["x"]).ravel(), kept.w, atol=1e-12)

@@ -257,6 +257,7 @@ class MPCController:
         self._previous: dict[str, np.ndarray] | None = None
         self._last_applied: tuple[float, float] | None = None  # (V, cost of the first interval)
         self._rollout: ca.Function | None = None
+        self.brake = brake_map(model)
         self._restart_wait = self._restart_backoff = 0  # steps until restarts are tried again, and the next wait
 
     # -- construction ---------------------------------------------------------
@@ -615,8 +616,23 @@ class MPCController:
     def _rolled_shift(self, x: np.ndarray, shifted: dict) -> "_Attempt | None":
         """The previous plan's inputs shifted by one interval, rolled out from the measured
         state ``x`` through the NLP's interval map: a plan that satisfies the dynamics, with
-        its cost (6); ``None`` when it leaves a state bound."""
-        return self._rolled(x, self._split(shifted["w"])[1], shifted["scale"], shifted, KEPT_SHIFT_STATUS)
+        its cost (6); ``None`` when it leaves a state bound.
+
+        Its last interval, new to the plan, repeats the last input or, where the model has
+        velocity states driven by the inputs alone (:func:`brake_map`), brakes them to 0,
+        whichever costs less: the repeated acceleration drives away from where the plan
+        ended, and braking keeps the shifted plan's value near ``V - l``, the decrease that
+        suboptimal MPC relies on."""
+        U = self._split(shifted["w"])[1]
+        tails = [U]
+        if self.brake is not None:
+            before_last = x if self.N == 1 else self._states_after(x, U)[self.N - 2]
+            braked = U.copy()
+            braked[-1] = np.clip(self.brake.input(before_last, self.settings.dt), self.u_lb, self.u_ub)
+            tails.append(braked)
+        plans = [self._rolled(x, Uc, shifted["scale"], shifted, KEPT_SHIFT_STATUS) for Uc in tails]
+        plans = [p for p in plans if p is not None]
+        return min(plans, key=lambda p: p.value) if plans else None
 
     def _rolled(self, x: np.ndarray, U: np.ndarray, scale: float, duals, status: str) -> "_Attempt | None":
         """The inputs ``U`` rolled out from ``x`` as an :class:`_Attempt` (``duals`` holds the
@@ -713,6 +729,44 @@ class MPCController:
     def value_of(self, X: np.ndarray, U: np.ndarray) -> float:
         """The discretised cost (6) of a given plan (states ``(N+1, n)``, inputs ``(N, m)``)."""
         return float(self._J_fun(self._join(np.asarray(X, float), np.asarray(U, float))))
+
+
+@dataclass(frozen=True)
+class Brake:
+    """Velocity states driven by the inputs alone, ``d/dt x[states] = B u`` with ``B``
+    constant and invertible (the second-order extension (5): ``d/dt v = D u``)."""
+
+    states: tuple[int, ...]
+    inverse: tuple[tuple[float, ...], ...]  # B^-1
+
+    def input(self, x: np.ndarray, dt: float) -> np.ndarray:
+        """The input that brings those states from ``x`` to 0 in one interval of ``dt``."""
+        return -np.array(self.inverse) @ np.asarray(x, float)[list(self.states)] / dt
+
+
+def brake_map(model: Model) -> Brake | None:
+    """The :class:`Brake` of ``model``, or ``None`` where no ``m`` states have derivatives
+    ``B u`` (constant, invertible ``B``, nothing else): a model with drift or with
+    first-order inputs."""
+    params = model.parameter_values
+    inputs = list(model.inputs)
+    states, rows = [], []
+    for k, fk in enumerate(model.f):
+        fk = sp.expand(sp.sympify(fk).subs(params))
+        if fk == 0 or fk.free_symbols - set(inputs):
+            continue
+        row = [fk.coeff(u) for u in inputs]
+        if sp.expand(fk - sum(c * u for c, u in zip(row, inputs))) != 0 or any(not c.is_number for c in row):
+            continue
+        states.append(k)
+        rows.append([float(c) for c in row])
+    if len(states) != len(inputs):
+        return None
+    B = np.array(rows)
+    if abs(np.linalg.det(B)) < 1e-12:
+        return None
+    inverse = np.linalg.inv(B)
+    return Brake(states=tuple(states), inverse=tuple(tuple(float(v) for v in r) for r in inverse))
 
 
 def _raise_for_solver_option(exc: BaseException, settings: ControllerSettings) -> None:

@@ -470,6 +470,7 @@ def render_controller_module(
         demo_duration=float(demo_duration),
         start=start,
         restart_code=_restart_code(),
+        brake_states=_pylit(None if ctrl.brake is None else list(ctrl.brake.states)),
     )
 
 
