@@ -8,7 +8,7 @@ states and the designer proposes for the rest: the analysis, the certificate of 
 controller and its closed loop.  It prints, per model, the degree of nonholonomy, the
 proposed horizon ``T = N dt``, whether the closed loop settled (every state inside its
 tolerance until the end) and when, the largest deviation left, whether the value ever
-rose, the failed solves, the median solve time and the wall time of the whole design.
+rose (step by step: "NO (k)" for k steps that rose), the failed solves, the median solve time and the wall time of the whole design.
 
 The targets of the new-vehicles issue: degree of nonholonomy up to 3 parks to 1 mm /
 1 degree on every state, degree 4 and 5 to 1 cm / 1 degree, each design within 10 minutes
@@ -34,7 +34,10 @@ from designer.proposal import depth  # noqa: E402
 
 LIBRARY = ("unicycle", "brockett", "hovercraft", "diffdrive-dynamic", "chained-4", "car-trailer-1",
            "chained-5", "car-trailer-2")
-OWN = tuple(sorted(str(p) for p in (ROOT / "benchmarks" / "models").glob("*.toml")))
+#: The vehicles of ``benchmarks/models/`` (its other files, the cars with 4 and 5 trailers, the
+#: generic system and the perpendicular trailers, are the symbolic benchmarks' cases).
+OWN = tuple(str(ROOT / "benchmarks" / "models" / f"{name}.toml")
+            for name in ("front-wheel-car", "offset-point-robot", "unicycle-trailer"))
 #: The paper's vehicles, whose files state the paper's settings (nothing is proposed for them).
 PAPER = ("diffdrive", "boat", "car")
 
@@ -78,6 +81,7 @@ def measure(spec: str, budget: float) -> dict:
         "duration": d.duration,
         "worst": None if worst is None else f"{worst[0]} {worst[1]['deviation']:.2g}",
         "value_falls": res.value_falls,
+        "value_rises": res.value_rises()[0],
         "failed": s["failed_steps"],
         "median_solve": float(np.median(res.solve_time)) if res.solve_time.size else float("nan"),
         "wall": wall,
@@ -103,8 +107,9 @@ def main() -> int:
         ok &= met
         at = "-" if r["settling_time"] is None else f"{r['settling_time']:.1f}"
         parked = ("yes" if r["settled"] else "no") + ("*" if r["interrupted"] else "")
+        falls = "yes" if r["value_falls"] else f"NO ({r['value_rises']})"
         print(f"{r['model']:<34} {r['degree']:>3} {r['T']:>5.3g} {str(r['d']):>4} {parked:>7} {at:>7} "
-              f"{r['worst'] or '-':>16} {'yes' if r['value_falls'] else 'NO':>7} {r['failed']:>6} "
+              f"{r['worst'] or '-':>16} {falls:>7} {r['failed']:>6} "
               f"{1e3 * r['median_solve']:>8.1f} {r['wall']:>7.1f}", flush=True)
     print("* the run was cut at the wall-time budget")
     return 0 if ok else 1

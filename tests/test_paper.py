@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -48,6 +49,16 @@ def test_value_rises_are_judged_step_by_step():
     assert (s["value_rise_steps"], s["value_rise_time"]) == (1, 3.0)
     line = next(ln for ln in format_closed_loop(res).splitlines() if "value function" in ln)
     assert "ROSE at 1 of 6 steps" in line and "factor 1e+04" in line and "below 1e-09 V(0)" in line
+    # settled at t = 3.5: the rise at t = 3 counts, the one at t = 5 (10^-24 V(0)) is told apart
+    V = np.array([1e40, 1e30, 1e20, 1e24, 1e16, 1e16 * 1.5, 1e12])
+    res = replace(res, V=V, settling_time=3.5)
+    assert res.value_rises() == (1, pytest.approx(1e4), 2)
+    assert res.value_rises(after_settling=True) == (1, pytest.approx(1.5), 4)
+    assert not res.value_falls
+    res = replace(res, settling_time=2.5)  # both rises after settling
+    assert res.value_falls and res.summary()["value_rise_steps_after_settling"] == 2
+    line = next(ln for ln in format_closed_loop(res).splitlines() if "value function" in ln)
+    assert "fell at every step until the run settled" in line and "rose at 2 steps by up to a factor 1e+04" in line
 
 
 def test_value_increase_is_relative_to_the_first_value():

@@ -110,8 +110,8 @@ def test_restart_leaves_the_local_optimum_of_standing_still(tmp_path):
     assert first.value == pytest.approx(still, rel=1e-3)
     assert np.ptp(first.x_pred[:, 0]) < 0.01
     second = c.solve(STALL)  # the vehicle has not moved
-    # no decrease from standing still: six manoeuvres are solved and a lower optimum kept
-    assert second.restarts == 6 and second.restarted and second.success
+    # no decrease from standing still: the cold guess and six manoeuvres are solved and a lower optimum kept
+    assert second.restarts == 7 and second.restarted and second.success
     assert second.value < 0.8 * first.value
     assert np.ptp(second.x_pred[:, 0]) > 0.05  # it moves
     assert second.value == pytest.approx(c.value_of(second.x_pred, second.u_pred), rel=1e-9)

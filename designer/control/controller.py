@@ -575,8 +575,10 @@ class MPCController:
             # local optimum's: the next tries wait 1, 2, 4, ... steps, until one finds a lower one
             self._restart_backoff = 0 if best is not None else max(1, 2 * self._restart_backoff)
             self._restart_wait = self._restart_backoff
-            if best is not None:
+            if best is not None and (found.success or not best.status.endswith(ITERATE_APPLIED)):
                 found, restarted, kept = best, True, None
+            elif best is not None:  # below the failed solve's fallback, but from a failed solve too
+                fallback, restarted, kept = best, True, None
         res, w, value, scale, status, success = found.res, found.w, found.value, found.scale, found.status, found.success
         if success or (shifted is None and np.all(np.isfinite(w))):
             self._previous = {
@@ -696,20 +698,26 @@ class MPCController:
         return V - value >= self.settings.restart_decrease * stage
 
     def _restart(self, x: np.ndarray, plan: np.ndarray, value: float):
-        """Solve (6) from the ``restarts`` manoeuvre guesses of :func:`manoeuvre_guesses`
-        around the inputs ``plan``.
+        """Solve (6) from the cold guess and the ``restarts`` manoeuvre guesses of
+        :func:`manoeuvre_guesses` around the inputs ``plan``.
 
         Returns ``(best, solves, iterations, seconds)``; ``best`` is the :class:`_Attempt`
-        of the lowest optimum below ``value``, or ``None``.
+        of the lowest plan below ``value`` (an optimum, or a failed solve's last iterate
+        rolled out from ``x``), or ``None``.
         """
-        guesses = manoeuvre_guesses(x, plan, self._states_after, self.N, self.settings.dt, (self.u_lb, self.u_ub),
-                                    (self.x_lb, self.x_ub), self.settings.restarts)
+        # the cold start first: a warm start carried along a poor plan stays near it (the car with
+        # two trailers: 10^10 where a cold solve from the same state ends at 10^6)
+        guesses = [self._split(self._cold_guess(x))]
+        guesses += manoeuvre_guesses(x, plan, self._states_after, self.N, self.settings.dt, (self.u_lb, self.u_ub),
+                                     (self.x_lb, self.x_ub), self.settings.restarts)
         best, iterations, seconds = None, 0, 0.0
         for X, U in guesses:
             found = self._attempt(x, self._join(X, U), warm=False)
             iterations += max(0, found.iterations)
             seconds += found.seconds
-            if found.success and math.isfinite(found.value) and found.value < (value if best is None else best.value):
+            if not found.success:  # its last iterate, rolled out, is a plan all the same
+                found = self._rolled(x, self._split(found.w)[1], found.scale, found.res, found.status + ITERATE_APPLIED)
+            if found is not None and math.isfinite(found.value) and found.value < (value if best is None else best.value):
                 best = found
         return best, len(guesses), iterations, seconds
 

@@ -169,16 +169,25 @@ class SimulationResult:
         (:func:`value_increase` of :attr:`V`)."""
         return value_increase(self.V)
 
-    def value_rises(self) -> tuple[int, float | None, int | None]:
-        """The steps at which the value rose (:func:`value_rises` of :attr:`V`)."""
-        return value_rises(self.V)
+    def value_rises(self, after_settling: bool = False) -> tuple[int, float | None, int | None]:
+        """The steps at which the value rose (:func:`value_rises` of :attr:`V`) until the run
+        settled (all of them if it did not), or with ``after_settling`` those after it."""
+        later = self.t[1:self.V.size]
+        if self.settling_time is None:
+            until = np.ones(later.size, bool)
+        else:
+            until = later <= self.settling_time
+        return value_rises(self.V, where=~until if after_settling else until)
 
     @property
     def value_falls(self) -> bool:
-        """The value fell at every step: no step ends above ``1 +``
+        """The value fell at every step until the run settled: no step ends above ``1 +``
         :data:`VALUE_STEP_TOLERANCE` times the value before it (relaxed dynamic programming,
-        step by step; the paper's looser sense, no rise above :data:`VALUE_RISE_TOLERANCE`
-        ``V(0)``, is :meth:`value_increase`)."""
+        step by step).  Once every state stays inside its tolerance the value is far below
+        the plant's and the solver's accuracy (the chained form of 4 states: 10^-70 of
+        ``V(0)``), and its rises there are reported apart (``value_rises(after_settling=True)``).
+        The paper's looser sense, no rise above :data:`VALUE_RISE_TOLERANCE` ``V(0)``, is
+        :meth:`value_increase`."""
         return self.value_rises()[0] == 0
 
     # -- summaries ------------------------------------------------------------
@@ -202,6 +211,7 @@ class SimulationResult:
             "value_rise_steps": self.value_rises()[0],
             "value_rise_factor_max": self.value_rises()[1],
             "value_rise_time": None if self.value_rises()[2] is None else float(self.t[self.value_rises()[2] + 1]),
+            "value_rise_steps_after_settling": self.value_rises(after_settling=True)[0],
             "final_value": float(self.V[-1]) if self.V.size else None,
             "final_state": dict(zip(self.state_names, map(float, self.x[-1]))) if self.x.size else {},
             "wall_time": self.wall_time,
@@ -367,14 +377,17 @@ def value_increase(V: np.ndarray) -> tuple[float | None, int | None]:
     return float(rise[k]), k
 
 
-def value_rises(V: np.ndarray, tolerance: float = VALUE_STEP_TOLERANCE) -> tuple[int, float | None, int | None]:
+def value_rises(
+    V: np.ndarray, tolerance: float = VALUE_STEP_TOLERANCE, where: np.ndarray | None = None
+) -> tuple[int, float | None, int | None]:
     """The steps at which the value rose against the value before it.
 
     Returns
     -------
     count, factor, k
-        How many ``k`` have ``V[k+1] > (1 + tolerance) V[k]``, the largest ratio
-        ``V[k+1] / V[k]`` among them and its ``k``; ``(0, None, None)`` where there is none.
+        How many ``k`` have ``V[k+1] > (1 + tolerance) V[k]`` (among those where ``where[k]``
+        is true, all by default), the largest ratio ``V[k+1] / V[k]`` among them and its
+        ``k``; ``(0, None, None)`` where there is none.
 
     Examples
     --------
@@ -388,7 +401,10 @@ def value_rises(V: np.ndarray, tolerance: float = VALUE_STEP_TOLERANCE) -> tuple
     before, after = V[:-1], V[1:]
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(before > 0, after / before, np.where(after > before, np.inf, 1.0))
-    up = np.nonzero(ratio > 1 + tolerance)[0]
+    risen = ratio > 1 + tolerance
+    if where is not None:
+        risen &= np.asarray(where, bool)
+    up = np.nonzero(risen)[0]
     if not up.size:
         return 0, None, None
     k = int(up[np.argmax(ratio[up])])

@@ -354,6 +354,7 @@ def _closed_loop_context(result) -> dict | None:
         first_time=None if s["first_accuracy_time"] is None else f"{s['first_accuracy_time']:.2f}",
         value_falls=bool(s["value_falls"]),
         rise_steps=int(s.get("value_rise_steps") or 0),
+        rises_after=int(s.get("value_rise_steps_after_settling") or 0),
         rise_factor=None if s.get("value_rise_factor_max") is None else tex_escape(f"{s['value_rise_factor_max']:.3g}"),
         failed=int(s["failed_steps"]),
         steps=int(s["steps"]),

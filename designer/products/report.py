@@ -166,7 +166,14 @@ def format_closed_loop(result) -> str:
     if rise is None:
         lines.append("  value function: fewer than two steps")
     elif s["value_falls"]:
-        lines.append("  value function fell at every step")
+        line = "  value function fell at every step"
+        later = s.get("value_rise_steps_after_settling") or 0
+        if later:
+            n, factor, k = result.value_rises(after_settling=True)
+            line += (f" until the run settled; after it, with every state inside its tolerance, it rose at {n} "
+                     f"step{'s' if n != 1 else ''} by up to a factor {factor:.3g} (at {result.V[k + 1] / result.V[0]:.1e} "
+                     "V(0))")
+        lines.append(line)
     else:
         n = s["value_rise_steps"]
         line = (f"  value function ROSE at {n} of {max(0, result.V.size - 1)} steps, by up to a factor "
