@@ -35,7 +35,9 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
 * **Duration.** :data:`RUN_TIME` per degree of nonholonomy, long enough to settle (the car
   with a trailer, degree 4, settles to 1 cm and 1 degree at 347 s; its value falls about
   an order of magnitude every 17 s near the setpoint, its position like the 8th root of it).
-* **Restarts.** From a degree of nonholonomy of :data:`DEEP` on, a step whose value does
+  At degree 5 the balanced cost settles the car with two trailers to 1 cm and 1 degree at
+  68 s, and 150 s keep its design within 10 minutes here (500 s before).
+* **Restarts.** From a degree of nonholonomy of :data:`RESTARTED` on, a step whose value does
   not fall by a tenth of its stage cost (relaxed dynamic programming) solves
   :data:`RESTARTS` manoeuvre guesses as well and keeps the lowest optimum
   (:mod:`designer.control._restarts`): the car with a trailer otherwise stands still
@@ -77,6 +79,7 @@ __all__ = [
     "INTERVALS",
     "IPOPT_ACCEPTABLE",
     "MAX_ITERATIONS",
+    "RESTARTED",
     "RESTARTS",
     "RUN_TIME",
     "SIZE_SCALE",
@@ -124,11 +127,16 @@ INTERVALS = {1: 20, 2: 30, 3: 30, 4: 60, 5: 60}
 #: a steering angle can pass pi/2 between two samples of a longer one.
 MAX_SAMPLING_TIME = 1.0
 
-#: Manoeuvre guesses solved at a step that does not decrease the value (from :data:`DEEP` on).
+#: Manoeuvre guesses solved at a step that does not decrease the value (from :data:`RESTARTED` on).
 RESTARTS = 6
+#: From this degree of nonholonomy on, restarts (and with them the shifted plan and a failed
+#: solve's rolled-out iterate as candidates): at degree 3 the front-wheel car's value rose at 4
+#: steps without them.
+RESTARTED = 3
 
 #: Proposed closed-loop duration by degree of nonholonomy, seconds.
-RUN_TIME = {1: 20.0, 2: 40.0, 3: 60.0, 4: 400.0, 5: 500.0}
+RUN_TIME = {1: 20.0, 2: 40.0, 3: 60.0, 4: 400.0, 5: 150.0}
+#: Past the table's deepest row, the duration grows in proportion to the degree.
 
 
 def depth(analysis) -> int:
@@ -275,14 +283,16 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
                 f"speeds of at most one length unit per sampling interval ({_speed_text(bounds)}): "
                 "the plant then follows the RK4 prediction between samples, where the bounds are not enforced",
             )
-    if "restarts" not in stated and k >= DEEP:
+    if "restarts" not in stated and k >= RESTARTED:
         changes["restarts"] = (
             RESTARTS,
             f"a step whose value does not fall (relaxed dynamic programming) also solves {RESTARTS} manoeuvre "
             "guesses: the warm start alone stays in local optima short of the setpoint at this degree",
         )
     if "duration" not in stated:
-        changes["duration"] = (_by_depth(RUN_TIME, k), f"long enough to settle at a degree of nonholonomy of {k}")
+        top = max(RUN_TIME)
+        duration = RUN_TIME[k] if k in RUN_TIME else RUN_TIME[top] * k / top
+        changes["duration"] = (duration, f"long enough to settle at a degree of nonholonomy of {k}")
     out = settings
     for name, (value, why) in changes.items():
         out = out.with_changes({name: value}, origin="proposed", why=why)

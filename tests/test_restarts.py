@@ -99,6 +99,9 @@ def test_proposed_for_deep_vehicles_only():
     assert shallow.settings.controller.restarts == 0
     paper = design(load_model("car"), {"certify": False})
     assert paper.settings.controller.restarts == 0  # the paper's controller solves once per step
+    assert paper.settings.origin("restarts").origin == "paper"  # stated in its file: it is of degree 3
+    third = design(load_model("chained-4"), {"certify": False})  # degree of nonholonomy 3
+    assert third.settings.controller.restarts > 0 and third.settings.origin("restarts").origin == "proposed"
 
 
 def test_restart_leaves_the_local_optimum_of_standing_still(tmp_path):
@@ -110,8 +113,8 @@ def test_restart_leaves_the_local_optimum_of_standing_still(tmp_path):
     assert first.value == pytest.approx(still, rel=1e-3)
     assert np.ptp(first.x_pred[:, 0]) < 0.01
     second = c.solve(STALL)  # the vehicle has not moved
-    # no decrease from standing still: the cold guess and six manoeuvres are solved and a lower optimum kept
-    assert second.restarts == 7 and second.restarted and second.success
+    # no decrease from standing still: six manoeuvres are solved and a lower optimum kept
+    assert second.restarts == 6 and second.restarted and second.success
     assert second.value < 0.8 * first.value
     assert np.ptp(second.x_pred[:, 0]) > 0.05  # it moves
     assert second.value == pytest.approx(c.value_of(second.x_pred, second.u_pred), rel=1e-9)
@@ -282,7 +285,7 @@ def test_the_generated_module_applies_a_failed_solves_iterate_too(tmp_path):
 
 
 def test_the_shifted_plan_may_brake_in_its_new_last_interval(tmp_path):
-    from designer.control.controller import brake_map
+    from designer.control._brake import brake_map
 
     d = design(load_model("diffdrive"), {"certify": False, "restarts": 1, "horizon": 10})
     c = d.controller

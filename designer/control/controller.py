@@ -29,9 +29,6 @@ from __future__ import annotations
 
 import math
 import shutil
-import signal
-import sys
-import threading
 import time
 import warnings
 from dataclasses import dataclass, replace
@@ -41,8 +38,10 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
+from ._brake import brake_map
 from ._casadi import to_casadi_function
 from ._restarts import manoeuvre_guesses
+from ._sigint import _SigintWatch
 from ._stages import compiled_stage_functions, structured_nlp
 from ._transcription import compiled, interval_map
 from .settings import INTEGRATORS, SOLVERS, ControllerSettings
@@ -60,97 +59,15 @@ ITERATE_APPLIED = "; its last iterate, rolled out, applied (below the shifted pl
 _IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
 
-class _SigintWatch:
-    """Notices a Ctrl-C (SIGINT) that turned into ``KeyboardInterrupt`` while it is active.
-
-    CasADi's Ipopt interface catches the ``KeyboardInterrupt`` raised inside a solve, stops
-    the solve ("NonIpopt_Exception_Thrown") and returns as from a failed one, so a closed
-    loop would count a failed step and go on.  Inside the watch the handler it replaced still
-    runs (and still raises, which is what stops Ipopt early); :attr:`caught` tells the caller
-    to raise ``KeyboardInterrupt`` itself once the call has returned.  Python runs signal
-    handlers in the main thread only; elsewhere (a Dask worker's thread), or where SIGINT is
-    ignored or left to the system, the watch does nothing.
-
-    With ``quiet``, CasADi's warning that it caught the ``KeyboardInterrupt`` is kept off
-    ``sys.stderr`` (the interrupt is reported once, by whoever handles it); every other line
-    passes.
-    """
-
-    def __init__(self, *, quiet: bool = False) -> None:
-        self.caught = False
-        self._previous = None
-        self._quiet = quiet
-        self._stderr = None
-
-    def __enter__(self) -> "_SigintWatch":
-        if threading.current_thread() is threading.main_thread():
-            previous = signal.getsignal(signal.SIGINT)
-            if callable(previous):
-                self._previous = previous
-                signal.signal(signal.SIGINT, self._handle)
-                if self._quiet:
-                    self._stderr = sys.stderr = _WithoutInterruptNote(sys.stderr)
-        return self
-
-    def _handle(self, signum, frame) -> None:
-        try:
-            self._previous(signum, frame)
-        except KeyboardInterrupt:
-            self.caught = True
-            raise
-
-    def __exit__(self, *exc) -> bool:
-        if self._stderr is not None:
-            self._stderr.finish()
-            if sys.stderr is self._stderr:  # unless someone replaced it meanwhile
-                sys.stderr = self._stderr.stream
-            self._stderr = None
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
-            self._previous = None
-        return False
-
-
-class _WithoutInterruptNote:
-    """``sys.stderr`` inside a quiet :class:`_SigintWatch`: line by line (CasADi writes its
-    warnings in pieces), dropping only CasADi's notes about an interrupt: the caught
-    ``KeyboardInterruptException``, and the library it could not remove after a C compile that
-    Ctrl-C stopped (the compiler never wrote it)."""
-
-    NOTES = ("KeyboardInterruptException", "Failed to remove /tmp/tmp_casadi_compiler_shell")
-
-    def __init__(self, stream) -> None:
-        self.stream = stream
-        self._line = ""
-
-    def write(self, text: str) -> int:
-        *lines, self._line = (self._line + text).split("\n")
-        for line in lines:
-            if not any(note in line for note in self.NOTES):
-                self.stream.write(line + "\n")
-        return len(text)
-
-    def finish(self) -> None:
-        if self._line and not any(note in self._line for note in self.NOTES):
-            self.stream.write(self._line)
-        self._line = ""
-
-    def flush(self) -> None:
-        self.stream.flush()
-
-    def __getattr__(self, name: str):  # fileno, encoding, isatty, ...
-        return getattr(self.stream, name)
-
-
 @dataclass(frozen=True)
 class Solution:
     """The result of one solve of (6).
 
     Attributes
     ----------
-    u: the input to apply now (the first input of the plan; after a failed solve,
-        the first input of the previous plan shifted by one interval, or, when there is
-        no previous plan, the solver's last iterate: check ``success`` before applying it).
+    u: the input to apply now (the first input of the plan; after a failed solve, that of
+        the previous plan shifted by one interval or of the solve's rolled-out last iterate,
+        or, when there is no previous plan, the solver's last iterate: check ``success``).
     x_pred: predicted states, shape ``(N + 1, n)``.
     u_pred: predicted inputs, shape ``(N, m)``.
     value: optimal value of (6) (unscaled) as reported by the solver.
@@ -257,7 +174,7 @@ class MPCController:
         self._previous: dict[str, np.ndarray] | None = None
         self._last_applied: tuple[float, float] | None = None  # (V, cost of the first interval)
         self._rollout: ca.Function | None = None
-        self.brake = brake_map(model)
+        self.brake = brake_map(model)  # the shifted plan's braking tail (_rolled_shift)
         self._restart_wait = self._restart_backoff = 0  # steps until restarts are tried again, and the next wait
 
     # -- construction ---------------------------------------------------------
@@ -579,21 +496,14 @@ class MPCController:
                 found, restarted, kept = best, True, None
             elif best is not None:  # below the failed solve's fallback, but from a failed solve too
                 fallback, restarted, kept = best, True, None
-        res, w, value, scale, status, success = found.res, found.w, found.value, found.scale, found.status, found.success
+        w, value, status, success = found.w, found.value, found.status, found.success
         if success or (shifted is None and np.all(np.isfinite(w))):
-            self._previous = {
-                "w": w,
-                "lam_x": np.array(res["lam_x"]).ravel(),
-                "lam_g": np.array(res["lam_g"]).ravel(),
-                "scale": scale,
-            }
+            self._previous = _plan(found)
         elif shifted is None:  # a failed first solve with no usable iterate: the next one starts cold
             self._previous = None
         else:  # the fallback: the previous plan shifted (rolled out from x where that was done) or
             # the failed solve's rolled-out iterate; also the next guess
-            self._previous = shifted if fallback is None else {
-                "w": fallback.w, "lam_x": np.array(fallback.res["lam_x"]).ravel(),
-                "lam_g": np.array(fallback.res["lam_g"]).ravel(), "scale": fallback.scale}
+            self._previous = shifted if fallback is None else _plan(fallback)
             w = self._previous["w"]
             value = float(self._J_fun(w))
             if fallback is not None and fallback.status.endswith(ITERATE_APPLIED):
@@ -698,18 +608,15 @@ class MPCController:
         return V - value >= self.settings.restart_decrease * stage
 
     def _restart(self, x: np.ndarray, plan: np.ndarray, value: float):
-        """Solve (6) from the cold guess and the ``restarts`` manoeuvre guesses of
-        :func:`manoeuvre_guesses` around the inputs ``plan``.
+        """Solve (6) from the ``restarts`` manoeuvre guesses of :func:`manoeuvre_guesses`
+        around the inputs ``plan``.
 
         Returns ``(best, solves, iterations, seconds)``; ``best`` is the :class:`_Attempt`
         of the lowest plan below ``value`` (an optimum, or a failed solve's last iterate
         rolled out from ``x``), or ``None``.
         """
-        # the cold start first: a warm start carried along a poor plan stays near it (the car with
-        # two trailers: 10^10 where a cold solve from the same state ends at 10^6)
-        guesses = [self._split(self._cold_guess(x))]
-        guesses += manoeuvre_guesses(x, plan, self._states_after, self.N, self.settings.dt, (self.u_lb, self.u_ub),
-                                     (self.x_lb, self.x_ub), self.settings.restarts)
+        guesses = manoeuvre_guesses(x, plan, self._states_after, self.N, self.settings.dt, (self.u_lb, self.u_ub),
+                                    (self.x_lb, self.x_ub), self.settings.restarts)
         best, iterations, seconds = None, 0, 0.0
         for X, U in guesses:
             found = self._attempt(x, self._join(X, U), warm=False)
@@ -739,42 +646,11 @@ class MPCController:
         return float(self._J_fun(self._join(np.asarray(X, float), np.asarray(U, float))))
 
 
-@dataclass(frozen=True)
-class Brake:
-    """Velocity states driven by the inputs alone, ``d/dt x[states] = B u`` with ``B``
-    constant and invertible (the second-order extension (5): ``d/dt v = D u``)."""
-
-    states: tuple[int, ...]
-    inverse: tuple[tuple[float, ...], ...]  # B^-1
-
-    def input(self, x: np.ndarray, dt: float) -> np.ndarray:
-        """The input that brings those states from ``x`` to 0 in one interval of ``dt``."""
-        return -np.array(self.inverse) @ np.asarray(x, float)[list(self.states)] / dt
-
-
-def brake_map(model: Model) -> Brake | None:
-    """The :class:`Brake` of ``model``, or ``None`` where no ``m`` states have derivatives
-    ``B u`` (constant, invertible ``B``, nothing else): a model with drift or with
-    first-order inputs."""
-    params = model.parameter_values
-    inputs = list(model.inputs)
-    states, rows = [], []
-    for k, fk in enumerate(model.f):
-        fk = sp.expand(sp.sympify(fk).subs(params))
-        if fk == 0 or fk.free_symbols - set(inputs):
-            continue
-        row = [fk.coeff(u) for u in inputs]
-        if sp.expand(fk - sum(c * u for c, u in zip(row, inputs))) != 0 or any(not c.is_number for c in row):
-            continue
-        states.append(k)
-        rows.append([float(c) for c in row])
-    if len(states) != len(inputs):
-        return None
-    B = np.array(rows)
-    if abs(np.linalg.det(B)) < 1e-12:
-        return None
-    inverse = np.linalg.inv(B)
-    return Brake(states=tuple(states), inverse=tuple(tuple(float(v) for v in r) for r in inverse))
+def _plan(found: "_Attempt") -> dict[str, np.ndarray]:
+    """An attempt as the previous plan: its point, multipliers and objective scale."""
+    res = found.res
+    return {"w": found.w, "lam_x": np.array(res["lam_x"]).ravel(), "lam_g": np.array(res["lam_g"]).ravel(),
+            "scale": found.scale}
 
 
 def _raise_for_solver_option(exc: BaseException, settings: ControllerSettings) -> None:

@@ -31,7 +31,8 @@ import casadi as ca
 import numpy as np
 
 from ._transcription import rk4
-from .controller import KEPT_SHIFT_STATUS, MPCController, _SigintWatch
+from ._sigint import _SigintWatch
+from .controller import KEPT_SHIFT_STATUS, MPCController
 from ..errors import SettingsError
 
 __all__ = [
