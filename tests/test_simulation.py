@@ -85,6 +85,19 @@ def test_plots_return_figures(tmp_path, integrator_run):
         assert isinstance(fig, Figure)
     out = save_figure(integrator_run.plot(), tmp_path / "fig.png")
     assert out.stat().st_size > 1000
+    assert len(integrator_run.plot().axes) == 3  # x' = u: its one state is not plotted as a velocity
+
+
+def test_the_extensions_velocities_get_their_own_panel(tmp_path):
+    from designer import design, load_model
+
+    d = design(load_model("unicycle"), {"certify": False, "horizon": 5})
+    res = d.simulate(duration=0.3, progress=False)
+    assert res.velocities == ("v1", "v2")  # d/dt v = D u
+    fig = res.plot()
+    assert [ax.get_ylabel() for ax in fig.axes] == ["states", "velocities", "inputs", "value V"]
+    assert {t.get_text() for t in fig.axes[0].get_legend().get_texts()} == {"x", "y", "theta"}
+    assert SimulationResult.load(res.save(tmp_path / "run")).velocities == ("v1", "v2")
 
 
 def test_interrupt_returns_the_partial_result():

@@ -113,6 +113,8 @@ class SimulationResult:
     metadata: model name, settings and other descriptive data (JSON-able).
     restarts: alternative initial guesses solved per step (settings ``restarts``), ``(K,)``.
     restarted: whether a step applied the plan of one of them, ``(K,)``.
+    velocities: the states driven by the inputs alone (the second-order extension's ``v``),
+        plotted apart from the configuration.
     """
 
     t: np.ndarray
@@ -138,6 +140,7 @@ class SimulationResult:
     pose: tuple[str | None, str | None, str | None] = (None, None, None)
     restarts: np.ndarray | None = None
     restarted: np.ndarray | None = None
+    velocities: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         # runs saved before restarts existed, and results built by hand, had none
@@ -265,6 +268,7 @@ class SimulationResult:
             "settling_time": self.settling_time,
             "tolerances": [list(a) for a in self.tolerances],
             "pose": list(self.pose),
+            "velocities": list(self.velocities),
             "state_names": list(self.state_names),
             "input_names": list(self.input_names),
             "wall_time": self.wall_time,
@@ -315,6 +319,7 @@ class SimulationResult:
             settling_time=meta.get("settling_time"),
             tolerances=tuple((str(a), float(b)) for a, b in meta.get("tolerances", ())),
             pose=tuple(meta.get("pose", (None, None, None))),
+            velocities=tuple(meta.get("velocities", ())),
         )
 
     # -- plots ------------------------------------------------------------------------
@@ -678,6 +683,7 @@ def simulate(
         settling_time=None if interrupted or plant_failure else settle,
         tolerances=tol_all,
         pose=(*(pose.position if pose and pose.position else (None, None)), pose.heading if pose else None),
+        velocities=() if controller.brake is None else tuple(names[k] for k in controller.brake.states),
     )
 
 

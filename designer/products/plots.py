@@ -101,21 +101,30 @@ def plot_path(res: "SimulationResult", *, poses: int = 12, length: float | None 
 
 
 def plot_result(res: "SimulationResult") -> "Figure":
-    """States, inputs (zero-order hold) and the value function over time."""
+    """States, inputs (zero-order hold) and the value function over time; the velocities of a
+    second-order extension (``res.velocities``) in a panel of their own, since they are
+    often ten times the configuration's scale and would flatten it."""
     plt = _pyplot()
-    fig, axes = plt.subplots(3, 1, figsize=(7.0, 8.0), sharex=True)
-    for j, name in enumerate(res.state_names):
-        axes[0].plot(res.fine_t, res.fine_x[:, j], label=name)
-    axes[0].set_ylabel("states")
-    axes[0].legend(ncol=3, fontsize="small")
+    velocities = [name for name in getattr(res, "velocities", ()) if name in res.state_names]
+    if len(velocities) == len(res.state_names):  # an integrator: its velocities are its states
+        velocities = []
+    panels = 4 if velocities else 3
+    fig, axes = plt.subplots(panels, 1, figsize=(7.0, 2.7 * panels), sharex=True)
+    groups = [[n for n in res.state_names if n not in velocities]] + ([velocities] if velocities else [])
+    for ax, names, label in zip(axes, groups, ("states", "velocities") if velocities else ("states",)):
+        for name in names:
+            ax.plot(res.fine_t, res.fine_x[:, res.state_names.index(name)], label=name)
+        ax.set_ylabel(label)
+        ax.legend(ncol=3, fontsize="small")
+    inputs, value = axes[-2], axes[-1]
     for j, name in enumerate(res.input_names):
         if res.u.shape[0]:
-            axes[1].step(res.t[: res.u.shape[0] + 1], np.append(res.u[:, j], res.u[-1, j]), where="post", label=name)
-    axes[1].set_ylabel("inputs")
-    axes[1].legend(fontsize="small")
-    axes[2].semilogy(res.t[: res.V.size], np.maximum(res.V, 1e-300))
-    axes[2].set_ylabel("value V")
-    axes[2].set_xlabel("time t in s")
+            inputs.step(res.t[: res.u.shape[0] + 1], np.append(res.u[:, j], res.u[-1, j]), where="post", label=name)
+    inputs.set_ylabel("inputs")
+    inputs.legend(fontsize="small")
+    value.semilogy(res.t[: res.V.size], np.maximum(res.V, 1e-300))
+    value.set_ylabel("value V")
+    value.set_xlabel("time t in s")
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
