@@ -72,8 +72,9 @@ def bracket_displacements(approximation, parameter_values=None, solve_budget: in
     """``kappa_i``: the largest ``|z_i(1)|`` over speeds ``|v_j| <= 1`` on ``[0, 1]`` from
     ``z(0) = 0`` with every other coordinate of weight at most ``r_i`` back at 0 at ``t = 1``,
     for the homogeneous approximation ``h`` (theory note, Section 5); one small NLP per
-    weight, solved for each coordinate and sign from sinusoidal manoeuvres (the classical bracket-generating inputs: one speed at
-    frequency 1, another at frequencies up to the weight).
+    weight, solved for each coordinate and sign from sinusoidal manoeuvres (the classical
+    bracket-generating inputs: one speed at frequency 1, another at frequencies up to the
+    weight).
 
     The result is a lower estimate of the box of the ball-box theorem (a local optimum of a
     non-convex problem), which is all a characteristic size needs.  The coordinates are

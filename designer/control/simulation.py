@@ -187,9 +187,9 @@ class SimulationResult:
     def value_falls(self) -> bool:
         """The value fell at every step until the run settled: no step ends above ``1 +``
         :data:`VALUE_STEP_TOLERANCE` times the value before it (relaxed dynamic programming,
-        step by step).  Once every state stays inside its tolerance the value is far below
-        the plant's and the solver's accuracy (the chained form of 4 states: 10^-70 of
-        ``V(0)``), and its rises there are reported apart (``value_rises(after_settling=True)``).
+        step by step).  Once every state stays inside its tolerance the rises are reported
+        apart (``value_rises(after_settling=True)``): the chained form of 4 states rises by up
+        to 20 % there, at 10^-70 of ``V(0)``.
         The paper's looser sense, no rise above :data:`VALUE_RISE_TOLERANCE` ``V(0)``, is
         :meth:`value_increase`."""
         return self.value_rises()[0] == 0
@@ -203,6 +203,7 @@ class SimulationResult:
     def summary(self) -> dict[str, object]:
         """Numbers that describe the run (JSON-able)."""
         st = self.solve_time
+        rises, rise_factor, rise_step = self.value_rises()
         return {
             "steps": int(self.u.shape[0]),
             "duration": float(self.t[-1] - self.t[0]) if self.t.size else 0.0,
@@ -212,9 +213,9 @@ class SimulationResult:
             "out_of_tolerance": {k: {"deviation": d, "tolerance": tol} for k, (d, tol) in self.out_of_tolerance().items()},
             "value_increase_max": self.value_increase()[0],
             "value_falls": self.value_falls,
-            "value_rise_steps": self.value_rises()[0],
-            "value_rise_factor_max": self.value_rises()[1],
-            "value_rise_time": None if self.value_rises()[2] is None else float(self.t[self.value_rises()[2] + 1]),
+            "value_rise_steps": rises,
+            "value_rise_factor_max": rise_factor,
+            "value_rise_time": None if rise_step is None else float(self.t[rise_step + 1]),
             "value_rise_steps_after_settling": self.value_rises(after_settling=True)[0],
             "final_value": float(self.V[-1]) if self.V.size else None,
             "final_state": dict(zip(self.state_names, map(float, self.x[-1]))) if self.x.size else {},
