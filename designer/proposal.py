@@ -134,9 +134,9 @@ RESTARTS = 6
 #: steps without them.
 RESTARTED = 3
 
-#: Proposed closed-loop duration by degree of nonholonomy, seconds.
+#: Proposed closed-loop duration by degree of nonholonomy, seconds; past the table's deepest
+#: row it grows in proportion to the degree.
 RUN_TIME = {1: 20.0, 2: 40.0, 3: 60.0, 4: 400.0, 5: 150.0}
-#: Past the table's deepest row, the duration grows in proportion to the degree.
 
 
 def depth(analysis) -> int:

@@ -212,7 +212,7 @@ class SimulationResult:
             "settling_time": self.settling_time,
             "out_of_tolerance": {k: {"deviation": d, "tolerance": tol} for k, (d, tol) in self.out_of_tolerance().items()},
             "value_increase_max": self.value_increase()[0],
-            "value_falls": self.value_falls,
+            "value_falls": rises == 0,  # value_falls, from the rises counted above
             "value_rise_steps": rises,
             "value_rise_factor_max": rise_factor,
             "value_rise_time": None if rise_step is None else float(self.t[rise_step + 1]),
