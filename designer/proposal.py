@@ -42,6 +42,9 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   :data:`RESTARTS` manoeuvre guesses as well and keeps the lowest optimum
   (:mod:`designer.control._restarts`): the car with a trailer otherwise stands still
   0.5 m short of the setpoint, in a local optimum of (6) that the warm start never leaves.
+* **Terminal rest.** From :data:`RESTING` on, every plan ends with the extension's velocities
+  at 0 (``terminal_rest``), so that the shifted plan, held at rest over its new last
+  interval, costs ``V - l_0 + dt l(x_N, 0)``.
 * **Input bounds.** None: the proposal does not invent actuator limits; bounds make the
   horizon needed longer (state them in ``[controller]`` where they are known).  From
   :data:`BALANCED` on, the speeds (the velocity states of the extension) get ``|v_j| <= 1 / dt``,
@@ -81,6 +84,7 @@ __all__ = [
     "MAX_ITERATIONS",
     "RESTARTED",
     "RESTARTS",
+    "RESTING",
     "RUN_TIME",
     "SIZE_SCALE",
     "depth",
@@ -133,6 +137,12 @@ RESTARTS = 6
 #: solve's rolled-out iterate as candidates): at degree 3 the front-wheel car's value rose at 4
 #: steps without them.
 RESTARTED = 3
+
+#: From this degree of nonholonomy on, every plan ends at rest (``terminal_rest``): at degree 5
+#: the plans otherwise end in motion, the shifted plan costs 5 to 400 times the value, and
+#: the value of the car with two trailers rose at 42 of its 150 steps (measured 2026-12-17,
+#: docs/choosing-settings.md).
+RESTING = 5
 
 #: Proposed closed-loop duration by degree of nonholonomy, seconds; past the table's deepest
 #: row it grows in proportion to the degree.
@@ -192,6 +202,13 @@ def _speed_bounds(analysis, dt: float) -> dict[str, tuple[float, float]]:
 
 def _speed_text(bounds) -> str:
     return ", ".join(f"|{name}| <= {hi:g}" for name, (lo, hi) in bounds.items())
+
+
+def _brakes(analysis) -> bool:
+    """Whether the controlled system has velocity states driven by the inputs alone."""
+    from .control._brake import brake_map
+
+    return brake_map(analysis.control_model) is not None
 
 
 def _weights(analysis) -> tuple[sp.Rational, ...]:
@@ -288,6 +305,13 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
             RESTARTS,
             f"a step whose value does not fall (relaxed dynamic programming) also solves {RESTARTS} manoeuvre "
             "guesses: the warm start alone stays in local optima short of the setpoint at this degree",
+        )
+    if "terminal_rest" not in stated and k >= RESTING and _brakes(analysis):
+        changes["terminal_rest"] = (
+            True,
+            "every plan ends with the speeds at 0 (v(T) = 0, a terminal constraint beyond (6)): the shifted plan, "
+            "held at rest over its new last interval, then costs V - l_0 + dt l(x_N, 0), where a plan ending in "
+            "motion moves the deepest coordinates, whose weights are the largest",
         )
     if "duration" not in stated:
         top = max(RUN_TIME)

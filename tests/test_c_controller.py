@@ -153,7 +153,9 @@ def test_a_failed_solve_makes_the_demo_exit_non_zero(tmp_path):
     {"jit": True, "objective_scale": "value", "warm_start": "primal-dual", "warm_mu_init": 1e-6},
     # without jit: the controller's NLP in its MX form (one mapped call of the interval map)
     {"jit": False, "warm_start": "primal", "warm_mu_init": None},
-], ids=["sqpmethod", "stages", "mapped"])
+    # plans that end at rest: the last state's bounds hold the velocities at 0
+    {"jit": False, "warm_start": "primal", "warm_mu_init": None, "terminal_rest": True},
+], ids=["sqpmethod", "stages", "mapped", "terminal-rest"])
 def test_other_solvers_and_settings_give_the_library_s_inputs(tmp_path, changes):
     d = design(load_model("diffdrive"), {"certify": False, "horizon": 5, "solver": "ipopt", **changes})
     files = write_c_controller(d.controller, tmp_path / "c", start=dict(d.start), duration=0.5)

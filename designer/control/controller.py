@@ -169,12 +169,19 @@ class MPCController:
         merged.update(settings.state_bounds_dict)
         self.x_lb, self.x_ub = self._box(model.states, merged, "state")
         self._check_setpoint()
+        self.brake = brake_map(model)  # the shifted plan's braking tail (_rolled_shift)
+        if settings.terminal_rest and self.brake is None:
+            raise SettingsError(
+                f"terminal_rest ends every plan with the velocity states at 0, but model {model.name!r} has no "
+                "states driven by the inputs alone (d/dt v = D u, the second-order extension (5)); "
+                "set terminal_rest = false.",
+                field="terminal_rest",
+            )
         self._build_nlp()
         self._solvers: dict[str, ca.Function] = {}
         self._previous: dict[str, np.ndarray] | None = None
         self._last_applied: tuple[float, float] | None = None  # (V, cost of the first interval)
         self._rollout: ca.Function | None = None
-        self.brake = brake_map(model)  # the shifted plan's braking tail (_rolled_shift)
         self._restart_wait = self._restart_backoff = 0  # steps until restarts are tried again, and the next wait
 
     # -- construction ---------------------------------------------------------
@@ -212,6 +219,9 @@ class MPCController:
         free = np.full(n, np.inf)  # x0 is fixed by its constraint, not by the state bounds
         self._lbw = np.concatenate([-free, self.u_lb] + [self.x_lb, self.u_lb] * (N - 1) + [self.x_lb])
         self._ubw = np.concatenate([free, self.u_ub] + [self.x_ub, self.u_ub] * (N - 1) + [self.x_ub])
+        if self.settings.terminal_rest:  # v(T) = 0: the last state's velocities
+            end = N * (n + m) + np.array(self.brake.states)
+            self._lbw[end] = self._ubw[end] = 0.0
         self._ng = N * n + n
         self._layout = (n, m, N)
         self._derivatives: dict = {}
@@ -221,6 +231,13 @@ class MPCController:
         else:
             self._nlp, self._J_fun = self._symbolic_nlp()
         self._w = self._nlp["x"]
+
+    @property
+    def end_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds on the plan's last state ``x_N``: the state bounds, and with
+        ``terminal_rest`` the velocity states at 0."""
+        n = self.n
+        return self._lbw[-n:].copy(), self._ubw[-n:].copy()
 
     def _symbolic_nlp(self) -> tuple[dict, ca.Function]:
         """The NLP as one CasADi expression graph, differentiated by CasADi."""
@@ -357,10 +374,13 @@ class MPCController:
         assert prev is not None
         n, m, N = self._layout
         X, U = self._split(prev["w"])
-        Xn = np.vstack([X[1:], np.array(self.F(X[-1], U[-1])[0]).ravel()[None, :]])
+        last = U[-1]
+        if self.settings.terminal_rest:  # the plan ended at rest and stays there
+            last = np.clip(self.brake.input(X[-1], self.settings.dt), self.u_lb, self.u_ub)
+        Xn = np.vstack([X[1:], np.array(self.F(X[-1], last)[0]).ravel()[None, :]])
         Xn[1:] = np.clip(Xn[1:], self.x_lb, self.x_ub)
         Xn[0] = x
-        Un = np.vstack([U[1:], U[-1:]])
+        Un = np.vstack([U[1:], last[None, :]])
         out = {"w": self._join(Xn, Un), "scale": prev["scale"]}
         LX, LU = self._split(prev["lam_x"])
         out["lam_x"] = self._join(np.vstack([LX[1:], LX[-1:]]), np.vstack([LU[1:], LU[-1:]]))
@@ -534,21 +554,30 @@ class MPCController:
         velocity states driven by the inputs alone (:func:`brake_map`), brakes them to 0,
         whichever costs less: the repeated acceleration drives away from where the plan
         ended, and braking keeps the shifted plan's value near ``V - l``, the decrease that
-        suboptimal MPC relies on."""
+        suboptimal MPC relies on.  With ``terminal_rest`` it brakes (:meth:`_rolled` does)."""
         U = self._split(shifted["w"])[1]
         tails = [U]
-        if self.brake is not None:
-            before_last = x if self.N == 1 else self._states_after(x, U)[self.N - 2]
-            braked = U.copy()
-            braked[-1] = np.clip(self.brake.input(before_last, self.settings.dt), self.u_lb, self.u_ub)
-            tails.append(braked)
+        if self.brake is not None and not self.settings.terminal_rest:
+            tails.append(self._braked(x, U))
         plans = [self._rolled(x, Uc, shifted["scale"], shifted, KEPT_SHIFT_STATUS) for Uc in tails]
         plans = [p for p in plans if p is not None]
         return min(plans, key=lambda p: p.value) if plans else None
 
+    def _braked(self, x: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """``U`` with its last interval braking the velocity states to 0 from where the
+        others, rolled out from ``x``, leave them."""
+        before_last = x if self.N == 1 else self._states_after(x, U)[self.N - 2]
+        braked = U.copy()
+        braked[-1] = np.clip(self.brake.input(before_last, self.settings.dt), self.u_lb, self.u_ub)
+        return braked
+
     def _rolled(self, x: np.ndarray, U: np.ndarray, scale: float, duals, status: str) -> "_Attempt | None":
         """The inputs ``U`` rolled out from ``x`` as an :class:`_Attempt` (``duals`` holds the
-        ``lam_x`` and ``lam_g`` to warm-start from), ``None`` when it leaves a state bound."""
+        ``lam_x`` and ``lam_g`` to warm-start from), ``None`` when it leaves a state bound.
+        With ``terminal_rest`` the last interval brakes (:meth:`_braked`): a failed solve's
+        iterate need not end at rest, and the plan followed must."""
+        if self.settings.terminal_rest:
+            U = self._braked(x, U)
         X = np.vstack([x, self._states_after(x, U)])
         slack = _MEASURED_SLACK
         if not (np.all(np.isfinite(X)) and np.all(X[1:] >= self.x_lb - slack) and np.all(X[1:] <= self.x_ub + slack)):

@@ -162,6 +162,19 @@ class ControllerSettings:
     """The fraction ``a`` of the stage cost below which a step's decrease starts the
     ``restarts`` (``0 < a <= 1``)."""
 
+    terminal_rest: bool = False
+    """End every plan at rest: the velocity states of the second-order extension (5) are
+    bounded to 0 at the horizon's end, ``v(T) = 0``, a terminal constraint that (6) does not
+    have (the paper's Theorem 3.5 needs none).  With it the previous plan, shifted by one
+    interval and held at rest over its new last interval (``u = 0``), is again a plan that
+    ends at rest, of cost ``V - l_0 + dt l(x_N, 0)`` (``l_0`` the cost of its first interval):
+    the value rises at a step only where the plan ends costlier than it started.  Without it
+    the plans end in motion, and holding any motion for one more interval moves the deepest
+    coordinates, whose cost weights are the largest (the car with two trailers: the shifted
+    plan cost 5 to 400 times the value, and the value rose at 42 of its 150 steps).  Needs
+    velocity states driven by the inputs alone, ``d/dt v = D u``; the applied plan's last
+    interval brakes them where a solve's iterate did not end at rest."""
+
     solver_options: Mapping[str, object] | tuple = ()
     """Extra options passed verbatim to the solver (e.g. ``{"print_level": 5}``)."""
 
@@ -234,6 +247,8 @@ class ControllerSettings:
                 f"between 0 (exclusive) and 1; got {self.restart_decrease!r}."
             )
         object.__setattr__(self, "restart_decrease", decrease)
+        if not isinstance(self.terminal_rest, bool):
+            raise SettingsError(f"terminal_rest must be true or false, got {self.terminal_rest!r}.")
         opts = self.solver_options
         opts = tuple(sorted((opts.items() if isinstance(opts, Mapping) else opts), key=lambda kv: kv[0]))
         object.__setattr__(self, "solver_options", opts)

@@ -333,6 +333,9 @@ def _context(controller: MPCController, solver: str, has_warm: bool, start: np.n
         "input_comments": [_c_comment(sym.name) for sym in model.inputs],
         "x_lb": _c_array(controller.x_lb),
         "x_ub": _c_array(controller.x_ub),
+        # the last state's bounds: with terminal_rest the velocities end at 0
+        "x_lb_end": _c_array(controller.end_bounds[0]),
+        "x_ub_end": _c_array(controller.end_bounds[1]),
         "u_lb": _c_array(controller.u_lb),
         "u_ub": _c_array(controller.u_ub),
         "u_guess": _c_array((lo + hi) / 2 + 0.01 * (hi - lo) / 2),

@@ -78,6 +78,7 @@ SETTINGS_IN_MODULE = {
     "solver_options": "SOLVER_OPTIONS",
     "restarts": "RESTARTS",
     "restart_decrease": "RESTART_DECREASE",
+    "terminal_rest": "TERMINAL_REST",
 }
 
 #: SymPy function -> the CasADi function the generated code calls (one argument); the
@@ -386,6 +387,7 @@ def _module_settings(s: ControllerSettings) -> dict[str, str]:
         "SOLVER_OPTIONS": _pylit(dict(s.solver_options)),
         "RESTARTS": _pylit(s.restarts),
         "RESTART_DECREASE": _pylit(s.restart_decrease),
+        "TERMINAL_REST": _pylit(s.terminal_rest),
     }
 
 

@@ -285,6 +285,18 @@ def _settings_context(settings, controller=None) -> list[tuple[str, str]] | None
     return rows
 
 
+def _terminal_rest(settings, controller=None) -> str | None:
+    """The velocity states held at 0 at the horizon's end (``terminal_rest``), as TeX, or ``None``."""
+    settings = controller.settings if controller is not None else settings
+    if isinstance(settings, Mapping):
+        settings = SimpleNamespace(**settings)
+    if not getattr(settings, "terminal_rest", False):
+        return None
+    if controller is None or controller.brake is None:
+        return "$\\boldsymbol v(T) = \\boldsymbol 0$"
+    return ", ".join(f"${_tex(controller.model.states[k])}(T) = 0$" for k in controller.brake.states)
+
+
 def _frame_value(label: str, value) -> str:
     """``Y_j(p)`` as a transposed row, or as a column where the row would not fit the line."""
     row = f"{_tuple(value)}^{{\\top}}"
@@ -396,6 +408,7 @@ def _context(analysis, certificate: ResidualCertificate, controller_settings, co
         "settings": _settings_context(controller_settings, controller),
         "closed_loop": _closed_loop_context(result),
         "version": _version(),
+        "terminal_rest": _terminal_rest(controller_settings, controller),
     }
     ctx["h_rows"] = [
         r for x, hj in zip(hp.states, hp.h) for r in _rows(_dot(x), hj)

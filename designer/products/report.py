@@ -82,7 +82,8 @@ def format_report(doc: dict) -> str:
 #: The settings shown in a design report, in this order (the others are in analysis.json).
 _REPORTED = (
     "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "solver_options", "integrator",
-    "tolerance", "objective_scale", "jit", "start", "duration", "state_tolerances",
+    "tolerance", "objective_scale", "warm_start", "restarts", "terminal_rest", "jit", "start", "duration",
+    "state_tolerances",
 )
 
 
@@ -98,7 +99,10 @@ def format_design_report(d) -> str:
         lines.append(f"  rho = {c.rho}, eta = {c.eta}, M = {format_constant(c.M)}")
     s = d.settings
     values = {
-        **{k: getattr(s.controller, k) for k in ("dt", "horizon", "solver", "integrator", "tolerance", "objective_scale", "jit")},
+        **{k: getattr(s.controller, k) for k in ("dt", "horizon", "solver", "integrator", "tolerance", "objective_scale",
+                                                 "warm_start", "restarts", "jit")},
+        "terminal_rest": "v(T) = 0, every plan ends with the speeds at rest" if s.controller.terminal_rest
+        else (None if s.origin("terminal_rest").origin == "default" else "no"),
         "input_bounds": _bounds(s.controller.input_bounds),
         "state_bounds": _bounds(s.controller.state_bounds),
         "cost_weights": s.analysis.cost_weights,
