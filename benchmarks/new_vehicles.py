@@ -12,8 +12,8 @@ rose (step by step: "NO (k)" for k steps that rose), the failed solves, the medi
 
 The targets of the new-vehicles issue: degree of nonholonomy up to 3 parks to 1 mm /
 1 degree on every state, degree 4 and 5 to 1 cm / 1 degree, each design within 10 minutes
-on a 2-core machine, the value never rising.  The 1 cm of the deeper systems is passed as
-``state_tolerances`` here (``designer design`` itself judges with 1 mm unless told).
+on a 2-core machine, the value never rising.  ``designer design`` proposes the 1 cm of the
+deeper systems itself (``designer.proposal.COARSE``), so the run here judges as it does.
 """
 
 from __future__ import annotations
@@ -45,26 +45,17 @@ PAPER = ("diffdrive", "boat", "car")
 TARGET = 600.0
 
 
-def tolerances(d, k: int) -> dict[str, float]:
-    """1 cm on lengths and velocities for degree 4 and 5 (the issue's target), else none."""
-    if k < 4:
-        return {}
-    angles = {s.name for s in d.control_model.angle_states}
-    return {s.name: 1e-2 for s in d.control_model.states if s.name not in angles}
-
-
 def measure(spec: str, budget: float) -> dict:
     start = time.perf_counter()
     d = design(load_model(spec))  # as `designer design MODEL`: with the certificate
     k = depth(d.analysis)
-    tol = tolerances(d, k)
     deadline = start + budget
 
     def stop_at_budget(step, t, x, value):
         if time.perf_counter() > deadline:
             raise KeyboardInterrupt  # the closed loop returns what ran, marked interrupted
 
-    res = d.simulate(progress=False, on_step=stop_at_budget, tolerances=tol or None)
+    res = d.simulate(progress=False, on_step=stop_at_budget)
     wall = time.perf_counter() - start
     s = res.summary()
     worst = max(s["out_of_tolerance"].items(), key=lambda kv: kv[1]["deviation"] / kv[1]["tolerance"], default=None)

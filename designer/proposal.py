@@ -45,6 +45,9 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
 * **Terminal rest.** From :data:`RESTING` on, every plan ends with the extension's velocities
   at 0 (``terminal_rest``), so that the shifted plan, held at rest over its new last
   interval, costs ``V - l_0 + dt l(x_N, 0)``.
+* **Tolerances.** From :data:`COARSE` on, "parked" means within :data:`COARSE_TOLERANCE`
+  (1 cm) on lengths and velocities and 1 degree on angles; below, the defaults by kind
+  (1 mm, 1 degree).
 * **Input bounds.** None: the proposal does not invent actuator limits; bounds make the
   horizon needed longer (state them in ``[controller]`` where they are known).  From
   :data:`BALANCED` on, the speeds (the velocity states of the extension) get ``|v_j| <= 1 / dt``,
@@ -87,6 +90,8 @@ __all__ = [
     "RESTING",
     "RUN_TIME",
     "SIZE_SCALE",
+    "COARSE",
+    "COARSE_TOLERANCE",
     "depth",
     "propose_settings",
 ]
@@ -143,6 +148,15 @@ RESTARTED = 3
 #: the value of the car with two trailers rose at 42 of its 150 steps (measured 2026-12-17,
 #: docs/choosing-settings.md).
 RESTING = 5
+
+#: From this degree of nonholonomy on, lengths and velocities are judged parked within
+#: :data:`COARSE_TOLERANCE` (angles within 1 degree, as always).
+COARSE = 4
+#: That tolerance: 1 cm.  The position converges like a high root of the value (the car with a
+#: trailer: its 8th root), so that 1 mm takes many times longer than 1 cm: the car with a trailer
+#: is inside 1 cm from 352 s of its 400 s, the car with two trailers from 63 s, and inside 1 mm
+#: neither within 10 minutes of wall time here.
+COARSE_TOLERANCE = 1e-2
 
 #: Proposed closed-loop duration by degree of nonholonomy, seconds; past the table's deepest
 #: row it grows in proportion to the degree.
@@ -312,6 +326,18 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
             "every plan ends with the speeds at 0 (v(T) = 0, a terminal constraint beyond (6)): the shifted plan, "
             "held at rest over its new last interval, then costs V - l_0 + dt l(x_N, 0), where a plan ending in "
             "motion moves the deepest coordinates, whose weights are the largest",
+        )
+    if "state_tolerances" not in stated and k >= COARSE:
+        from .control.simulation import ANGLE_TOLERANCE
+
+        angles = set(analysis.control_model.angle_states)
+        tolerances = {sym.name: ANGLE_TOLERANCE if sym in angles else COARSE_TOLERANCE
+                      for sym in analysis.control_model.states}
+        changes["state_tolerances"] = (
+            tolerances,
+            f"{COARSE_TOLERANCE:g} on lengths and velocities, 1 degree on angles, at a degree of nonholonomy of {k}: "
+            "the position converges like a high root of the value, and 1 mm would take runs many times longer "
+            "(state --state-tolerances for a finer test)",
         )
     if "duration" not in stated:
         top = max(RUN_TIME)

@@ -196,3 +196,40 @@ def test_a_ctrl_c_seen_as_a_system_error_stops_and_keeps_the_run():
             raise SystemError("something else")
     with pytest.raises(SystemError, match="something else"):
         d.simulate(progress=False, on_step=broken)
+
+
+def test_deep_vehicles_are_judged_parked_at_one_centimetre():
+    from designer import design, load_model
+    from designer.control.simulation import ANGLE_TOLERANCE, LENGTH_TOLERANCE
+    from designer.products.report import format_closed_loop
+    from designer.proposal import COARSE_TOLERANCE
+
+    deep = design(load_model("car-trailer-1"), {"certify": False})  # degree of nonholonomy 4
+    tolerances = dict(deep.settings.closed_loop.state_tolerances)
+    assert deep.settings.origin("state_tolerances").origin == "proposed"
+    assert {tolerances[n] for n in ("x", "y", "v1", "v2")} == {COARSE_TOLERANCE} == {0.01}
+    assert {tolerances[n] for n in ("phi", "theta0", "theta1")} == {ANGLE_TOLERANCE}
+    shallow = design(load_model("chained-4"), {"certify": False})  # degree 3: the defaults by kind
+    assert shallow.settings.closed_loop.state_tolerances == ()
+    assert shallow.settings.origin("state_tolerances").origin == "default"
+    stated = design(load_model("car-trailer-1"), {"certify": False, "state_tolerances": {"x": 1e-3}})
+    assert dict(stated.settings.closed_loop.state_tolerances) == {"x": 1e-3}
+    # a run 5 mm off in x at the end: parked at 1 cm, not at 1 mm
+    from designer.control.simulation import settling_time
+
+    c = deep.controller
+    names = [sym.name for sym in c.model.states]
+    t = np.linspace(0.0, 2.0, 3)
+    x = np.zeros((3, c.n))
+    x[:, 0] = 0.005
+    coarse = [tolerances[n] for n in names]
+    fine = [ANGLE_TOLERANCE if tol == ANGLE_TOLERANCE else LENGTH_TOLERANCE for tol in coarse]
+    assert settling_time(t, x, range(c.n), coarse, np.zeros(c.n)) == 0.0
+    assert settling_time(t, x, range(c.n), fine, np.zeros(c.n)) is None
+    run = SimulationResult(t=t, x=x, u=np.zeros((2, c.m)), V=np.array([2.0, 1.0]), iterations=np.ones(2, int),
+                           solve_time=np.zeros(2), success=np.ones(2, bool), status=("ok", "ok"), fine_t=t, fine_x=x,
+                           first_accuracy_time=None, accuracy=(), state_names=tuple(names),
+                           input_names=tuple(u.name for u in c.model.inputs), setpoint=np.zeros(c.n), wall_time=0.0,
+                           settling_time=0.0, tolerances=tuple(zip(names, coarse)))
+    assert "parked" in format_closed_loop(run)
+    assert "within 0.01 on x, y, v1, v2; 0.0175 on phi, theta0, theta1" in format_closed_loop(run)
