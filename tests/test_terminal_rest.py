@@ -7,6 +7,7 @@ case, in the library and in the generated module.
 """
 
 import importlib.util
+import shutil
 
 import numpy as np
 import pytest
@@ -109,3 +110,14 @@ def test_proposed_from_degree_five_only():
     assert four.settings.origin("terminal_rest").origin == "default"
     stated = design(load_model("chained-5"), {"certify": False, "terminal_rest": True})
     assert stated.settings.controller.terminal_rest and stated.settings.origin("terminal_rest").origin != "proposed"
+
+
+@pytest.mark.latex
+@pytest.mark.skipif(shutil.which("pdflatex") is None, reason="needs pdflatex (texlive-latex-base)")
+def test_the_proof_sketch_with_the_terminal_constraint_compiles(resting, tmp_path):
+    from designer.products.proof import write_proof
+
+    run = resting.simulate(duration=1.0, progress=False)
+    files = write_proof(resting.analysis, tmp_path, pdf=True, certificate=resting.certificate,
+                        controller=resting.controller, result=run)
+    assert files.pdf is not None and files.pdf.stat().st_size > 0 and not files.warnings

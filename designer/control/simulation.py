@@ -155,6 +155,13 @@ class SimulationResult:
         """The sampling time (the spacing of :attr:`t`)."""
         return float(self.t[1] - self.t[0]) if self.t.size > 1 else None
 
+    def tolerance_groups(self) -> dict[float, list[str]]:
+        """The watched states by tolerance, ``{0.01: ["x", "y"], 0.0175: ["phi"]}``, in state order."""
+        groups: dict[float, list[str]] = {}
+        for name, tol in self.tolerances:
+            groups.setdefault(tol, []).append(name)
+        return groups
+
     @property
     def settled(self) -> bool:
         """Whether every state stayed within its tolerance from :attr:`settling_time` on."""

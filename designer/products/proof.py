@@ -375,6 +375,8 @@ def _closed_loop_context(result) -> dict | None:
             (_tex(sp.Symbol(name)), f"{d['deviation']:.3g}", f"{d['tolerance']:.3g}")
             for name, d in s["out_of_tolerance"].items()
         ],
+        tolerances=[(f"{tol:.3g}", ", ".join(f"${_tex(sp.Symbol(n))}$" for n in names))
+                    for tol, names in result.tolerance_groups().items()],
     )
     return out
 

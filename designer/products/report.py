@@ -149,14 +149,6 @@ def _bounds(pairs) -> str:
     return ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in pairs) or "none"
 
 
-def _tolerance_text(tolerances) -> str:
-    """``(("x", 0.01), ("y", 0.01), ("phi", 0.0175))`` -> ``"within 0.01 on x, y; 0.0175 on phi"``."""
-    groups: dict[float, list[str]] = {}
-    for name, tol in tolerances:
-        groups.setdefault(tol, []).append(name)
-    return "within " + "; ".join(f"{tol:.3g} on {', '.join(names)}" for tol, names in groups.items())
-
-
 def format_closed_loop(result) -> str:
     """What the closed loop showed, in plain words: parked or not, and what to try."""
     s = result.summary()
@@ -164,7 +156,8 @@ def format_closed_loop(result) -> str:
     t = s["first_accuracy_time"]
     if s["settled"]:
         lines.append(f"  parked: every state inside its tolerance from t = {s['settling_time']:.2f} s to the end "
-                     f"({s['duration']:g} s); {_tolerance_text(result.tolerances)}")
+                     f"({s['duration']:g} s); within "
+                     + "; ".join(f"{tol:.3g} on {', '.join(names)}" for tol, names in result.tolerance_groups().items()))
     else:
         lines.append(f"  DID NOT PARK within {s['duration']:g} s" + (" (interrupted)" if s["interrupted"] else ""))
         failure = result.metadata.get("plant_failure")
