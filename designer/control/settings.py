@@ -167,8 +167,9 @@ class ControllerSettings:
     bounded to 0 at the horizon's end, ``v(T) = 0``, a terminal constraint that (6) does not
     have (the paper's Theorem 3.5 needs none).  With it the previous plan, shifted by one
     interval and held at rest over its new last interval (``u = 0``), is again a plan that
-    ends at rest, of cost ``V - l_0 + dt l(x_N, 0)`` (``l_0`` the cost of its first interval):
-    the value rises at a step only where the plan ends costlier than it started.  Without it
+    ends at rest, of cost ``V - l_0 + dt l(x_N, 0)`` (``l_0`` the cost of its first interval).
+    Where it is a candidate (with ``restarts``) and the plant follows the prediction, the value
+    can then rise at a step only where the plan ends costlier than it started.  Without it
     the plans end in motion, and holding any motion for one more interval moves the deepest
     coordinates, whose cost weights are the largest (the car with two trailers: the shifted
     plan cost 5 to 400 times the value, and the value rose at 42 of its 150 steps).  Needs
