@@ -8,7 +8,7 @@ states and the designer proposes for the rest: the analysis, the certificate of 
 controller and its closed loop.  It prints, per model, the degree of nonholonomy, the
 proposed horizon ``T = N dt``, whether the closed loop settled (every state inside its
 tolerance until the end) and when, the largest deviation left, whether the value ever
-rose (step by step: "NO (k)" for k steps that rose), the failed solves, the median solve time and the wall time of the whole design.
+rose until it settled (step by step: "NO (k)" for k steps that rose) and how often after, the failed solves, the median solve time and the wall time of the whole design.
 
 The targets of the new-vehicles issue: degree of nonholonomy up to 3 parks to 1 mm /
 1 degree on every state, degree 4 and 5 to 1 cm / 1 degree, each design within 10 minutes
@@ -73,6 +73,7 @@ def measure(spec: str, budget: float) -> dict:
         "worst": None if worst is None else f"{worst[0]} {worst[1]['deviation']:.2g}",
         "value_falls": res.value_falls,
         "value_rises": res.value_rises()[0],
+        "rises_after": s.get("value_rise_steps_after_settling") or 0,
         "failed": s["failed_steps"],
         "median_solve": float(np.median(res.solve_time)) if res.solve_time.size else float("nan"),
         "wall": wall,
@@ -87,7 +88,7 @@ def main() -> int:
     args = ap.parse_args()
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}")
     print(f"{'model':<34} {'deg':>3} {'T/s':>5} {'d':>4} {'parked':>7} {'at/s':>7} {'worst left':>16} "
-          f"{'V falls':>7} {'failed':>6} {'solve/ms':>8} {'wall/s':>7}")
+          f"{'V falls':>7} {'after':>5} {'failed':>6} {'solve/ms':>8} {'wall/s':>7}")
     ok = True
     for spec in (*LIBRARY, *OWN, *PAPER):
         name = Path(spec).stem if spec.endswith(".toml") else spec
@@ -100,9 +101,9 @@ def main() -> int:
         parked = ("yes" if r["settled"] else "no") + ("*" if r["interrupted"] else "")
         falls = "yes" if r["value_falls"] else f"NO ({r['value_rises']})"
         print(f"{r['model']:<34} {r['degree']:>3} {r['T']:>5.3g} {str(r['d']):>4} {parked:>7} {at:>7} "
-              f"{r['worst'] or '-':>16} {falls:>7} {r['failed']:>6} "
+              f"{r['worst'] or '-':>16} {falls:>7} {r['rises_after']:>5} {r['failed']:>6} "
               f"{1e3 * r['median_solve']:>8.1f} {r['wall']:>7.1f}", flush=True)
-    print("* the run was cut at the wall-time budget")
+    print("* the run was cut at the wall-time budget; 'after': steps whose value rose after the run settled")
     return 0 if ok else 1
 
 
