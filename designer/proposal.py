@@ -49,11 +49,12 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   (1 cm) on lengths and velocities and 1 degree on angles; below, the defaults by kind
   (1 mm, 1 degree).
 * **Input bounds.** None: the proposal does not invent actuator limits; bounds make the
-  horizon needed longer (state them in ``[controller]`` where they are known).  From
-  :data:`BALANCED` on, the speeds (the velocity states of the extension) get ``|v_j| <= 1 / dt``,
-  one length unit per sampling interval: the balanced cost drives fast, and between samples,
-  where no bound is enforced, a faster plant leaves the RK4 prediction (the car with two
-  trailers ran its steering past pi/2 and its plant integration failed).
+  horizon needed longer (state them in ``[controller]`` where they are known).  At
+  :data:`SPEED_BOUNDED` and from :data:`BALANCED` on, the speeds (the velocity states of the extension) get
+  ``|v_j| <= 1 / dt``, one length unit per sampling interval.  A robot with an off-axle trailer
+  otherwise planned 20 m/s from rest into a point where it stood still for good, and at degree 5
+  the balanced cost drives so fast that between samples, where no bound is enforced, the plant
+  leaves the RK4 prediction (the car with two trailers ran its steering past pi/2).
 * **Warm start.** From :data:`BALANCED` on, the shifted plan *and multipliers* (Ipopt's
   adaptive barrier update starts from their small complementarity), ending after
   :data:`DEEP_ACCEPTABLE_ITER` acceptable iterations: 7 to 9 iterations per step for the car with two trailers instead of 50 to 230.
@@ -81,6 +82,7 @@ __all__ = [
     "DEEP",
     "DEEP_ACCEPTABLE_ITER",
     "SIZED",
+    "SPEED_BOUNDED",
     "HORIZON_TIME",
     "INTERVALS",
     "IPOPT_ACCEPTABLE",
@@ -108,6 +110,13 @@ BALANCED = 5
 
 #: From this degree of nonholonomy on, characteristic sizes ``a^(r_i)`` are proposed.
 SIZED = 3
+#: At this degree of nonholonomy, and from :data:`BALANCED` on, the speeds of the extension get
+#: ``|v_j| <= 1 / dt``: a robot with an off-axle trailer (degree 3) otherwise planned 20 m/s from
+#: rest, into a point where it stood still for good (a stationary point of the cost that only a
+#: third-order bracket leaves).  Degree 4 (``dt = 1`` s, so ``|v_j| <= 1``) keeps none: with them the
+#: car with a trailer settled at 399 s of its 400 s instead of 352 s, in 3.5 times the wall time,
+#: and the chained form of 5 states ran over 12 minutes instead of 4 (measured 2026-12-18).
+SPEED_BOUNDED = 3
 #: The length scale ``a`` of those sizes.
 SIZE_SCALE = sp.Rational(1, 1000)
 
@@ -306,13 +315,17 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
         if dt < T / N:
             why = f"{MAX_SAMPLING_TIME:g} s at most (T / N = {T / N:g} s would step over the manoeuvres)"
         changes["dt"] = (dt, why)
-    if "state_bounds" not in stated and k >= BALANCED and getattr(analysis, "extension", None) is not None:
+    bounded = k == SPEED_BOUNDED or k >= BALANCED
+    if "state_bounds" not in stated and bounded and getattr(analysis, "extension", None) is not None:
         bounds = _speed_bounds(analysis, changes["dt"][0] if "dt" in changes else settings.controller.dt)
         if bounds:
             changes["state_bounds"] = (
                 bounds,
                 f"speeds of at most one length unit per sampling interval ({_speed_text(bounds)}): "
-                "the plant then follows the RK4 prediction between samples, where the bounds are not enforced",
+                + ("the plant then follows the RK4 prediction between samples, where the bounds are not enforced"
+                   if k >= BALANCED else
+                   "unbounded, a first plan can race into a point where the vehicle then stands still for good "
+                   "(a robot with an off-axle trailer: 20 m/s from rest)"),
             )
     if "restarts" not in stated and k >= RESTARTED:
         changes["restarts"] = (

@@ -98,7 +98,17 @@ def test_shallower_vehicles_keep_their_sizes(name, n):
     d = design(load_model(name), {"certify": False})  # degree of nonholonomy 3 and 4
     a = sp.Rational(1, 1000)
     assert d.settings.analysis.sizes[:n] == tuple(a**r for r in d.analysis.coordinates.weights)
-    assert d.settings.controller.state_bounds == ()
+    if name == "chained-4":  # at degree 3 the speeds are bounded by one length unit per sampling interval
+        speed = 1 / d.settings.controller.dt
+        assert dict(d.settings.controller.state_bounds) == {"v1": (-speed, speed), "v2": (-speed, speed)}
+        assert d.settings.origin("state_bounds").origin == "proposed"
+    else:  # at degree 4 they were measured to slow the car with a trailer down
+        assert d.settings.controller.state_bounds == ()
+
+
+def test_no_speed_bounds_below_degree_three():
+    d = design(load_model("unicycle"), {"certify": False})  # degree of nonholonomy 2
+    assert d.settings.controller.state_bounds == () and d.settings.origin("state_bounds").origin == "default"
 
 
 def test_the_balanced_cost_leaves_the_old_stall_at_once():
