@@ -59,6 +59,10 @@ def test_value_rises_are_judged_step_by_step():
     assert res.value_falls and res.summary()["value_rise_steps_after_settling"] == 2
     line = next(ln for ln in format_closed_loop(res).splitlines() if "value function" in ln)
     assert "fell at every step until the run settled" in line and "rose at 2 steps by up to a factor 1e+04" in line
+    # a rise below a doubling is told in per cent ("a factor 1" said nothing)
+    res = replace(res, V=np.array([1e40, 1e30, 1e20, 1e16, 1e16 * 1.0066, 1e14, 1e12]), settling_time=None)
+    line = next(ln for ln in format_closed_loop(res).splitlines() if "value function" in ln)
+    assert "ROSE at 1 of 6 steps, by up to 0.66 % in one step" in line
 
 
 def test_value_increase_is_relative_to_the_first_value():

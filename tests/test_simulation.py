@@ -233,3 +233,18 @@ def test_deep_vehicles_are_judged_parked_at_one_centimetre():
                            settling_time=0.0, tolerances=tuple(zip(names, coarse)))
     assert "parked" in format_closed_loop(run)
     assert "within 0.01 on x, y, v1, v2; 0.0175 on phi, theta0, theta1" in format_closed_loop(run)
+
+
+def test_failed_solves_after_settling_are_counted_apart(integrator_run):
+    from dataclasses import replace
+
+    from designer.products.report import format_closed_loop
+
+    r = integrator_run
+    success = np.ones(r.u.shape[0], bool)
+    success[[1, -2, -1]] = False
+    run = replace(r, success=success, settling_time=float(r.t[-3]))
+    s = run.summary()
+    assert (s["failed_steps"], s["failed_steps_after_settling"]) == (3, 2)
+    assert f"failed solves: 3 of {r.u.shape[0]} (2 of them after the run settled)" in format_closed_loop(run)
+    assert replace(run, settling_time=None).summary()["failed_steps_after_settling"] == 0

@@ -207,6 +207,14 @@ class SimulationResult:
         """Number of steps whose solve did not converge."""
         return int(np.count_nonzero(~self.success))
 
+    @property
+    def failures_after_settling(self) -> int:
+        """Failed solves from states after the run settled (0 if it did not): in the end game,
+        at the solver's accuracy, where the applied fallback plan no longer matters for parking."""
+        if self.settling_time is None:
+            return 0
+        return int(np.count_nonzero(~self.success & (self.t[:self.success.size] >= self.settling_time)))
+
     def summary(self) -> dict[str, object]:
         """Numbers that describe the run (JSON-able)."""
         st = self.solve_time
@@ -237,6 +245,7 @@ class SimulationResult:
             "iterations_median": float(np.median(self.iterations)) if st.size else None,
             "iterations_max": int(np.max(self.iterations)) if st.size else None,
             "failed_steps": self.failures,
+            "failed_steps_after_settling": self.failures_after_settling,
             "restart_steps": int(np.count_nonzero(self.restarts)),
             "restart_solves": int(np.sum(self.restarts)),
             "restarted_steps": int(np.count_nonzero(self.restarted)),

@@ -149,6 +149,11 @@ def _bounds(pairs) -> str:
     return ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in pairs) or "none"
 
 
+def _rise(factor: float) -> str:
+    """A one-step rise of the value: ``0.66 %`` below a doubling, ``a factor 7.4e+03`` above."""
+    return f"{100 * (factor - 1):.2g} %" if factor < 2 else f"a factor {factor:.3g}"
+
+
 def format_closed_loop(result) -> str:
     """What the closed loop showed, in plain words: parked or not, and what to try."""
     s = result.summary()
@@ -176,19 +181,21 @@ def format_closed_loop(result) -> str:
         if later:
             n, factor, k = result.value_rises(after_settling=True)
             line += (f" until the run settled; after it, with every state inside its tolerance, it rose at {n} "
-                     f"step{'s' if n != 1 else ''} by up to a factor {factor:.3g} (at {result.V[k + 1] / result.V[0]:.1e} "
+                     f"step{'s' if n != 1 else ''} by up to {_rise(factor)} (at {result.V[k + 1] / result.V[0]:.1e} "
                      "V(0))")
         lines.append(line)
     else:
         n = s["value_rise_steps"]
-        line = (f"  value function ROSE at {n} of {max(0, result.V.size - 1)} steps, by up to a factor "
-                f"{s['value_rise_factor_max']:.3g} in one step (at t = {s['value_rise_time']:.2f} s)")
+        line = (f"  value function ROSE at {n} of {max(0, result.V.size - 1)} steps, by up to "
+                f"{_rise(s['value_rise_factor_max'])} in one step (at t = {s['value_rise_time']:.2f} s)")
         from ..control.simulation import VALUE_RISE_TOLERANCE
 
         if rise <= VALUE_RISE_TOLERANCE:
             line += f"; each rise below {VALUE_RISE_TOLERANCE:g} V(0)"
         lines.append(line)
-    lines.append(f"  failed solves: {s['failed_steps']} of {s['steps']}; solve time median "
+    later = s.get("failed_steps_after_settling") or 0
+    lines.append(f"  failed solves: {s['failed_steps']} of {s['steps']}"
+                 + (f" ({later} of them after the run settled)" if later else "") + "; solve time median "
                  f"{1e3 * (s['solve_time_median'] or 0):.1f} ms, max {1e3 * (s['solve_time_max'] or 0):.1f} ms")
     if s.get("restart_steps"):
         n = s["restart_steps"]
