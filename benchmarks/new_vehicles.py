@@ -89,12 +89,13 @@ def main() -> int:
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}")
     print(f"{'model':<34} {'deg':>3} {'T/s':>5} {'d':>4} {'parked':>7} {'at/s':>7} {'worst left':>16} "
           f"{'V falls':>7} {'after':>5} {'failed':>6} {'solve/ms':>8} {'wall/s':>7}")
-    ok = True
+    ok, cut = True, False
     for spec in (*LIBRARY, *OWN, *PAPER):
         name = Path(spec).stem if spec.endswith(".toml") else spec
         if args.only and args.only not in name:
             continue
         r = measure(spec, args.budget)
+        cut |= r["interrupted"]
         met = r["settled"] and r["value_falls"] and r["wall"] <= TARGET and not r["interrupted"]
         ok &= met
         at = "-" if r["settling_time"] is None else f"{r['settling_time']:.1f}"
@@ -103,7 +104,9 @@ def main() -> int:
         print(f"{r['model']:<34} {r['degree']:>3} {r['T']:>5.3g} {str(r['d']):>4} {parked:>7} {at:>7} "
               f"{r['worst'] or '-':>16} {falls:>7} {r['rises_after']:>5} {r['failed']:>6} "
               f"{1e3 * r['median_solve']:>8.1f} {r['wall']:>7.1f}", flush=True)
-    print("* the run was cut at the wall-time budget; 'after': steps whose value rose after the run settled")
+    print("'after': steps whose value rose after the run settled")
+    if cut:
+        print("* the run was cut at the wall-time budget")
     return 0 if ok else 1
 
 
