@@ -341,11 +341,11 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
             "motion moves the deepest coordinates, whose weights are the largest",
         )
     if "state_tolerances" not in stated and k >= COARSE:
-        from .control.simulation import ANGLE_TOLERANCE
+        from .control.simulation import LENGTH_TOLERANCE, default_tolerances
 
-        angles = set(analysis.control_model.angle_states)
-        tolerances = {sym.name: ANGLE_TOLERANCE if sym in angles else COARSE_TOLERANCE
-                      for sym in analysis.control_model.states}
+        # the defaults by kind, lengths and velocities coarsened
+        tolerances = {name: COARSE_TOLERANCE if tol == LENGTH_TOLERANCE else tol
+                      for name, tol in default_tolerances(analysis.control_model)}
         changes["state_tolerances"] = (
             tolerances,
             f"{COARSE_TOLERANCE:g} on lengths and velocities, 1 degree on angles, at a degree of nonholonomy of {k}: "

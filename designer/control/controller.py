@@ -374,9 +374,7 @@ class MPCController:
         assert prev is not None
         n, m, N = self._layout
         X, U = self._split(prev["w"])
-        last = U[-1]
-        if self.settings.terminal_rest:  # the plan ended at rest and stays there
-            last = np.clip(self.brake.input(X[-1], self.settings.dt), self.u_lb, self.u_ub)
+        last = self._brake_input(X[-1]) if self.settings.terminal_rest else U[-1]  # at rest, it stays there
         Xn = np.vstack([X[1:], np.array(self.F(X[-1], last)[0]).ravel()[None, :]])
         Xn[1:] = np.clip(Xn[1:], self.x_lb, self.x_ub)
         Xn[0] = x
@@ -563,22 +561,28 @@ class MPCController:
         plans = [p for p in plans if p is not None]
         return min(plans, key=lambda p: p.value) if plans else None
 
+    def _brake_input(self, x: np.ndarray) -> np.ndarray:
+        """The input that brings the velocity states from ``x`` to 0 in one interval, inside
+        the input bounds."""
+        return np.clip(self.brake.input(x, self.settings.dt), self.u_lb, self.u_ub)
+
     def _braked(self, x: np.ndarray, U: np.ndarray) -> np.ndarray:
         """``U`` with its last interval braking the velocity states to 0 from where the
         others, rolled out from ``x``, leave them."""
-        before_last = x if self.N == 1 else self._states_after(x, U)[self.N - 2]
         braked = U.copy()
-        braked[-1] = np.clip(self.brake.input(before_last, self.settings.dt), self.u_lb, self.u_ub)
+        braked[-1] = self._brake_input(x if self.N == 1 else self._states_after(x, U)[self.N - 2])
         return braked
 
     def _rolled(self, x: np.ndarray, U: np.ndarray, scale: float, duals, status: str) -> "_Attempt | None":
         """The inputs ``U`` rolled out from ``x`` as an :class:`_Attempt` (``duals`` holds the
         ``lam_x`` and ``lam_g`` to warm-start from), ``None`` when it leaves a state bound.
-        With ``terminal_rest`` the last interval brakes (:meth:`_braked`): a failed solve's
+        With ``terminal_rest`` the last interval brakes (:meth:`_brake_input`): a failed solve's
         iterate need not end at rest, and the plan followed must."""
-        if self.settings.terminal_rest:
-            U = self._braked(x, U)
         X = np.vstack([x, self._states_after(x, U)])
+        if self.settings.terminal_rest:  # only the last interval changes: no second roll-out
+            U = U.copy()
+            U[-1] = self._brake_input(X[-2])
+            X[-1] = np.array(self.F(X[-2], U[-1])[0]).ravel()
         slack = _MEASURED_SLACK
         if not (np.all(np.isfinite(X)) and np.all(X[1:] >= self.x_lb - slack) and np.all(X[1:] <= self.x_ub + slack)):
             return None

@@ -239,13 +239,17 @@ def _cost_context(cost) -> dict:
     }
 
 
-def _settings_context(settings, controller=None) -> list[tuple[str, str]] | None:
+def _settings_of(settings, controller=None):
+    """The settings to state: the controller's where there is one, a mapping as attributes."""
     if controller is not None:
         settings = controller.settings
+    return SimpleNamespace(**settings) if isinstance(settings, Mapping) else settings
+
+
+def _settings_context(settings, controller=None) -> list[tuple[str, str]] | None:
+    settings = _settings_of(settings, controller)
     if settings is None:
         return None
-    if isinstance(settings, Mapping):
-        settings = SimpleNamespace(**settings)
     rows: list[tuple[str, str]] = []
     dt = getattr(settings, "dt", None)
     N = getattr(settings, "horizon", None)
@@ -287,10 +291,7 @@ def _settings_context(settings, controller=None) -> list[tuple[str, str]] | None
 
 def _terminal_rest(settings, controller=None) -> str | None:
     """The velocity states held at 0 at the horizon's end (``terminal_rest``), as TeX, or ``None``."""
-    settings = controller.settings if controller is not None else settings
-    if isinstance(settings, Mapping):
-        settings = SimpleNamespace(**settings)
-    if not getattr(settings, "terminal_rest", False):
+    if not getattr(_settings_of(settings, controller), "terminal_rest", False):
         return None
     if controller is None or controller.brake is None:
         return "$\\boldsymbol v(T) = \\boldsymbol 0$"
