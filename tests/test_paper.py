@@ -63,6 +63,11 @@ def test_value_rises_are_judged_step_by_step():
     res = replace(res, V=np.array([1e40, 1e30, 1e20, 1e16, 1e16 * 1.0066, 1e14, 1e12]), settling_time=None)
     line = next(ln for ln in format_closed_loop(res).splitlines() if "value function" in ln)
     assert "ROSE at 1 of 6 steps, by up to 0.66 % in one step" in line
+    # the proof sketch words the rise as the report does
+    from designer.products.proof import _closed_loop_context
+
+    facts = _closed_loop_context(res)
+    assert not facts["value_falls"] and facts["rise"] == r"0.66 \%"
 
 
 def test_value_increase_is_relative_to_the_first_value():

@@ -52,6 +52,7 @@ from ._latex import (
     tex_name,
 )
 from ._templating import load_template
+from .report import rise_text
 
 __all__ = ["INSTALL_HINT", "LatexError", "LatexNotFound", "ProofFiles", "proof_sketch", "write_proof", "TEX_PACKAGES"]
 
@@ -368,7 +369,7 @@ def _closed_loop_context(result) -> dict | None:
         value_falls=bool(s["value_falls"]),
         rise_steps=int(s.get("value_rise_steps") or 0),
         rises_after=int(s.get("value_rise_steps_after_settling") or 0),
-        rise_factor=None if s.get("value_rise_factor_max") is None else tex_escape(f"{s['value_rise_factor_max']:.3g}"),
+        rise=None if s.get("value_rise_factor_max") is None else tex_escape(rise_text(s["value_rise_factor_max"])),
         failed=int(s["failed_steps"]),
         steps=int(s["steps"]),
         interrupted=bool(s["interrupted"]),

@@ -149,8 +149,9 @@ def _bounds(pairs) -> str:
     return ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in pairs) or "none"
 
 
-def _rise(factor: float) -> str:
-    """A one-step rise of the value: ``0.66 %`` below a doubling, ``a factor 7.4e+03`` above."""
+def rise_text(factor: float) -> str:
+    """A one-step rise of the value: ``0.66 %`` below a doubling, ``a factor 7.4e+03`` above
+    (the report and the proof sketch word it alike)."""
     return f"{100 * (factor - 1):.2g} %" if factor < 2 else f"a factor {factor:.3g}"
 
 
@@ -181,13 +182,13 @@ def format_closed_loop(result) -> str:
         if later:
             n, factor, k = result.value_rises(after_settling=True)
             line += (f" until the run settled; after it, with every state inside its tolerance, it rose at {n} "
-                     f"step{'s' if n != 1 else ''} by up to {_rise(factor)} (at {result.V[k + 1] / result.V[0]:.1e} "
+                     f"step{'s' if n != 1 else ''} by up to {rise_text(factor)} (at {result.V[k + 1] / result.V[0]:.1e} "
                      "V(0))")
         lines.append(line)
     else:
         n = s["value_rise_steps"]
         line = (f"  value function ROSE at {n} of {max(0, result.V.size - 1)} steps, by up to "
-                f"{_rise(s['value_rise_factor_max'])} in one step (at t = {s['value_rise_time']:.2f} s)")
+                f"{rise_text(s['value_rise_factor_max'])} in one step (at t = {s['value_rise_time']:.2f} s)")
         from ..control.simulation import VALUE_RISE_TOLERANCE
 
         if rise <= VALUE_RISE_TOLERANCE:
