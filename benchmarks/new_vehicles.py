@@ -37,7 +37,8 @@ LIBRARY = ("unicycle", "brockett", "hovercraft", "diffdrive-dynamic", "chained-4
 #: The vehicles of ``benchmarks/models/`` (its other files, the cars with 4 and 5 trailers, the
 #: generic system and the perpendicular trailers, are the symbolic benchmarks' cases).
 OWN = tuple(str(ROOT / "benchmarks" / "models" / f"{name}.toml")
-            for name in ("front-wheel-car", "offset-point-robot", "unicycle-trailer", "off-axle-trailer"))
+            for name in ("front-wheel-car", "offset-point-robot", "unicycle-trailer", "off-axle-trailer",
+                         "robot-two-trailers"))
 #: The paper's vehicles, whose files state the paper's settings (nothing is proposed for them).
 PAPER = ("diffdrive", "boat", "car")
 

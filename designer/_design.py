@@ -254,9 +254,10 @@ def design(
     analysis = analyze(analysed, settings.analysis, progress=progress)
     if settings.proposal.propose:
         from .analysis import with_cost_settings
+        from .control._transcription import has_compiler
         from .proposal import propose_settings
 
-        settings = propose_settings(analysis, settings)
+        settings = propose_settings(analysis, settings, compiler=has_compiler())
         analysis = with_cost_settings(analysis, settings.analysis)
     certificate = None
     if settings.certificate.certify:

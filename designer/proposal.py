@@ -26,9 +26,11 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   solve's objective is divided by the cost of its initial guess and Ipopt's barrier is
   updated adaptively (theory note, Section 11), with the shifted primal warm start.
 * **Termination.** Ipopt's own "acceptable" termination (:data:`IPOPT_ACCEPTABLE`) and
-  :data:`MAX_ITERATIONS` per solve: the late solves near the setpoint, at the solver's
-  accuracy, otherwise fail on the iteration limit after thousands of iterations (the
-  offset-point robot: 64 failed solves and 46 s without, none and 10 s with).
+  :data:`MAX_ITERATIONS` per warm-started solve (:data:`COLD_MAX_ITERATIONS` from a cold
+  guess): the late solves near the setpoint, at the solver's accuracy, otherwise fail on the
+  iteration limit after thousands of iterations (the offset-point robot: 64 failed solves and
+  46 s without, none and 10 s with), and at the floating-point floor of the cost they fail on
+  any limit.
 * **Sampling time and horizon.** What must be long enough is the horizon *time*
   ``T = N dt``, and it grows with the degree of nonholonomy (the shunting manoeuvres get
   longer): :data:`HORIZON_TIME` per degree, with ``N =`` :data:`INTERVALS` (``dt = T / N``).
@@ -55,6 +57,10 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   otherwise planned 20 m/s from rest into a point where it stood still for good, and at degree 5
   the balanced cost drives so fast that between samples, where no bound is enforced, the plant
   leaves the RK4 prediction (the car with two trailers ran its steering past pi/2).
+* **Compiled.** From :data:`COMPILED` on, where a C compiler is on ``PATH``, the interval
+  map and its derivatives are compiled (``jit``): a solve of the robot towing two trailers
+  (``benchmarks/models/robot-two-trailers.toml``) takes a third of the time, its whole closed
+  loop 244 s instead of 596 s; without a compiler the report says what installing one gains.
 * **Warm start.** From :data:`BALANCED` on, the shifted plan *and multipliers* (Ipopt's
   adaptive barrier update starts from their small complementarity), ending after
   :data:`DEEP_ACCEPTABLE_ITER` acceptable iterations: 7 to 9 iterations per step for the car with two trailers instead of 50 to 230.
@@ -79,6 +85,7 @@ from .symbolic.stage_cost import cost_degree
 
 __all__ = [
     "BALANCED",
+    "COMPILED",
     "DEEP",
     "DEEP_ACCEPTABLE_ITER",
     "SIZED",
@@ -87,6 +94,7 @@ __all__ = [
     "INTERVALS",
     "IPOPT_ACCEPTABLE",
     "MAX_ITERATIONS",
+    "COLD_MAX_ITERATIONS",
     "RESTARTED",
     "RESTARTS",
     "RESTING",
@@ -133,8 +141,22 @@ IPOPT_ACCEPTABLE = {
 #: From :data:`BALANCED` on: the acceptable iterations in a row that end a solve.
 DEEP_ACCEPTABLE_ITER = 5
 
-#: Proposed iteration limit per solve.
-MAX_ITERATIONS = 300
+#: From this degree of nonholonomy on, the controller is compiled (``jit``) where a C compiler
+#: is found: each solve takes a fifth to a twentieth of its time through CasADi's SX virtual
+#: machine (the first solve of the chained form of 4 states: 0.04 s instead of 0.99 s), for a
+#: compile of 3 to 9 s.  Below, the solves are fast enough and the compile would dominate.
+COMPILED = 3
+
+#: Proposed iteration limit per solve.  The solves of an end game at the floating-point floor
+#: of the cost (the value no longer falls) fail on any limit: with 300 the robot towing two
+#: trailers had not finished its 400 s within 20 minutes, with 100 it parks (measured
+#: 2026-12-18; the car with a trailer parks at 368 s instead of 352 s, the chained form of 5
+#: states as before).
+MAX_ITERATIONS = 100
+#: Proposed iteration limit of a solve from a cold guess: the first solve has no plan to fall
+#: back on (the car with two trailers' takes 215 to 225 iterations), the restarts' guesses start
+#: far from an optimum.
+COLD_MAX_ITERATIONS = 300
 
 #: Proposed horizon time ``T = N dt`` by degree of nonholonomy (the deepest weight), seconds.
 HORIZON_TIME = {1: 2.0, 2: 6.0, 3: 6.0, 4: 60.0, 5: 60.0}
@@ -240,9 +262,10 @@ def _weights(analysis) -> tuple[sp.Rational, ...]:
     return tuple(sp.Rational(x) for x in (*hp.r, *hp.s))
 
 
-def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
+def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = False) -> DesignSettings:
     """``settings`` with a proposal for every setting still at its default (origin
-    ``proposed``, with the reason); stated settings are kept as they are."""
+    ``proposed``, with the reason); stated settings are kept as they are.  ``compiler``: a
+    C compiler is available (``jit`` is proposed from :data:`COMPILED` on only then)."""
     stated = settings.stated()
     changes: dict[str, tuple[Any, str]] = {}
     k = depth(analysis)
@@ -297,8 +320,11 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
                     "is acceptable from its first iterations")
         changes["solver_options"] = (options, why)
     if "max_iterations" not in stated:
-        changes["max_iterations"] = (MAX_ITERATIONS, "solves near the setpoint, at the solver's accuracy, "
-                                                     "would otherwise spend thousands of iterations")
+        changes["max_iterations"] = (MAX_ITERATIONS, "solves near the setpoint, at the floating-point floor of the cost, "
+                                                     "fail on any iteration limit, and a higher one only costs time")
+    if "cold_max_iterations" not in stated:
+        changes["cold_max_iterations"] = (COLD_MAX_ITERATIONS, "the first solve has no plan to fall back on, and a "
+                                                               "restart's guess starts far from an optimum")
     T = _by_depth(HORIZON_TIME, k)
     N = int(_by_depth(INTERVALS, k))
     if "horizon" not in stated and "dt" not in stated:
@@ -348,10 +374,18 @@ def propose_settings(analysis, settings: DesignSettings) -> DesignSettings:
                       for name, tol in default_tolerances(analysis.control_model)}
         changes["state_tolerances"] = (
             tolerances,
-            f"{COARSE_TOLERANCE:g} on lengths and velocities, 1 degree on angles, at a degree of nonholonomy of {k}: "
+            f"{COARSE_TOLERANCE:g} on lengths and velocities, 1 degree on angles (1 degree per second on their rates), "
+            f"at a degree of nonholonomy of {k}: "
             "the position converges like a high root of the value, and 1 mm would take runs many times longer "
             "(state --state-tolerances for a finer test)",
         )
+    if "jit" not in stated and k >= COMPILED:
+        if compiler:
+            changes["jit"] = (True, "the interval map and its derivatives compiled to C (gcc): each solve takes a fifth "
+                                    "to a twentieth of its time without")
+        else:
+            changes["jit"] = (False, "no C compiler on PATH; with gcc installed the interval map would be compiled, "
+                                     "and each solve take a fifth to a twentieth of its time")
     if "duration" not in stated:
         top = max(RUN_TIME)
         duration = RUN_TIME[k] if k in RUN_TIME else RUN_TIME[top] * k / top

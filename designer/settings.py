@@ -68,7 +68,8 @@ class ClosedLoopSettings:
         start (:func:`designer.default_start`).
     duration: simulated seconds.
     state_tolerances: ``((name, tolerance), ...)`` replacing the default tolerance of a
-        state when the run is judged parked (1 mm for lengths, 1 degree for angles).
+        state when the run is judged parked (1 mm for lengths, 1 degree for angles, 1 degree
+        per second for their rates).
     """
 
     start: tuple[tuple[str, float], ...] | None = None

@@ -235,6 +235,8 @@ def test_every_controller_setting_has_its_constant(designs):
     {},
     {"solver": "fatrop", "warm_mu_init": 1e-9, "tolerance": 1e-10},
     {"solver": "sqpmethod", "max_iterations": 40, "solver_options": {"max_iter_ls": 5}},
+    {"max_iterations": 100, "cold_max_iterations": 300},
+    {"solver": "fatrop", "max_iterations": 20, "cold_max_iterations": 70},
     {"warm_start": "primal-dual", "warm_mu_init": 1e-6, "mu_strategy": "adaptive", "solver_options": {"print_level": 1},
      "time_limit": 0.05},
     {"integrator": "collocation", "steps": 2, "cost_rule": "sampled-end", "objective_scale": 1e-3},
@@ -248,6 +250,10 @@ def test_solver_options_and_the_interval_map_are_the_library_s(diffdrive_model, 
     module = _import(path, "generated_variant")
     assert module.COLD_OPTIONS == ctrl.solver_options(False)
     assert module.WARM_OPTIONS == ctrl.solver_options(True)
+    if "cold_max_iterations" in changes:  # the first solve and the restarts may run longer
+        inner = ctrl.settings.solver
+        assert ctrl.solver_options(False)[inner]["max_iter"] == changes["cold_max_iterations"]
+        assert ctrl.solver_options(True)[inner]["max_iter"] == changes["max_iterations"]
     x, u = np.array([0.3, -0.2, 0.4, 0.1, -0.1]), np.array([0.15, -0.3])
     for got, want in zip(module.interval_map()(x, u), ctrl.F(x, u)):
         np.testing.assert_allclose(np.array(got), np.array(want), rtol=1e-12, atol=1e-15)

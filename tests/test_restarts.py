@@ -29,6 +29,8 @@ STALLING = {
     "warm_start": "primal",
     "state_bounds": {},
     "solver_options": dict(IPOPT_ACCEPTABLE),
+    # the stall is flat: compiled and uncompiled derivatives, rounded apart, part its first input by 3e-6
+    "jit": False,
 }
 
 

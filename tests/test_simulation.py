@@ -207,8 +207,8 @@ def test_deep_vehicles_are_judged_parked_at_one_centimetre():
     deep = design(load_model("car-trailer-1"), {"certify": False})  # degree of nonholonomy 4
     tolerances = dict(deep.settings.closed_loop.state_tolerances)
     assert deep.settings.origin("state_tolerances").origin == "proposed"
-    assert {tolerances[n] for n in ("x", "y", "v1", "v2")} == {COARSE_TOLERANCE} == {0.01}
-    assert {tolerances[n] for n in ("phi", "theta0", "theta1")} == {ANGLE_TOLERANCE}
+    assert {tolerances[n] for n in ("x", "y", "v1")} == {COARSE_TOLERANCE} == {0.01}
+    assert {tolerances[n] for n in ("phi", "theta0", "theta1", "v2")} == {ANGLE_TOLERANCE}  # v2: steering rate
     shallow = design(load_model("chained-4"), {"certify": False})  # degree 3: the defaults by kind
     assert shallow.settings.closed_loop.state_tolerances == ()
     assert shallow.settings.origin("state_tolerances").origin == "default"
@@ -232,7 +232,31 @@ def test_deep_vehicles_are_judged_parked_at_one_centimetre():
                            input_names=tuple(u.name for u in c.model.inputs), setpoint=np.zeros(c.n), wall_time=0.0,
                            settling_time=0.0, tolerances=tuple(zip(names, coarse)))
     assert "parked" in format_closed_loop(run)
-    assert "within 0.01 on x, y, v1, v2; 0.0175 on phi, theta0, theta1" in format_closed_loop(run)
+    assert "within 0.01 on x, y, v1; 0.0175 on phi, theta0, theta1, v2" in format_closed_loop(run)
+
+
+def test_rates_of_angles_are_judged_in_degrees_per_second():
+    import sympy as sp
+    from designer import load_model
+    from designer.control.simulation import ANGLE_TOLERANCE, LENGTH_TOLERANCE, default_tolerances
+
+    car = load_model("car").second_order()
+    assert [s.name for s in car.angular_rates] == ["v2"]  # the steering rate moves phi only
+    assert dict(default_tolerances(car)) == {"x": LENGTH_TOLERANCE, "y": LENGTH_TOLERANCE, "theta": ANGLE_TOLERANCE,
+                                             "phi": ANGLE_TOLERANCE, "v1": LENGTH_TOLERANCE, "v2": ANGLE_TOLERANCE}
+    assert load_model("chained-4").with_unit_actuation().second_order().angular_rates == ()  # no angles at all
+    assert load_model("car").angular_rates == ()  # kinematics: every state is a coordinate
+    # a velocity that moves an angle and a length is not a rate of an angle; the linearization
+    # is read at the setpoint (theta = pi/2: v1 moves y only, v2 theta and x)
+    x, y, th, v1, v2, u1, u2 = sp.symbols("x y theta v1 v2 u1 u2")
+    from designer.model import Model
+
+    m = Model(name="t", states=(x, y, th, v1, v2), inputs=(u1, u2), setpoint=(0, 0, sp.pi / 2, 0, 0),
+              f=sp.ImmutableMatrix([v1 * sp.cos(th), v1 * sp.sin(th), v2, u1, u2 + v2 * 0]), parameters=())
+    assert m.angular_rates == (v2,)
+    m2 = Model(name="t", states=(x, y, th, v1, v2), inputs=(u1, u2), setpoint=(0, 0, 0, 0, 0),
+               f=sp.ImmutableMatrix([v1 * sp.cos(th) + v2, v1 * sp.sin(th), v2, u1, -v2 + u2]), parameters=())
+    assert m2.angular_rates == ()  # v2 moves x too (its own row, the damping -v2, aside)
 
 
 def test_failed_solves_after_settling_are_counted_apart(integrator_run):

@@ -60,6 +60,13 @@ def interval_map(
     return ca.Function(name, [xs, us], [res["xf"], res["qf"]], ["x", "u"], ["xf", "qf"])
 
 
+def has_compiler() -> bool:
+    """Whether ``gcc``, which :func:`compiled` runs, is on ``PATH``."""
+    import shutil
+
+    return shutil.which("gcc") is not None
+
+
 def compiled(F: ca.Function) -> ca.Function:
     """``F`` (an SX function) compiled to C, with the derivatives the NLP (6) asks for.
 

@@ -277,6 +277,7 @@ class MPCController:
         """The options given to ``nlpsol`` for the first (cold) or the warm-started solves."""
         s = self.settings
         tol = s.tolerance
+        limit = s.max_iterations if warm or s.cold_max_iterations is None else s.cold_max_iterations
         opts: dict = {"expand": self._expanded}
         extra = dict(s.solver_options)
         if s.solver == "ipopt":
@@ -290,7 +291,7 @@ class MPCController:
                 "acceptable_constr_viol_tol": max(tol, 1e-9),
                 "acceptable_dual_inf_tol": max(tol, 1e-6),
                 "acceptable_compl_inf_tol": max(tol, 1e-9),
-                "max_iter": s.max_iterations,
+                "max_iter": limit,
                 "mu_strategy": s.mu_strategy,
                 "print_level": 0,
                 "sb": "yes",
@@ -317,7 +318,7 @@ class MPCController:
             opts["print_time"] = False
         elif s.solver == "fatrop":
             # fatrop has no dual warm start and no adaptive barrier through CasADi.
-            fo = {"tol": tol, "constr_viol_tol": tol, "compl_inf_tol": tol, "max_iter": s.max_iterations, "print_level": 0}
+            fo = {"tol": tol, "constr_viol_tol": tol, "compl_inf_tol": tol, "max_iter": limit, "print_level": 0}
             if warm and s.warm_mu_init is not None:
                 fo.update({"mu_init": s.warm_mu_init, "bound_push": 1e-9, "bound_frac": 1e-9})
             fo.update(extra)
@@ -333,7 +334,7 @@ class MPCController:
             opts.update(
                 {
                     "hessian_approximation": "exact",
-                    "max_iter": s.max_iterations,
+                    "max_iter": limit,
                     "tol_pr": tol,
                     "tol_du": tol,
                     "print_header": False,

@@ -22,6 +22,11 @@ WARM_STARTS = ("none", "primal", "primal-dual")
 COST_RULES = ("integrated", "sampled", "sampled-end")
 
 
+def _positive_integer(value: object) -> bool:
+    return (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+            and int(value) == value and value >= 1)
+
+
 def _number(value: object, what: str) -> float:
     try:
         out = float(sp.sympify(value))
@@ -103,6 +108,10 @@ class ControllerSettings:
 
     max_iterations: int = 3000
     """Iteration limit per solve."""
+
+    cold_max_iterations: int | None = None
+    """Iteration limit of a solve from a cold guess: the first solve, which has no plan to
+    fall back on, and the restarts' manoeuvre guesses; ``None``: :attr:`max_iterations`."""
 
     mu_strategy: str = "monotone"
     """Barrier update of Ipopt: ``"monotone"`` or ``"adaptive"`` (fatrop is always monotone)."""
@@ -200,8 +209,13 @@ class ControllerSettings:
             raise SettingsError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}.")
         if not (self.tolerance > 0 and math.isfinite(self.tolerance)):
             raise SettingsError(f"the solver tolerance must be a positive finite number, got {self.tolerance!r}.")
-        if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
+        if not _positive_integer(self.max_iterations):
             raise SettingsError(f"max_iterations must be a positive integer, got {self.max_iterations!r}.")
+        if self.cold_max_iterations is not None and not _positive_integer(self.cold_max_iterations):
+            raise SettingsError(f"cold_max_iterations must be a positive integer (or none), got {self.cold_max_iterations!r}.")
+        object.__setattr__(self, "max_iterations", int(self.max_iterations))
+        if self.cold_max_iterations is not None:
+            object.__setattr__(self, "cold_max_iterations", int(self.cold_max_iterations))
         if self.mu_strategy not in ("monotone", "adaptive"):
             raise SettingsError(f"mu_strategy must be 'monotone' or 'adaptive', got {self.mu_strategy!r}.")
         if self.objective_scale != "value":

@@ -10,7 +10,8 @@ off that fine grid:
   accuracy (by default 1 mm on the declared position and 1 degree on the heading);
 * the *settling time*: from when on every state of the controlled system stays within
   its tolerance of the setpoint until the end (by default 1 mm for lengths and
-  velocities, 1 degree for angles: :func:`default_tolerances`).  A run that never settles
+  velocities, 1 degree for angles, 1 degree per second for their rates:
+  :func:`default_tolerances`).  A run that never settles
   did not park.
 
 The result is a frozen :class:`SimulationResult` of NumPy arrays with
@@ -52,7 +53,8 @@ __all__ = [
 
 #: Default tolerance of a length (and of a velocity of the extension), metres: 1 mm.
 LENGTH_TOLERANCE = 1e-3
-#: Default tolerance of an angle, radians: 1 degree.
+#: Default tolerance of an angle, radians: 1 degree (and of a rate of an angle, a turning or
+#: steering rate: 1 degree per second).
 ANGLE_TOLERANCE = math.pi / 180
 
 #: Largest rise of the value function between two steps, relative to V(0), still read as
@@ -66,10 +68,16 @@ VALUE_STEP_TOLERANCE = 1e-6
 
 
 def default_tolerances(model) -> tuple[tuple[str, float], ...]:
-    """Every state of ``model`` with its default tolerance: 1 degree for an angle
-    (:attr:`Model.angle_states`), 1 mm (or 1 mm/s) otherwise."""
-    angles = set(model.angle_states)
-    return tuple((s.name, ANGLE_TOLERANCE if s in angles else LENGTH_TOLERANCE) for s in model.states)
+    """Every state of ``model`` with its default tolerance by kind: 1 degree for an angle
+    (:attr:`Model.angle_states`), 1 degree per second for a rate of an angle
+    (:attr:`Model.angular_rates`: a car's steering rate, a unicycle's turning rate), 1 mm
+    (or 1 mm/s) otherwise.
+
+    A steering rate held to 1 mm/s would be held to 0.057 degrees per second: the car's
+    closed loop under its fast settings had every other state inside from 440 s on and
+    the steering rate still at 0.39 degrees per second at 450 s."""
+    angular = set(model.angle_states) | set(model.angular_rates)
+    return tuple((s.name, ANGLE_TOLERANCE if s in angular else LENGTH_TOLERANCE) for s in model.states)
 
 
 def default_accuracy(model) -> tuple[tuple[str, float], ...]:

@@ -82,8 +82,8 @@ def format_report(doc: dict) -> str:
 #: The settings shown in a design report, in this order (the others are in analysis.json).
 _REPORTED = (
     "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "solver_options", "integrator",
-    "tolerance", "objective_scale", "warm_start", "restarts", "terminal_rest", "jit", "start", "duration",
-    "state_tolerances",
+    "tolerance", "max_iterations", "cold_max_iterations", "objective_scale", "warm_start", "restarts", "terminal_rest",
+    "jit", "start", "duration", "state_tolerances",
 )
 
 
@@ -99,8 +99,9 @@ def format_design_report(d) -> str:
         lines.append(f"  rho = {c.rho}, eta = {c.eta}, M = {format_constant(c.M)}")
     s = d.settings
     values = {
-        **{k: getattr(s.controller, k) for k in ("dt", "horizon", "solver", "integrator", "tolerance", "objective_scale",
-                                                 "warm_start", "restarts", "jit")},
+        **{k: getattr(s.controller, k) for k in ("dt", "horizon", "solver", "integrator", "tolerance", "max_iterations",
+                                                 "cold_max_iterations", "objective_scale", "warm_start", "restarts",
+                                                 "jit")},
         "terminal_rest": "v(T) = 0, every plan ends with the speeds at rest" if s.controller.terminal_rest
         else (None if s.origin("terminal_rest").origin == "default" else "no"),
         "input_bounds": _bounds(s.controller.input_bounds),

@@ -1,0 +1,35 @@
+"""What the proposal sets for the solves: the iteration limits and the compiled controller."""
+
+from __future__ import annotations
+
+import pytest
+
+from designer import design, load_model
+from designer.control import _transcription
+from designer.proposal import COLD_MAX_ITERATIONS, COMPILED, MAX_ITERATIONS, depth
+
+
+def test_warm_and_cold_solves_get_their_own_iteration_limits():
+    d = design(load_model("car-trailer-1"), {"certify": False})
+    s = d.settings
+    assert (s.controller.max_iterations, s.controller.cold_max_iterations) == (MAX_ITERATIONS, COLD_MAX_ITERATIONS)
+    assert MAX_ITERATIONS < COLD_MAX_ITERATIONS
+    assert s.origin("cold_max_iterations").origin == "proposed" and "fall back" in s.origin("cold_max_iterations").why
+    options = d.controller.solver_options
+    assert options(False)["ipopt"]["max_iter"] == COLD_MAX_ITERATIONS
+    assert options(True)["ipopt"]["max_iter"] == MAX_ITERATIONS
+    assert "cold_max_iterations" in d.report()
+
+
+@pytest.mark.parametrize("compiler", [True, False])
+def test_the_controller_is_compiled_from_degree_3_where_a_compiler_is_found(monkeypatch, compiler):
+    monkeypatch.setattr(_transcription, "has_compiler", lambda: compiler)
+    d = design(load_model("chained-4"), {"certify": False})
+    assert depth(d.analysis) == COMPILED == 3
+    o = d.settings.origin("jit")
+    assert d.settings.controller.jit is compiler and o.origin == "proposed"
+    assert ("compiled to C" in o.why) if compiler else ("no C compiler on PATH" in o.why)
+    shallow = design(load_model("unicycle"), {"certify": False})  # degree 2: fast enough uncompiled
+    assert shallow.settings.controller.jit is False and shallow.settings.origin("jit").origin == "default"
+    stated = design(load_model("chained-4"), {"certify": False, "jit": False})
+    assert stated.settings.controller.jit is False and stated.settings.origin("jit").origin == "argument"
