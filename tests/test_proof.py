@@ -68,7 +68,8 @@ def with_settings(tmp_path_factory):
     if shutil.which("pdflatex") is None:
         pytest.skip("pdflatex is not installed")
     analysis = analyze(load_model("car"))
-    settings = ControllerSettings(dt=0.25, horizon=400, input_bounds={"u1": 5, "u2": 2.5})
+    settings = ControllerSettings(dt=0.25, horizon=400, input_bounds={"u1": 5, "u2": 2.5}, max_iterations=100,
+                                  cold_max_iterations=300)
     files = write_proof(analysis, tmp_path_factory.mktemp("proof-settings"), pdf=True, controller_settings=settings)
     return files, analysis
 
@@ -121,6 +122,7 @@ def test_the_pdf_lists_the_mpc_settings(with_settings):
     assert "N=400" in text and "T=Nδt=100s" in text
     assert "−5≤u1≤5" in text or "-5≤u1≤5" in text
     assert "Ipopt" in text or "ipopt" in text
+    assert "iterationlimitpersolve" in text and "100(fromacoldguess300)" in text
 
 
 # ---------------------------------------------------------------- what the document contains

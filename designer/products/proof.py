@@ -287,6 +287,10 @@ def _settings_context(settings, controller=None) -> list[tuple[str, str]] | None
             rows.append((label, tex_escape(getattr(settings, attr))))
     if hasattr(settings, "tolerance"):
         rows.append(("solver tolerance", f"${sp.latex(sp.Float(float(settings.tolerance), 3))}$"))
+    if hasattr(settings, "max_iterations"):
+        cold = getattr(settings, "cold_max_iterations", None)
+        limit = f"${int(settings.max_iterations)}$" + ("" if cold is None else f" (from a cold guess ${int(cold)}$)")
+        rows.append(("iteration limit per solve", limit))
     return rows
 
 
