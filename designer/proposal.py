@@ -322,7 +322,8 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
     if "max_iterations" not in stated:
         changes["max_iterations"] = (MAX_ITERATIONS, "solves near the setpoint, at the floating-point floor of the cost, "
                                                      "fail on any iteration limit, and a higher one only costs time")
-    if "cold_max_iterations" not in stated:
+    # a stated limit holds for the cold solves too (the paper's vehicles state theirs)
+    if "cold_max_iterations" not in stated and "max_iterations" not in stated:
         changes["cold_max_iterations"] = (COLD_MAX_ITERATIONS, "the first solve has no plan to fall back on, and a "
                                                                "restart's guess starts far from an optimum")
     T = _by_depth(HORIZON_TIME, k)

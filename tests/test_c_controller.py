@@ -129,7 +129,8 @@ def test_a_failed_solve_makes_the_demo_exit_non_zero(tmp_path):
     model = model_from_strings(HOSTILE, ["_", "__class__", "θ"], ["v1", "v2"],
                                G=[["cos(θ)", 0], ["sin(θ)", 0], [0, 1]],
                                actuation={"D": [2, "1/2"], "inputs": ["u1", "u2"]})
-    d = design(model, {"certify": False, "horizon": 5, "dt": 0.1, "max_iterations": 1, "input_bounds": {"u1": 1, "u2": 1}})
+    d = design(model, {"certify": False, "horizon": 5, "dt": 0.1, "max_iterations": 1, "cold_max_iterations": 1,
+                       "input_bounds": {"u1": 1, "u2": 1}})
     files = write_c_controller(d.controller, tmp_path / "failing", start=dict(d.start), duration=0.3)
     assert files.solver == "ipopt"
     _build(tmp_path / "failing")
@@ -157,7 +158,9 @@ def test_a_failed_solve_makes_the_demo_exit_non_zero(tmp_path):
     {"jit": False, "warm_start": "primal", "warm_mu_init": None, "terminal_rest": True},
 ], ids=["sqpmethod", "stages", "mapped", "terminal-rest"])
 def test_other_solvers_and_settings_give_the_library_s_inputs(tmp_path, changes):
-    d = design(load_model("diffdrive"), {"certify": False, "horizon": 5, "solver": "ipopt", **changes})
+    # one iteration limit for the cold and the warm solves: where nothing else differs, one solver
+    d = design(load_model("diffdrive"), {"certify": False, "horizon": 5, "solver": "ipopt", "cold_max_iterations": None,
+                                         **changes})
     files = write_c_controller(d.controller, tmp_path / "c", start=dict(d.start), duration=0.5)
     names = {p.name for p in files.files}
     makefile = (tmp_path / "c" / "Makefile").read_text()

@@ -87,6 +87,9 @@ _REPORTED = (
 )
 
 
+_NAME_WIDTH = max(map(len, _REPORTED))
+
+
 def format_design_report(d) -> str:
     """The report of a :class:`~designer.Design`: the analysis, the certified constants
     of (4), the controller's settings with where each came from, and the design's notes."""
@@ -138,7 +141,7 @@ def format_design_report(d) -> str:
             if (o.origin, o.why) not in reasons:
                 reasons.append((o.origin, o.why))
             tag += f" {reasons.index((o.origin, o.why)) + 1}"
-        lines.append(f"  {name:<17} {value!s:<40} [{tag}]")
+        lines.append(f"  {name:<{_NAME_WIDTH}} {value!s:<40} [{tag}]")
     for k, (origin, why) in enumerate(reasons, 1):
         lines.append(f"  [{origin} {k}] {why}")
     for note in d.notes:
