@@ -150,8 +150,8 @@ COMPILED = 3
 #: Proposed iteration limit per solve.  The solves of an end game at the floating-point floor
 #: of the cost (the value no longer falls) fail on any limit: with 300 the robot towing two
 #: trailers had not finished its 400 s within 20 minutes, with 100 it parks (measured
-#: 2026-12-18; the car with a trailer parks at 368 s instead of 352 s, the chained form of 5
-#: states as before).
+#: 2026-12-18, uncompiled; there the car with a trailer parked at 368 s instead of 352 s and
+#: the chained form of 5 states as before; compiled, the car with a trailer parks at 301 s).
 MAX_ITERATIONS = 100
 #: Proposed iteration limit of a solve from a cold guess: the first solve has no plan to fall
 #: back on (the car with two trailers' takes 215 to 225 iterations), the restarts' guesses start

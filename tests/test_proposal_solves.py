@@ -33,3 +33,12 @@ def test_the_controller_is_compiled_from_degree_3_where_a_compiler_is_found(monk
     assert shallow.settings.controller.jit is False and shallow.settings.origin("jit").origin == "default"
     stated = design(load_model("chained-4"), {"certify": False, "jit": False})
     assert stated.settings.controller.jit is False and stated.settings.origin("jit").origin == "argument"
+
+
+def test_a_stated_iteration_limit_holds_for_the_cold_solves_too():
+    car = design(load_model("car"), {"certify": False, "jit": False})  # its file states 500
+    assert (car.settings.controller.max_iterations, car.settings.controller.cold_max_iterations) == (500, None)
+    assert car.controller.solver_options(False)["ipopt"]["max_iter"] == 500
+    stated = design(load_model("unicycle"), {"certify": False, "max_iterations": 40})
+    assert stated.settings.controller.cold_max_iterations is None
+    assert stated.settings.origin("cold_max_iterations").origin == "default"
