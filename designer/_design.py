@@ -192,7 +192,10 @@ def _start_pairs(model: Model, start: Mapping[str, float] | tuple) -> tuple[tupl
     out = []
     for name, value in items:
         if name not in names:
-            raise SettingsError(f"start: {name!r} is not a state; the states are {', '.join(names)}.", field="start")
+            from .model._parsing import did_you_mean
+
+            raise SettingsError(f"start: {name!r} is not a state{did_you_mean(name, names)}; the states are "
+                                f"{', '.join(names)}.", field="start")
         value = float(value)
         if not math.isfinite(value):
             raise SettingsError(f"start: {name} = {value} is not a finite number.", field="start", entry=name)

@@ -53,7 +53,7 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
 * **Input bounds.** None: the proposal does not invent actuator limits; bounds make the
   horizon needed longer (state them in ``[controller]`` where they are known).  At
   :data:`SPEED_BOUNDED` and from :data:`BALANCED` on, the speeds (the velocity states of the extension) get
-  ``|v_j| <= 1 / dt``, one length unit per sampling interval.  A robot with an off-axle trailer
+  ``|v_j| <= 1 / dt``, one unit (a metre, a radian) per sampling interval.  A robot with an off-axle trailer
   otherwise planned 20 m/s from rest into a point where it stood still for good, and at degree 5
   the balanced cost drives so fast that between samples, where no bound is enforced, the plant
   leaves the RK4 prediction (the car with two trailers ran its steering past pi/2).
@@ -348,7 +348,7 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
         if bounds:
             changes["state_bounds"] = (
                 bounds,
-                f"speeds of at most one length unit per sampling interval ({_speed_text(bounds)}): "
+                f"speeds of at most one unit (a metre, a radian) per sampling interval ({_speed_text(bounds)}): "
                 + ("the plant then follows the RK4 prediction between samples, where the bounds are not enforced"
                    if k >= BALANCED else
                    "unbounded, a first plan can race into a point where the vehicle then stands still for good "

@@ -126,7 +126,7 @@ def test_cli_design(tmp_path, capsys):
 def test_cli_design_without_latex_says_how_to_get_it(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path / "empty"))
     rc = main(["design", "unicycle", "--out", str(tmp_path / "u"), "--no-progress", "--no-simulation"])
-    text = capsys.readouterr().out
+    text = capsys.readouterr().err  # notes go to stderr, the results to stdout
     assert rc == 0
     assert "pdflatex not found" in text and "apt-get install texlive-latex-base" in text
     assert (tmp_path / "u" / "proof-unicycle.tex").exists()

@@ -78,7 +78,11 @@ def test_a_short_horizon_is_not_shown_to_work(tmp_path, capsys):
         (["--horizons", "20,10"], "increasing order"),
         (["--horizons", "ten"], "whole numbers"),
         (["--duration", "0.01"], "shorter than one sampling interval"),
-        (["--samples", "0"], "samples must be a positive integer"),
+        (["--samples", "0"], "--samples must be an integer >= 1"),
+        (["--samples", "many"], "--samples must be an integer >= 1 (sphere points per kind), got 'many'"),
+        (["--workers", "two"], "--workers must be an integer >= 1"),
+        (["--radius", "-0.1"], "--radius must be a positive number"),
+        (["--horizon", "abc"], "--horizon must be an integer >= 1 (the number of intervals N), got 'abc'"),
         (["--state-tolerances", "x=0"], "must be positive"),
     ],
 )
@@ -86,6 +90,7 @@ def test_impossible_requests_exit_2(capsys, argv, match):
     assert main(["horizon", "unicycle", "--serial", "--no-progress", *argv]) == 2
     err = capsys.readouterr().err
     assert match in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1, err  # one line, not argparse's usage
 
 
 def test_bad_horizons_in_the_library_call(unicycle):

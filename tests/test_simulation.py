@@ -150,7 +150,9 @@ def test_default_accuracy_watches_the_pose_states_present():
     "argv, match",
     [
         (["simulate", "unicycle", "--start", "q=1"], r"start: 'q' is not a state; the states are x, y, theta, v1, v2"),
-        (["simulate", "diffdrive", "--horizon", "0"], "horizon N must be a positive integer"),
+        (["simulate", "unicycle", "--start", "thta=1"], r"start: 'thta' is not a state \(did you mean 'theta'\?\)"),
+        (["simulate", "diffdrive", "--horizon", "0"], r"--horizon must be an integer >= 1 \(the number of intervals N\)"),
+        (["simulate", "diffdrive", "--horizon", "abc"], r"--horizon must be an integer >= 1 .*got 'abc'"),
         (["simulate", "diffdrive", "--dt", "-0.1"], "dt must be a positive sampling time"),
         (["simulate", "diffdrive", "--bounds", "u1=0.1:1"], r"bounds \[0.1, 1.0\] on input 'u1' exclude 0"),
         (["simulate", "car", "--start", "phi=2"], r"start: phi = 2 lies outside the bounds \[-1.0472, 1.0472\]"),
@@ -232,7 +234,8 @@ def test_deep_vehicles_are_judged_parked_at_one_centimetre():
                            input_names=tuple(u.name for u in c.model.inputs), setpoint=np.zeros(c.n), wall_time=0.0,
                            settling_time=0.0, tolerances=tuple(zip(names, coarse)))
     assert "parked" in format_closed_loop(run)
-    assert "within 0.01 on x, y, v1; 0.0175 on phi, theta0, theta1, v2" in format_closed_loop(run)
+    assert ("within 0.01 (m, or m/s for a speed) on x, y, v1; 0.0175 rad (1 degree; per second for a rate) on phi, "
+            "theta0, theta1, v2") in format_closed_loop(run)
 
 
 def test_rates_of_angles_are_judged_in_degrees_per_second():
@@ -270,5 +273,5 @@ def test_failed_solves_after_settling_are_counted_apart(integrator_run):
     run = replace(r, success=success, settling_time=float(r.t[-3]))
     s = run.summary()
     assert (s["failed_steps"], s["failed_steps_after_settling"]) == (3, 2)
-    assert f"failed solves: 3 of {r.u.shape[0]} (2 of them after the run settled)" in format_closed_loop(run)
+    assert f"failed solves: 3 of {r.u.shape[0]} (2 of them after the run settled); a failed step applies" in format_closed_loop(run)
     assert replace(run, settling_time=None).summary()["failed_steps_after_settling"] == 0

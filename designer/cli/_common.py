@@ -50,7 +50,7 @@ def add_analysis_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--eta", default=None, help="exponent eta of (4) (default: the residual's, the largest possible)")
     g.add_argument("--budget", type=float, default=None, metavar="SECONDS",
                    help="time budget of each symbolic stage (default 300 s, or DESIGNER_BUDGET)")
-    g.add_argument("--subdivisions", type=int, default=None, metavar="N",
+    g.add_argument("--subdivisions", default=None, metavar="N",
                    help="box pieces per residual component for the certificate (default 1000): more refine its bound")
 
 
@@ -60,7 +60,7 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
 
     g = p.add_argument_group("controller (defaults: the model file's [controller], else ControllerSettings)")
     g.add_argument("--dt", default=None, help="sampling time in s")
-    g.add_argument("--horizon", type=int, default=None, help="number of intervals N")
+    g.add_argument("--horizon", default=None, help="number of intervals N")
     g.add_argument("--bounds", default=None, help="input bounds, e.g. 'u1=0.2,u2=pi/5' (|u| <= b) or 'u1=-1:2'")
     g.add_argument("--state-bounds", default=None, help="state bounds, e.g. 'phi=pi/3'")
     g.add_argument("--solver", choices=SOLVERS, default=None, help="NLP solver (default ipopt)")
@@ -145,6 +145,9 @@ def changes_from_args(args: argparse.Namespace) -> dict[str, Any]:
         value = getattr(args, name, None)
         if value is not None:
             changes[name] = value
+    for name, meaning in (("horizon", "the number of intervals N"), ("subdivisions", "box pieces per residual component")):
+        if changes.get(name) is not None:
+            changes[name] = parse_count(changes[name], f"--{name}", meaning)
     text = getattr(args, "max_length", None)
     if text is not None:
         changes["max_length"] = parse_max_length(text)
@@ -159,20 +162,27 @@ def changes_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return changes
 
 
+def parse_count(text: str, option: str, meaning: str, minimum: int = 1, hint: str = "") -> int:
+    """A whole number of at least ``minimum`` given on the command line, or one clear error.
+
+    >>> parse_count("40", "--horizon", "the number of intervals N")
+    40
+    """
+    value = str(text).strip()
+    if not re.fullmatch(r"\+?[0-9]+", value) or int(value) < minimum:
+        raise SettingsError(f"{option} must be an integer >= {minimum} ({meaning}), got {text!r}{hint}.",
+                            field=option.lstrip("-").replace("-", "_"))
+    return int(value)
+
+
 def parse_max_length(text: str) -> int:
     """``--max-length K``: the longest Lie bracket the rank condition tries, an integer >= 1.
 
     >>> parse_max_length("9")
     9
     """
-    value = str(text).strip()
-    if not re.fullmatch(r"\+?[0-9]+", value) or int(value) < 1:
-        raise SettingsError(
-            f"--max-length must be an integer >= 1 (the longest Lie bracket the rank condition tries), got "
-            f"{text!r}; leave it out to search up to the time budget.",
-            field="max_length",
-        )
-    return int(value)
+    return parse_count(text, "--max-length", "the longest Lie bracket the rank condition tries",
+                       hint="; leave it out to search up to the time budget")
 
 
 def load_model_from_args(args: argparse.Namespace):

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from ._common import add_controller_arguments, add_model_argument, make_design
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     s = d.settings.controller
     print(f"wrote {path} (N = {s.horizon}, dt = {s.dt} s, {s.solver}); run it with: python {path}")
     for note in d.notes:
-        print(f"note: {note}")
+        print(f"note: {note}", file=sys.stderr)
     return 0
 
 
@@ -85,5 +86,5 @@ def _run_c(args: argparse.Namespace) -> int:
         print(f"removed {', '.join(files.removed)}: written there by an earlier generation, not used by this one")
     print(f"build and run: make -C {folder.path} && {folder.path / 'mpc_demo'}")
     for note in (*files.notes, *d.notes):
-        print(f"note: {note}")
+        print(f"note: {note}", file=sys.stderr)
     return 0

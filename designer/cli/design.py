@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     for role, path in files.files.items():
         print(f"wrote {role:12s} {path}")
     for note in files.notes:
-        print(f"note: {note}")
+        print(f"note: {note}", file=sys.stderr)
     if files.result is None:
         return 0
     if files.result.interrupted:

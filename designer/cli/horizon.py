@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 from ..errors import SettingsError
@@ -23,6 +24,7 @@ from ._common import (
     add_force_argument,
     add_model_argument,
     make_design,
+    parse_count,
 )
 
 DEFAULT_HORIZONS = "10,20,40,80,160"
@@ -49,15 +51,15 @@ def add_search_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("horizon search")
     g.add_argument("--horizons", default=DEFAULT_HORIZONS,
                    help=f"numbers of intervals N to try, increasing (default {DEFAULT_HORIZONS})")
-    g.add_argument("--samples", type=int, default=4, help="sphere points per kind (approximation, true system); default 4")
-    g.add_argument("--radius", type=float, default=0.1, help="radius of the true system's homogeneous sphere (default 0.1)")
-    g.add_argument("--seed", type=int, default=0, help="seed of the sphere points (default 0)")
+    g.add_argument("--samples", default="4", help="sphere points per kind (approximation, true system); default 4")
+    g.add_argument("--radius", default="0.1", help="radius of the true system's homogeneous sphere (default 0.1)")
+    g.add_argument("--seed", default="0", help="seed of the sphere points (default 0)")
     g.add_argument("--all", action="store_true", help="try every horizon, not only up to the first stabilizing one")
     x = g.add_mutually_exclusive_group()
     x.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="address of an existing Dask scheduler, e.g. tcp://127.0.0.1:8786 (default: a LocalCluster)")
     x.add_argument("--serial", action="store_true", help="run the closed loops in this process, without Dask")
-    g.add_argument("--workers", type=int, default=2, help="worker processes of the LocalCluster (default 2)")
+    g.add_argument("--workers", default="2", help="worker processes of the LocalCluster (default 2)")
 
 
 def search_horizon(args: argparse.Namespace, d, *, quiet: bool = False):
@@ -65,15 +67,20 @@ def search_horizon(args: argparse.Namespace, d, *, quiet: bool = False):
     from tqdm.auto import tqdm
 
     from ..control.horizon import horizon_search
+    from ..model import parse_number
 
     horizons = parse_horizons(args.horizons)
-    if args.workers < 1:
-        raise SettingsError(f"--workers must be at least 1, got {args.workers}.")
+    samples = parse_count(args.samples, "--samples", "sphere points per kind")
+    seed = parse_count(args.seed, "--seed", "the seed of the sphere points", minimum=0)
+    workers = parse_count(args.workers, "--workers", "worker processes of the LocalCluster")
+    radius = parse_number(args.radius, where="--radius")
+    if not (math.isfinite(radius) and radius > 0):
+        raise SettingsError(f"--radius must be a positive number (the true system's sphere), got {args.radius!r}.")
     if d.duration < d.settings.controller.dt:
         raise SettingsError(f"the closed loop of {d.duration:g} s is shorter than one sampling interval "
                             f"({d.settings.controller.dt:g} s); give a longer --duration.")
     scheduler = None if args.serial else (args.scheduler or "local")
-    bar = tqdm(total=len(horizons) * (2 * args.samples + 1), desc="horizon search", unit="loop",
+    bar = tqdm(total=len(horizons) * (2 * samples + 1), desc="horizon search", unit="loop",
                disable=quiet or args.no_progress, file=sys.stderr, leave=False)
 
     def progress(done: int, total: int, label: str) -> None:
@@ -81,8 +88,8 @@ def search_horizon(args: argparse.Namespace, d, *, quiet: bool = False):
         bar.set_postfix_str(label)
 
     try:
-        return horizon_search(d, horizons, samples=args.samples, radius=args.radius, seed=args.seed,
-                              scheduler=scheduler, workers=args.workers, stop_at_first=not args.all,
+        return horizon_search(d, horizons, samples=samples, radius=radius, seed=seed,
+                              scheduler=scheduler, workers=workers, stop_at_first=not args.all,
                               progress=progress)
     finally:
         bar.close()

@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write("\n")
     else:
         for note in d.notes:
-            print(f"note: {note}")
+            print(f"note: {note}", file=sys.stderr)
         if steps:
             print(res)
             print(format_closed_loop(res))

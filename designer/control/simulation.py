@@ -517,7 +517,10 @@ def _watched(names: Sequence[str], given: object, default, what: str) -> tuple[t
     items = tuple((str(k), float(v)) for k, v in (given.items() if isinstance(given, Mapping) else given))
     for nm, tol in items:
         if nm not in names:
-            raise SettingsError(f"{what} watches {nm!r}, which is not a state; the states are {list(names)}.")
+            from ..model._parsing import did_you_mean
+
+            raise SettingsError(f"{what} watches {nm!r}, which is not a state{did_you_mean(nm, names)}; the states "
+                                f"are {', '.join(names)}.")
         if not (tol > 0 and math.isfinite(tol)):
             raise SettingsError(f"the {what} tolerance of {nm!r} must be a positive number, got {tol}.")
     return items

@@ -153,6 +153,15 @@ def _bounds(pairs) -> str:
     return ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in pairs) or "none"
 
 
+def _tolerance_text(tol: float) -> str:
+    """A tolerance with the unit a reader needs: ``0.0175 rad (1 degree)``, ``0.001 m (1 mm)``."""
+    import math
+
+    if math.isclose(tol, math.pi / 180):
+        return f"{tol:.3g} rad (1 degree; per second for a rate)"
+    return f"{tol:.3g} (m, or m/s for a speed)"
+
+
 def rise_text(factor: float) -> str:
     """A one-step rise of the value: ``0.66 %`` below a doubling, ``a factor 7.4e+03`` above
     (the report and the proof sketch word it alike)."""
@@ -167,7 +176,8 @@ def format_closed_loop(result) -> str:
     if s["settled"]:
         lines.append(f"  parked: every state inside its tolerance from t = {s['settling_time']:.2f} s to the end "
                      f"({s['duration']:g} s); within "
-                     + "; ".join(f"{tol:.3g} on {', '.join(names)}" for tol, names in result.tolerance_groups().items()))
+                     + "; ".join(f"{_tolerance_text(tol)} on {', '.join(names)}"
+                                 for tol, names in result.tolerance_groups().items()))
     else:
         lines.append(f"  DID NOT PARK within {s['duration']:g} s" + (" (interrupted)" if s["interrupted"] else ""))
         failure = result.metadata.get("plant_failure")
@@ -176,7 +186,8 @@ def format_closed_loop(result) -> str:
         for name, dev in s["out_of_tolerance"].items():
             lines.append(f"    {name}: |deviation| = {dev['deviation']:.3g} at the end (tolerance {dev['tolerance']:.3g})")
     lines.append("  first sub-mm, sub-degree pose (the paper's figure): "
-                 + ("not reached" if t is None else f"t = {t:.2f} s"))
+                 + ("not reached" if t is None else f"t = {t:.2f} s"
+                    + ("" if s["settled"] else " (passing through: the pose alone, not every state, and not to stay)")))
     rise = s["value_increase_max"]
     if rise is None:
         lines.append("  value function: fewer than two steps")
@@ -200,7 +211,10 @@ def format_closed_loop(result) -> str:
         lines.append(line)
     later = s.get("failed_steps_after_settling") or 0
     lines.append(f"  failed solves: {s['failed_steps']} of {s['steps']}"
-                 + (f" ({later} of them after the run settled)" if later else "") + "; solve time median "
+                 + (f" ({later} of them after the run settled)" if later else "")
+                 + ("; a failed step applies the previous plan shifted by one interval (or the failed solve's iterate "
+                    "rolled out), it does not stop the run" if s["failed_steps"] else "")
+                 + "; solve time median "
                  f"{1e3 * (s['solve_time_median'] or 0):.1f} ms, max {1e3 * (s['solve_time_max'] or 0):.1f} ms")
     if s.get("restart_steps"):
         n = s["restart_steps"]
