@@ -350,7 +350,8 @@ class ModelDesigner:
         base = getattr(self, "_base", None)
         if base is not None and {s.name for s in base.states} == set(arguments["states"]):
             # the form was filled from this model: keep what the form does not show
-            arguments["pose"] = base.pose and {"position": base.pose.position, "heading": base.pose.heading}
+            arguments["pose"] = base.pose and {"position": base.pose.position, "heading": base.pose.heading,
+                                               "angles": base.pose.angles}
             arguments["settings"] = {section: dict(pairs) for section, pairs in base.settings}
             arguments["source"] = base.source
         if not arguments["states"]:

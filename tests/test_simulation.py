@@ -275,3 +275,37 @@ def test_failed_solves_after_settling_are_counted_apart(integrator_run):
     assert (s["failed_steps"], s["failed_steps_after_settling"]) == (3, 2)
     assert f"failed solves: 3 of {r.u.shape[0]} (2 of them after the run settled); a failed step applies" in format_closed_loop(run)
     assert replace(run, settling_time=None).summary()["failed_steps_after_settling"] == 0
+
+
+def test_a_declared_angle_is_judged_in_degrees(tmp_path):
+    from designer import model_from_toml
+    from designer.control.simulation import ANGLE_TOLERANCE, LENGTH_TOLERANCE, default_tolerances
+    from designer.errors import ModelError
+
+    text = """
+name = "rolling coin"
+states = ["x", "y", "theta", "phi"]
+inputs = ["v1", "v2"]
+[parameters]
+r = 0.3
+[kinematics]
+G = [["r*cos(theta)", 0], ["r*sin(theta)", 0], [0, 1], [1, 0]]
+[pose]
+position = ["x", "y"]
+heading = "theta"
+"""
+    path = tmp_path / "coin.toml"
+    path.write_text(text)
+    coin = model_from_toml(path)
+    assert [s.name for s in coin.angle_states] == ["theta"]  # the rolling angle is in no sine or cosine
+    path.write_text(text + 'angles = ["phi"]\n')
+    coin = model_from_toml(path)
+    assert [s.name for s in coin.angle_states] == ["theta", "phi"]
+    tolerances = dict(default_tolerances(coin.with_unit_actuation().second_order()))
+    assert tolerances["phi"] == ANGLE_TOLERANCE and tolerances["x"] == LENGTH_TOLERANCE
+    assert tolerances["v2"] == ANGLE_TOLERANCE  # the turning rate moves theta only
+    assert tolerances["v1"] == LENGTH_TOLERANCE  # the rolling rate moves x as well as phi
+    for bad, match in (('angles = ["psi"]', "'psi', which is not a state"), ('angles = "phi"', "must be a list")):
+        path.write_text(text + bad + "\n")
+        with pytest.raises(ModelError, match=match):
+            model_from_toml(path)

@@ -27,7 +27,7 @@ SECTIONS: Mapping[str, tuple[str, ...] | None] = {
     "setpoint": None,
     "actuation": ("D", "inputs"),
     "bounds": None,
-    "pose": ("position", "heading"),
+    "pose": ("position", "heading", "angles"),
     # design settings a model file may state (checked by designer.settings, which knows them)
     "cost": None,
     "controller": None,
@@ -68,12 +68,16 @@ def _pose(pose: Pose | Mapping[str, Any] | None, states: tuple[sp.Symbol, ...]) 
             raise ModelError(f"[pose] position must name two states, e.g. [\"x\", \"y\"]; got {position!r}.", field="pose")
     if heading is not None and not isinstance(heading, str):
         raise ModelError(f"[pose] heading must name one state, e.g. \"theta\"; got {heading!r}.", field="pose")
-    for name in [*(position or ()), *([heading] if heading else [])]:
+    angles = pose.get("angles", ())
+    if not (isinstance(angles, (list, tuple)) and all(isinstance(a, str) for a in angles)):
+        raise ModelError(f"[pose] angles must be a list of state names, e.g. [\"phi\"]; got {angles!r}.", field="pose")
+    for name in [*(position or ()), *([heading] if heading else []), *angles]:
         if normalized(name) not in by_form:
             raise ModelError(f"[pose] names {name!r}, which is not a state; the states are {', '.join(names)}.", field="pose")
     return Pose(
         position=tuple(by_form[normalized(p)] for p in position) if position else None,
         heading=by_form[normalized(heading)] if heading else None,
+        angles=tuple(by_form[normalized(a)] for a in angles),
     )
 
 

@@ -57,10 +57,13 @@ class Pose:
     ----------
     position: names of the two position states ``(x, y)``, or ``None``.
     heading: name of the heading angle, or ``None``.
+    angles: names of further states that are angles although they appear in no trigonometric
+        function of the model (a wheel's rolling angle): judged in degrees when parked.
     """
 
     position: tuple[str, str] | None = None
     heading: str | None = None
+    angles: tuple[str, ...] = ()
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -320,15 +323,16 @@ class Model:
 
     @property
     def angle_states(self) -> tuple[sp.Symbol, ...]:
-        """The states that are angles: the declared heading and every state that appears
-        inside a trigonometric function of the model (a heading, a steering or a trailer
-        angle); the others are read as lengths (or, in an extension, velocities)."""
+        """The states that are angles: the declared heading and ``[pose] angles``, and every
+        state that appears inside a trigonometric function of the model (a heading, a
+        steering or a trailer angle); the others are read as lengths (or, in an extension,
+        velocities)."""
         expr = self.G if self.G is not None else self.f
         inside: set[sp.Symbol] = set()
         for trig in sp.ImmutableMatrix(expr).atoms(sp.sin, sp.cos, sp.tan, sp.cot, sp.sec, sp.csc):
             inside |= trig.free_symbols
-        heading = self.pose.heading if self.pose else None
-        return tuple(s for s in self.states if s in inside or s.name == heading)
+        declared = {self.pose.heading, *self.pose.angles} if self.pose else set()
+        return tuple(s for s in self.states if s in inside or s.name in declared)
 
     @property
     def angular_rates(self) -> tuple[sp.Symbol, ...]:
