@@ -428,6 +428,12 @@ def test_the_budget_option(capsys):
 
     assert main(["analyze", "unicycle", "--budget", "-1", "--no-progress"]) == 2
     assert "--budget must be a positive number of seconds" in capsys.readouterr().err
+    # a value that is no number at all: one line too, not argparse's usage
+    for argv in (["analyze", "unicycle", "--budget", "soon"], ["paper", "--vehicle", "diffdrive", "--duration", "x"],
+                 ["controller", "unicycle", "--out", "m.py", "--demo-duration", "long"]):
+        assert main([*argv, "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and "non-numeric value" in err, err
 
 
 def test_a_parameter_beyond_floating_point_is_refused(tmp_path, capsys):

@@ -48,7 +48,7 @@ def add_analysis_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--d-rule", choices=("lcm", "prod"), default=None, help="rule for d when not given")
     g.add_argument("--rho", default=None, help="radius of the certificate's box |z|, |v| <= rho (default: chosen)")
     g.add_argument("--eta", default=None, help="exponent eta of (4) (default: the residual's, the largest possible)")
-    g.add_argument("--budget", type=float, default=None, metavar="SECONDS",
+    g.add_argument("--budget", default=None, metavar="SECONDS",
                    help="time budget of each symbolic stage (default 300 s, or DESIGNER_BUDGET)")
     g.add_argument("--subdivisions", default=None, metavar="N",
                    help="box pieces per residual component for the certificate (default 1000): more refine its bound")
@@ -175,6 +175,20 @@ def parse_count(text: str, option: str, meaning: str, minimum: int = 1, hint: st
     return int(value)
 
 
+def parse_seconds(text: str, option: str) -> float:
+    """A positive, finite number of seconds given on the command line, or one clear error.
+
+    >>> parse_seconds("2.5", "--demo-duration")
+    2.5
+    """
+    from ..model import parse_number
+
+    value = float(parse_number(str(text), where=option))
+    if not (value > 0 and math.isfinite(value)):
+        raise SettingsError(f"{option} must be a positive number of seconds, got {text!r}.")
+    return value
+
+
 def parse_max_length(text: str) -> int:
     """``--max-length K``: the longest Lie bracket the rank condition tries, an integer >= 1.
 
@@ -202,8 +216,7 @@ def make_design(args: argparse.Namespace, *, certify: bool, quiet: bool = False,
     """Model and settings from the command line -> :func:`designer.design`, with a progress bar."""
     budget = getattr(args, "budget", None)
     if budget is not None:
-        if not (budget > 0 and math.isfinite(budget)):
-            raise SettingsError(f"--budget must be a positive number of seconds, got {budget:g}.")
+        budget = parse_seconds(budget, "--budget")
     previous = os.environ.get("DESIGNER_BUDGET")
     try:
         if budget is not None:  # the stages read their budget from the environment when they start

@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._common import add_controller_arguments, add_model_argument, make_design
+from ._common import add_controller_arguments, add_model_argument, make_design, parse_seconds
 from ..errors import SettingsError
 
 LANGUAGES = ("python", "c")
@@ -32,7 +32,7 @@ def add_parser(sub) -> None:
     p.add_argument("--force", action="store_true",
                    help="python: replace --out even if designer did not write that file; c: write into --out even "
                    "if it holds files designer did not write (files of the same names are replaced)")
-    p.add_argument("--demo-duration", type=float, default=None,
+    p.add_argument("--demo-duration", default=None,
                    help=f"seconds simulated by the demo (python: {PYTHON_DEMO_DURATION:g}; c: the design's closed-loop duration)")
     add_controller_arguments(p)
     p.add_argument("--start", default=None,
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
 
     # a bad --out (a folder, a file designer did not write, a place that cannot be written) before any work
     target = OutputFile(args.out, force=args.force)
-    duration = PYTHON_DEMO_DURATION if args.demo_duration is None else args.demo_duration
+    duration = PYTHON_DEMO_DURATION if args.demo_duration is None else parse_seconds(args.demo_duration, "--demo-duration")
     d = make_design(args, certify=False)
     path = write_controller_module(d.controller, target, demo_duration=duration, start=dict(d.start))
     s = d.settings.controller
@@ -72,12 +72,11 @@ def _run_c(args: argparse.Namespace) -> int:
             f"--language c needs the RK4 interval map; --integrator {args.integrator} calls a numerical "
             "integrator CasADi cannot generate as C. Use --integrator rk4."
         )
-    if args.demo_duration is not None and not args.demo_duration > 0:
-        raise SettingsError(f"--demo-duration must be a positive number of seconds, got {args.demo_duration:g}.")
+    demo = None if args.demo_duration is None else parse_seconds(args.demo_duration, "--demo-duration")
     # a bad --out (a file, a folder holding the user's files, a place that cannot be written) before any work
     folder = OutputFolder(args.out, force=args.force, writes=C_FILES)
     d = make_design(args, certify=False)
-    duration = d.duration if args.demo_duration is None else args.demo_duration
+    duration = d.duration if demo is None else demo
     files = write_c_controller(d.controller, folder, start=dict(d.start), duration=duration)
     s = d.settings.controller
     linked = f", linked against {files.casadi_dir}" if files.casadi_dir is not None else ", plain C"

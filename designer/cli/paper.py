@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from ._common import add_force_argument
+from ._common import add_force_argument, parse_seconds
 
 
 def add_parser(sub) -> None:
@@ -24,7 +24,7 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the numbers as JSON")
     p.add_argument("--out", default="paper-results", metavar="DIR", help="folder for figure1.png and the runs")
     add_force_argument(p)
-    p.add_argument("--duration", type=float, default=None, help="simulated seconds (default per scenario)")
+    p.add_argument("--duration", default=None, help="simulated seconds (default per scenario)")
     p.add_argument("--solver", choices=SOLVERS, default=None, help="NLP solver (default per scenario)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -36,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from ..paper import SCENARIOS, format_row, run_scenario
 
     names = list(SCENARIOS) if args.vehicle == "all" else [args.vehicle]
+    duration = None if args.duration is None else parse_seconds(args.duration, "--duration")
     # a bad --out is refused before any run
     out_dir = OutputFolder(args.out, force=args.force, writes=("*.npz", "*.csv", "figure1.png"))
     rows, results = [], {}
@@ -43,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     stopped, name = None, names[0]
     try:
         for name in names:
-            out = run_scenario(name, duration=args.duration, progress=not (args.no_progress or args.json), **changes)
+            out = run_scenario(name, duration=duration, progress=not (args.no_progress or args.json), **changes)
             res = out.pop("result")
             out_dir.save_result(res, f"{name}.npz")
             if res.u.shape[0]:  # a run stopped before its first step has no curve
