@@ -28,7 +28,6 @@ Transcription (theory note, Sections 10 and 11):
 from __future__ import annotations
 
 import math
-import shutil
 import time
 import warnings
 from dataclasses import dataclass, replace
@@ -43,7 +42,7 @@ from ._casadi import to_casadi_function
 from ._restarts import manoeuvre_guesses
 from ._sigint import _SigintWatch
 from ._stages import compiled_stage_functions, structured_nlp
-from ._transcription import compiled, interval_map
+from ._transcription import compiled, has_compiler, interval_map
 from .settings import INTEGRATORS, SOLVERS, ControllerSettings
 from ..errors import DomainError, MissingActuation, ModelError, SettingsError
 from ..model._model import Model
@@ -147,7 +146,7 @@ class MPCController:
             self.F = ca.Function("F", [xs, us], [xf, settings.dt * self.l(at, us)], ["x", "u"], ["xf", "qf"])
         # A model file asks for jit where a C compiler makes the controller real-time; without
         # one the same problem is solved uncompiled (SX, slower) rather than not at all.
-        self.jit = settings.jit and shutil.which("gcc") is not None
+        self.jit = settings.jit and has_compiler()
         if settings.jit and not self.jit:
             warnings.warn(
                 "jit=True compiles the controller with gcc, which is not on PATH: the controller runs "

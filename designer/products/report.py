@@ -154,10 +154,10 @@ def _bounds(pairs) -> str:
 
 
 def _tolerance_text(tol: float) -> str:
-    """A tolerance with the unit a reader needs: ``0.0175 rad (1 degree)``, ``0.001 m (1 mm)``."""
-    import math
+    """A tolerance with the unit a reader needs: ``0.0175 rad (1 degree; ...)``, ``0.001 (m, ...)``."""
+    from ..control.simulation import ANGLE_TOLERANCE
 
-    if math.isclose(tol, math.pi / 180):
+    if tol == ANGLE_TOLERANCE:
         return f"{tol:.3g} rad (1 degree; per second for a rate)"
     return f"{tol:.3g} (m, or m/s for a speed)"
 
