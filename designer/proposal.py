@@ -61,6 +61,11 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   map and its derivatives are compiled (``jit``): a solve of the robot towing two trailers
   (``benchmarks/models/robot-two-trailers.toml``) takes a third of the time, its whole closed
   loop 244 s instead of 596 s; without a compiler the report says what installing one gains.
+* **Variable scaling.** From :data:`SCALED` on, each solve divides the states and inputs by
+  their sizes at the measured state (``variable_scaling = "dilation"``,
+  :meth:`~designer.control.controller.MPCController.sizes`): for the cost (7) the dilation
+  ``eps_i rho^r_i`` that takes the cost's unit sphere to the state (theory note, Section 12), so
+  that every solve near the setpoint sees numbers of order one.
 * **Warm start.** From :data:`BALANCED` on, the shifted plan *and multipliers* (Ipopt's
   adaptive barrier update starts from their small complementarity), ending after
   :data:`DEEP_ACCEPTABLE_ITER` acceptable iterations: 7 to 9 iterations per step for the car with two trailers instead of 50 to 230.
@@ -146,6 +151,16 @@ DEEP_ACCEPTABLE_ITER = 5
 #: machine (the first solve of the chained form of 4 states: 0.04 s instead of 0.99 s), for a
 #: compile of 3 to 9 s.  Below, the solves are fast enough and the compile would dominate.
 COMPILED = 3
+
+#: From this degree of nonholonomy on, the NLP's variables are scaled by the dilation at the
+#: measured state (``variable_scaling = "dilation"``): near the setpoint the deepest
+#: coordinates fall far below 1, Ipopt's absolute tolerances and its tiny-step test stop
+#: seeing them, and its solves end on the iteration limit.  Measured with
+#: ``benchmarks/new_vehicles.py`` (2026-12-24, docs/choosing-settings.md): the failed solves of
+#: the degree-3 models fell from 726 to 258, those of degrees 4 and 5 from 327 to 255, and most
+#: wall times by a third to four fifths; the value rose after settling less often at degree 3
+#: (80 steps to 29) and more often at degrees 4 and 5 (98 to 191).
+SCALED = 3
 
 #: Proposed iteration limit per solve.  The solves of an end game at the floating-point floor
 #: of the cost (the value no longer falls) fail on any limit: with 300 the robot towing two
@@ -387,6 +402,13 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
         else:
             changes["jit"] = (False, "no C compiler on PATH; with gcc installed the interval map would be compiled, "
                                      "and each solve take a fifth to a twentieth of its time")
+    if "variable_scaling" not in stated and k >= SCALED:
+        changes["variable_scaling"] = (
+            "dilation",
+            "each state and input divided by its size at the measured state's level of the cost (eps_i rho^r_i, "
+            "the dilation): near the setpoint the deepest coordinates otherwise fall below the solver's absolute "
+            "tolerances, and its solves end on the iteration limit",
+        )
     if "duration" not in stated:
         top = max(RUN_TIME)
         duration = RUN_TIME[k] if k in RUN_TIME else RUN_TIME[top] * k / top

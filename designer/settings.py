@@ -12,22 +12,26 @@ whether the designer proposes what nobody stated (:class:`ProposalSettings`).
 1. the defaults (origin ``default``);
 2. what the model file states in its ``[cost]``, ``[controller]`` and ``[closed_loop]``
    sections (origin ``model file``, or the section's own ``origin``, e.g. ``paper`` for the
-   library's copies of the paper's vehicles);
+   library's copies of the paper's vehicles), and with ``paper=True`` its ``[paper]``
+   section: the paper's own experiment where it differs from the design (``designer paper``);
 3. the caller's changes (origin ``command line``, ``form`` or ``argument``).
 
 Every key has one meaning and one name (``docs/choosing-settings.md``):
 
 >>> from designer.model import load_model
 >>> s = design_settings(load_model("car"), {"duration": 10}, origin="command line")
->>> s.controller.horizon, s.origin("horizon").origin, s.origin("duration").origin
+>>> s.controller.horizon, s.origin("cost_weights").origin, s.origin("duration").origin
 (400, 'paper', 'command line')
 
 A layer that changes the solver without stating its own ``solver_options`` drops those of
 the layers below: they were written for the other solver (the car's Ipopt "acceptable"
-levels), and the new one would refuse them.  The drop is recorded as the origin of
-``solver_options``:
+levels in its ``[paper]`` section), and the new one would refuse them.  The drop is recorded
+as the origin of ``solver_options``:
 
->>> s = design_settings(load_model("car"), {"solver": "fatrop"}, origin="command line")
+>>> car = load_model("car")
+>>> design_settings(car, paper=True).controller.solver_options[-1]
+('acceptable_tol', 1e-06)
+>>> s = design_settings(car, {"solver": "fatrop"}, origin="command line", paper=True)
 >>> s.controller.solver_options, s.origin("solver_options").why.split(") ")[1]
 ((), "are ipopt's; not passed to fatrop")
 """
@@ -168,6 +172,8 @@ _FILE_SECTIONS: Mapping[str, tuple[str, ...]] = {
     "cost": ("analysis",),
     "controller": ("controller",),
     "closed_loop": ("closed_loop", "certificate", "proposal"),
+    # the paper's own run (designer paper), where it differs from the design's settings
+    "paper": ("controller", "closed_loop"),
 }
 #: Keys of a settings section that describe the section itself.
 _SECTION_META = ("origin", "why")
@@ -259,6 +265,7 @@ def design_settings(
     *,
     origin: str = "argument",
     why: str = "",
+    paper: bool = False,
 ) -> DesignSettings:
     """The settings of a design of ``model``: defaults, then the model file's, then ``changes``.
 
@@ -269,6 +276,8 @@ def design_settings(
     changes: ``{setting: value}`` applied last, e.g. ``{"horizon": 40, "start": {"x": -1}}``;
         the names are the fields of the groups in :data:`SETTING_GROUPS`.
     origin, why: recorded for each of ``changes`` (``command line``, ``form``, ...).
+    paper: apply the file's ``[paper]`` section too, after the others: the settings of the
+        paper's own experiment where they differ from the design's (``designer paper``).
 
     Raises
     ------
@@ -278,7 +287,9 @@ def design_settings(
     """
     settings = DesignSettings()
     label = model.source or model.name
-    for section, pairs in model.settings:
+    # [paper] last; without ``paper`` it is checked but not applied
+    sections = sorted(model.settings, key=lambda item: item[0] == "paper")
+    for section, pairs in sections:
         table = dict(pairs)
         file_origin = str(table.get("origin", "model file"))
         file_why = str(table.get("why", "")) or f"[{section}] of {label}"
@@ -286,12 +297,14 @@ def design_settings(
         for name in values:
             group = _group(name, where=f"[{section}] of {label}")
             if group not in _FILE_SECTIONS[section]:
-                home = next(s for s, g in _FILE_SECTIONS.items() if group in g)
+                home = next(s for s, g in _FILE_SECTIONS.items() if group in g and s != "paper")
                 raise SettingsError(f"{label}: {name!r} belongs in [{home}], not in [{section}].")
         try:
-            settings = settings.with_changes(values, origin=file_origin, why=file_why)
+            applied = settings.with_changes(values, origin=file_origin, why=file_why)
         except SettingsError as exc:
             raise SettingsError(f"{label}, [{section}]: {exc}") from None
+        if section != "paper" or paper:
+            settings = applied
     if changes:
         settings = settings.with_changes(changes, origin=origin, why=why)
     return settings

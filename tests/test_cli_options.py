@@ -79,29 +79,34 @@ def test_every_command_that_analyses_takes_max_length(command):
 
 # ------------------------------------------------------------------ the file's options stay with its solver
 def test_a_change_of_solver_drops_the_options_of_the_other_solver():
-    car = load_model("car")
-    assert dict(design_settings(car).controller.solver_options) == CAR_OPTIONS
-    s = design_settings(car, {"solver": "fatrop"}, origin="command line")
+    car = load_model("car")  # the Ipopt options of its [paper] section
+    assert dict(design_settings(car, paper=True).controller.solver_options) == CAR_OPTIONS
+    s = design_settings(car, {"solver": "fatrop"}, origin="command line", paper=True)
     assert s.controller.solver == "fatrop" and s.controller.solver_options == ()
     o = s.origin("solver_options")
     assert o.origin == "command line"
     assert o.why == ("the solver options acceptable_compl_inf_tol, acceptable_constr_viol_tol, acceptable_dual_inf_tol, "
                      "acceptable_iter, acceptable_tol (paper) are ipopt's; not passed to fatrop")
     # the same solver again, or options given with the new one: nothing dropped
-    same = design_settings(car, {"solver": "ipopt"})
+    same = design_settings(car, {"solver": "ipopt"}, paper=True)
     assert dict(same.controller.solver_options) == CAR_OPTIONS and same.origin("solver_options").origin == "paper"
-    given = design_settings(car, {"solver": "fatrop", "solver_options": {"max_iter": 50}})
+    given = design_settings(car, {"solver": "fatrop", "solver_options": {"max_iter": 50}}, paper=True)
     assert dict(given.controller.solver_options) == {"max_iter": 50}
 
 
-def test_a_file_that_names_its_solver_keeps_its_options(tmp_path):
+def _car_file(tmp_path, controller_lines: str) -> Path:
+    """The library's car with ``controller_lines`` in place of its ``solver_options = {}``."""
     import designer.model.library as library
 
     text = (Path(library.__file__).parent / "car.toml").read_text()
-    text = text.replace('warm_start = "primal"', 'warm_start = "primal"\nsolver = "fatrop"').replace(
-        "solver_options = { acceptable_tol", "solver_options = { max_iter = 40 }\n# { acceptable_tol")
-    path = tmp_path / "car-fatrop.toml"
-    path.write_text(text)
+    assert text.count("solver_options = {}") == 1
+    path = tmp_path / "car-options.toml"
+    path.write_text(text.replace("solver_options = {}", controller_lines))
+    return path
+
+
+def test_a_file_that_names_its_solver_keeps_its_options(tmp_path):
+    path = _car_file(tmp_path, 'solver = "fatrop"\nsolver_options = { max_iter = 40 }')
     s = design_settings(model_from_toml(path))
     assert s.controller.solver == "fatrop" and dict(s.controller.solver_options) == {"max_iter": 40}
     assert dict(design_settings(model_from_toml(path), {"solver": "ipopt"}).controller.solver_options) == {}
@@ -114,14 +119,22 @@ def test_the_car_solves_with_fatrop_without_a_copy_of_its_file():
     assert step.success and np.all(np.isfinite(step.u))
 
 
-def test_the_change_of_solver_is_said_on_the_command_line(capsys):
-    doc, err = _json(capsys, "car", "--solver", "fatrop")
+@pytest.fixture
+def ipopt_car(tmp_path) -> str:
+    """The car with the Ipopt options of its [paper] section in its [controller]."""
+    levels = ", ".join(f"{k} = {v!r}" for k, v in CAR_OPTIONS.items())
+    return str(_car_file(tmp_path, f"solver_options = {{ {levels} }}"))
+
+
+def test_the_change_of_solver_is_said_on_the_command_line(capsys, ipopt_car):
+    path = ipopt_car
+    doc, err = _json(capsys, path, "--solver", "fatrop")
     assert doc["settings"]["controller"]["solver_options"] == []
     assert err.strip() == ("note: the solver options acceptable_compl_inf_tol, acceptable_constr_viol_tol, "
-                           "acceptable_dual_inf_tol, acceptable_iter, acceptable_tol (paper) are ipopt's; not passed "
-                           "to fatrop; give fatrop's own with --solver-option KEY=VALUE")
+                           "acceptable_dual_inf_tol, acceptable_iter, acceptable_tol (model file) are ipopt's; not "
+                           "passed to fatrop; give fatrop's own with --solver-option KEY=VALUE")
     # and the report lists them as cleared, with the reason
-    code, out, _ = _run(capsys, "analyze", "car", "--solver", "fatrop", "--no-certificate", "--no-progress")
+    code, out, _ = _run(capsys, "analyze", path, "--solver", "fatrop", "--no-certificate", "--no-progress")
     line = next(ln for ln in out.splitlines() if ln.lstrip().startswith("solver_options"))
     assert line.split()[1] == "none" and "[command line" in line
 
@@ -157,8 +170,8 @@ def test_options_are_added_replaced_and_removed():
         apply_solver_options(CAR_OPTIONS, {"mu_init": REMOVE})
 
 
-def test_the_command_line_edits_the_file_s_options(capsys):
-    doc, err = _json(capsys, "car", "--solver-option", "print_level=0", "--solver-option", "acceptable_tol=",
+def test_the_command_line_edits_the_file_s_options(capsys, ipopt_car):
+    doc, err = _json(capsys, ipopt_car, "--solver-option", "print_level=0", "--solver-option", "acceptable_tol=",
                      "--solver-option", "acceptable_iter=5")
     options = dict(doc["settings"]["controller"]["solver_options"])
     assert options == {**{k: v for k, v in CAR_OPTIONS.items() if k != "acceptable_tol"}, "print_level": 0,
@@ -178,8 +191,8 @@ def test_an_option_adds_to_the_proposed_ones(capsys):
     assert dict(doc["settings"]["controller"]["solver_options"]) == expected
 
 
-def test_options_of_the_new_solver_with_the_new_solver(capsys):
-    doc, err = _json(capsys, "car", "--solver", "fatrop", "--solver-option", "max_iter=50")
+def test_options_of_the_new_solver_with_the_new_solver(capsys, ipopt_car):
+    doc, err = _json(capsys, ipopt_car, "--solver", "fatrop", "--solver-option", "max_iter=50")
     assert doc["settings"]["controller"]["solver_options"] == [["max_iter", 50]]
     assert "not passed to fatrop" in err
 
@@ -199,18 +212,24 @@ def test_options_of_the_new_solver_with_the_new_solver(capsys):
      "--solver-option mu_strategy='fast': ipopt refuses it (Invalid options were detected by Ipopt.); see the "
      "solver's documentation of 'mu_strategy' for the values it takes."),
     (["--solver-option", "mu_init="],
-     "--solver-option mu_init=: 'mu_init' is not among the solver options to remove (they are: "
-     "acceptable_compl_inf_tol, acceptable_constr_viol_tol, acceptable_dual_inf_tol, acceptable_iter, acceptable_tol)."),
+     "--solver-option mu_init=: 'mu_init' is not among the solver options to remove (the settings state none)."),
     (["--solver", "sqpmethod", "--solver-option", "no_such_option=1"],
      "the solver option 'no_such_option' is not an option of sqpmethod; the solver options given are "
      "['no_such_option']. Remove it (on the command line --solver-option no_such_option=) or give sqpmethod's "
      "own options; a change of solver drops the options the model file states for its own."),
 ])
 def test_a_bad_option_is_one_line_before_any_work(capsys, argv, message):
-    code, out, err = _run(capsys, "simulate", "car", *argv, "--no-progress")
+    code, out, err = _run(capsys, "simulate", "car", *argv, "--no-progress")  # the car states no options
     assert code == 2 and out == ""
     lines = [ln for ln in err.strip().splitlines() if not ln.startswith("note:")]
     assert lines == [f"designer: error: {message}"]
+
+
+def test_the_options_to_remove_are_listed(capsys, ipopt_car):
+    code, _, err = _run(capsys, "simulate", ipopt_car, "--solver-option", "mu_init=", "--no-progress")
+    assert code == 2 and err.strip() == (
+        "designer: error: --solver-option mu_init=: 'mu_init' is not among the solver options to remove (they are: "
+        "acceptable_compl_inf_tol, acceptable_constr_viol_tol, acceptable_dual_inf_tol, acceptable_iter, acceptable_tol).")
 
 
 @pytest.mark.parametrize("solver", ["ipopt", "fatrop"])

@@ -124,24 +124,25 @@ def test_an_active_state_bound_is_the_same_constraint(designs, modules):
     d.controller.reset()
     sol = d.controller.solve(x0)
     X, _ = ctrl.last_plan
-    assert np.max(X[1:, 3]) == pytest.approx(modules["car"].X_UB[3], abs=1e-7)  # active
-    assert np.max(sol.x_pred[1:, 3]) == pytest.approx(d.controller.x_ub[3], abs=1e-7)
+    # active, to the interior point's distance at the car's tolerance 1e-10
+    assert np.max(X[1:, 3]) == pytest.approx(modules["car"].X_UB[3], abs=1e-5)
+    assert np.max(sol.x_pred[1:, 3]) == pytest.approx(d.controller.x_ub[3], abs=1e-5)
     np.testing.assert_allclose(u, sol.u, rtol=0, atol=1e-6)
 
 
 def test_the_module_is_code_not_serialised_functions(designs):
     text = designs["car"][1].read_text()
-    assert "deserialize" not in text and len(text) < 39_000  # the class, checks, three solvers, the guesses of restarts, the shifted plan, its braking tail and terminal rest
+    assert "deserialize" not in text and len(text) < 44_000  # the class, checks, three solvers, the guesses of restarts, the shifted plan, its braking tail, terminal rest and the dilation's sizes
     for line in ("DT = 0.25", "N = 20", "COST_WEIGHTS = [1e12, 1e6, 1e6, 1, 1, 1, 0.01, 0.01]",
                  "COST_EXPONENTS = [12, 4, 6, 12, 12, 12, 12, 12]", "x[4] * ca.tan(x[3]) / P['l'],",
-                 "P['c_v'] * u[0],", "TOLERANCE = 1e-13", "U_UB = np.array([5, 2.5], dtype=float)"):
+                 "P['c_v'] * u[0],", "TOLERANCE = 1e-10", 'VARIABLE_SCALING = "dilation"', "U_UB = np.array([5, 2.5], dtype=float)"):
         assert line in text, line
     assert "# d/dt theta = v1*tan(phi)/l" in text
     # a privileged coordinate and an odd exponent (of |y|): car-trailer-1's module was 119 KB of serialised CasADi
     trailer = render_controller_module(design(load_model("car-trailer-1"), {"certify": False, "horizon": 2}).controller)
     for line in ("x[4] - x[1] / P['d1'],", "ca.fabs(x[1]),", "COST_EXPONENTS = [8, 8 / 3, 8, 4, 2, 8, 8, 8, 8]"):
         assert line in trailer, line
-    assert len(trailer) < 39_000
+    assert len(trailer) < 44_000
     compile(text, "car.py", "exec")
 
 
@@ -212,7 +213,7 @@ def test_edited_bounds_and_tolerance_reach_the_problem(designs, tmp_path):
     d, path = designs["car"]
     edited = _edited(path, tmp_path, [("U_UB = np.array([5, 2.5], dtype=float)", "U_UB = np.array([1, 2.5], dtype=float)"),
                                       ("U_LB = np.array([-5, -2.5], dtype=float)", "U_LB = np.array([-1, -2.5], dtype=float)"),
-                                      ("TOLERANCE = 1e-13 ", "TOLERANCE = 1e-9 ")])
+                                      ("TOLERANCE = 1e-10 ", "TOLERANCE = 1e-9 ")])
     changed = design(load_model("car"), {"certify": False, "horizon": 20, "jit": False, "tolerance": 1e-9,
                                          "input_bounds": {"u1": 1, "u2": 2.5}})
     assert edited.COLD_OPTIONS == changed.controller.solver_options(False)

@@ -62,7 +62,8 @@ def test_analyze_simulate_design_and_the_widget_agree_on_the_car(tmp_path, capsy
         assert simulated["settings"][key] == reference[key], key
     assert reference["horizon"] == 20 and reference["dt"] == 0.25 and reference["objective_scale"] == "value"
     # ... and they say where they came from
-    assert analyzed["settings"]["origins"]["dt"]["origin"] == "paper"
+    assert analyzed["settings"]["origins"]["dt"]["origin"] == "model file"  # the car's [controller]
+    assert analyzed["settings"]["origins"]["cost_weights"]["origin"] == "paper"
     assert analyzed["settings"]["origins"]["horizon"]["origin"] == "command line"
     assert widget.settings.origin("horizon").origin == "form"
 

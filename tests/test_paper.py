@@ -107,11 +107,17 @@ def test_boat_scenario_watches_its_own_states():
 
 def test_the_papers_settings_are_data_in_the_library_files():
     # the car's file states the paper's Section 5 settings; no code looks the name up
-    s = design_settings(load_model("car"))
+    s = design_settings(load_model("car"), paper=True)
     assert (s.controller.dt, s.controller.horizon) == (0.25, 400)
     assert dict(s.controller.input_bounds) == {"u1": (-5.0, 5.0), "u2": (-2.5, 2.5)}
-    assert s.analysis.cost_weights[0] == 10**12 and s.origin("horizon").origin == "paper"
+    assert s.analysis.cost_weights[0] == 10**12 and s.origin("cost_weights").origin == "paper"
     assert (s.closed_loop.start, s.closed_loop.duration) == ((("x", -1.5), ("y", 0.75)), 150.0)
+    assert (s.controller.warm_start, s.controller.tolerance, s.controller.variable_scaling) == ("primal", 1e-13, "none")
+    assert s.origin("tolerance").origin == "paper"
+    # a design parks instead: the same discretisation, solved faster and run until it settles
+    d = design_settings(load_model("car"))
+    assert (d.controller.dt, d.controller.horizon, d.controller.input_bounds) == (0.25, 400, s.controller.input_bounds)
+    assert (d.controller.warm_start, d.controller.variable_scaling, d.closed_loop.duration) == ("primal-dual", "dilation", 520.0)
 
 
 @pytest.mark.slow

@@ -54,7 +54,7 @@ def test_warm_mu_init_has_no_effect_on_the_adaptive_solves():
 
 @pytest.mark.parametrize("changes", [{}, dict(CAR_FAST)])
 def test_car_fast_states_no_setting_without_effect(changes):
-    s = design_settings(load_model("car"), changes).controller
+    s = design_settings(load_model("car"), changes, paper=True).controller  # as run_scenario
     assert s.mu_strategy == "adaptive" and s.solver == "ipopt"
     assert s.warm_mu_init is None
     if changes:

@@ -101,7 +101,7 @@ def test_proposed_for_deep_vehicles_only():
     assert shallow.settings.controller.restarts == 0
     paper = design(load_model("car"), {"certify": False})
     assert paper.settings.controller.restarts == 0  # the paper's controller solves once per step
-    assert paper.settings.origin("restarts").origin == "paper"  # stated in its file: it is of degree 3
+    assert paper.settings.origin("restarts").origin == "model file"  # stated in its file: it is of degree 3
     third = design(load_model("chained-4"), {"certify": False})  # degree of nonholonomy 3
     assert third.settings.controller.restarts > 0 and third.settings.origin("restarts").origin == "proposed"
 

@@ -56,7 +56,7 @@ def add_analysis_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_controller_arguments(p: argparse.ArgumentParser) -> None:
     """How (6) is discretised and solved."""
-    from ..control.settings import INTEGRATORS, SOLVERS, WARM_STARTS
+    from ..control.settings import INTEGRATORS, SOLVERS, VARIABLE_SCALINGS, WARM_STARTS
 
     g = p.add_argument_group("controller (defaults: the model file's [controller], else ControllerSettings)")
     g.add_argument("--dt", default=None, help="sampling time in s")
@@ -67,6 +67,9 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--integrator", choices=INTEGRATORS, default=None, help="integrator over one interval (default rk4)")
     g.add_argument("--warm-start", choices=WARM_STARTS, default=None, help="initial guess after the first solve")
     g.add_argument("--tolerance", default=None, help="solver tolerance (default 1e-13)")
+    g.add_argument("--variable-scaling", choices=VARIABLE_SCALINGS, default=None,
+                   help="'dilation': each solve divides the states and inputs by their sizes at the measured "
+                   "state (proposed from a degree of nonholonomy of 3 on); 'none': the model's units")
     g.add_argument("--jit", action=argparse.BooleanOptionalAction, default=None,
                    help="compile the interval map and its derivatives to C (needs a C compiler); --no-jit to turn off")
     g.add_argument("--time-limit", default=None, metavar="SECONDS",
@@ -141,7 +144,7 @@ def changes_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
     changes: dict[str, Any] = {}
     for name in ("tau", "d", "d_rule", "rho", "eta", "subdivisions", "dt", "horizon", "solver", "integrator",
-                 "warm_start", "tolerance", "jit", "time_limit", "duration"):
+                 "warm_start", "tolerance", "variable_scaling", "jit", "time_limit", "duration"):
         value = getattr(args, name, None)
         if value is not None:
             changes[name] = value

@@ -100,9 +100,9 @@ def apply_solver_options(options: Mapping[str, object], edits: Mapping[str, obje
     for key, value in edits.items():
         if value is REMOVE:
             if key not in out:
-                given = ", ".join(sorted(out)) or "none"
+                given = f"they are: {', '.join(sorted(out))}" if out else "the settings state none"
                 raise SettingsError(f"--solver-option {key}=: {key!r} is not among the solver options to remove "
-                                    f"(they are: {given}).", field="solver_options")
+                                    f"({given}).", field="solver_options")
             del out[key]
         else:
             out[key] = value

@@ -72,31 +72,42 @@ class StructuredNLP:
 
 
 def structured_nlp(
-    E: ca.Function, S: ca.Function, H: ca.Function, n: int, m: int, N: int
+    E: ca.Function, S: ca.Function, H: ca.Function, n: int, m: int, N: int, scaled: bool = False
 ) -> StructuredNLP:
-    """The NLP of ``N`` intervals from the (compiled) stage functions of :func:`stage_functions`."""
+    """The NLP of ``N`` intervals from the (compiled) stage functions of :func:`stage_functions`.
+
+    With ``scaled`` the NLP's variables are the plan divided by ``n + m`` sizes, a parameter
+    after the objective's scale (``variable_scaling = "dilation"``): the stage functions are
+    called at ``z = d z~``, each gap is divided by its state's size, and the derivative
+    blocks are scaled accordingly (``A`` by ``d_j / d_i``, ``b`` by ``d``, ``H`` by
+    ``d_i d_j``, the gaps' multipliers divided by their sizes inside ``H``).  ``cost`` then
+    takes the sizes as its second argument.
+    """
     nz = n + m
     nw = N * nz + n
     w = ca.MX.sym("w", nw)
-    p = ca.MX.sym("p", n + 1)
+    p = ca.MX.sym("p", n + 1 + (nz if scaled else 0))
     x_init, scale = p[:n], p[n]
+    d = p[n + 1:] if scaled else None
     Z = ca.reshape(w[: N * nz], nz, N)
     x_end = w[N * nz:]
     X_next = ca.horzcat(ca.reshape(w[nz: N * nz], nz, N - 1)[:n, :], x_end) if N > 1 else x_end
+    Zs = Z if d is None else ca.repmat(d, 1, N) * Z  # the stages in the model's units
+    per_size = (lambda M: M) if d is None else (lambda M: M / ca.repmat(d[:n], 1, M.shape[1]))
 
     def gaps(XF: ca.MX) -> ca.MX:
-        G = X_next - XF
-        return ca.vertcat(G[:, 0], Z[:n, 0] - x_init, ca.vec(G[:, 1:]))
+        G = X_next - per_size(XF)
+        return ca.vertcat(G[:, 0], Z[:n, 0] - per_size(x_init), ca.vec(G[:, 1:]))
 
-    XF, QF = E.map(N)(Z)
+    XF, QF = E.map(N)(Zs)
     J = ca.sum2(QF)
     nlp = {"x": w, "p": p, "f": scale * J, "g": gaps(XF)}
     ng = N * n + n
 
     # the derivative functions return f and g from S's own x_next and q (one mapped call each)
-    XF, QF, A, b = S.map(N)(Z)
+    XF, QF, A, b = S.map(N)(Zs)
     f_S, g_S = scale * ca.sum2(QF), gaps(XF)
-    grad = ca.vertcat(ca.vec(scale * b), ca.MX.zeros(n))
+    grad = ca.vertcat(ca.vec(scale * (b if d is None else ca.repmat(d, 1, N) * b)), ca.MX.zeros(n))
 
     # Jacobian of the gaps: +I at x_{k+1}, -A_k at z_k (row block of stage k: 0 for k = 0,
     # then n + k n, after the initial-state block); +I at x_0 for the initial state.
@@ -113,20 +124,26 @@ def structured_nlp(
     rows += [n + i for i in range(n)]
     cols += list(range(n))
     source += [0] * n
-    values = ca.vertcat(ca.MX.ones(1), -ca.vec(A.nz[:]))
+    a_values = ca.vec(A.nz[:])
+    if d is not None and a_rows:
+        a_values = a_values * ca.repmat(d[list(a_cols)] / d[list(a_rows)], N, 1)
+    values = ca.vertcat(ca.MX.ones(1), -a_values)
     jac = _placed(ng, nw, rows, cols, values[source])
 
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", ng)
     lam_gaps = ca.horzcat(lam_g[:n], ca.reshape(lam_g[2 * n:], n, N - 1)) if N > 1 else lam_g[:n]
-    blocks = H.map(N)(Z, lam_gaps, lam_f * scale)
+    blocks = H.map(N)(Zs, per_size(lam_gaps), lam_f * scale)
     h_rows, h_cols = H.sparsity_out(0).get_triplet()
     per = len(h_rows)
+    h_values = ca.vec(blocks.nz[:])
+    if d is not None and per:
+        h_values = h_values * ca.repmat(d[list(h_rows)] * d[list(h_cols)], N, 1)
     hess = _placed(
         nw, nw,
         [k * nz + i for k in range(N) for i in h_rows],
         [k * nz + j for k in range(N) for j in h_cols],
-        ca.vec(blocks.nz[:]),
+        h_values,
     ) if per else ca.MX(nw, nw)
 
     options = {
@@ -134,7 +151,12 @@ def structured_nlp(
         "jac_g": ca.Function("nlp_jac_g", [w, p], [g_S, jac], ["x", "p"], ["g", "jac"]),
         "hess_lag": ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"], ["hess"]),
     }
-    return StructuredNLP(nlp=nlp, options=options, cost=ca.Function("J", [w], [J]))
+    if d is None:
+        cost = ca.Function("J", [w], [J])
+    else:
+        sizes = ca.MX.sym("sizes", nz)
+        cost = ca.Function("J", [w, sizes], [ca.Function("J", [w, p], [J])(w, ca.vertcat(ca.MX.zeros(n + 1), sizes))])
+    return StructuredNLP(nlp=nlp, options=options, cost=cost)
 
 
 def library_functions(F: ca.Function) -> list[ca.Function]:

@@ -20,6 +20,9 @@ Transcription (theory note, Sections 10 and 11):
 * with ``jit`` the interval map is compiled to C and called once per interval from an
   MX NLP (exact Hessians at machine-code speed, compiled in seconds whatever ``N``);
 * input box bounds, optional state bounds on ``x1 ... xN``;
+* with ``variable_scaling = "dilation"`` the solver works on the states and inputs divided
+  by their sizes at the measured state (:meth:`MPCController.sizes`, the dilation of the
+  homogeneous approximation), the same problem in numbers of order one;
 * warm start from the previous solution shifted by one interval (primal and,
   for Ipopt, dual); the very first guess respects the bounds and is not ``u = 0``
   (a stationary point of the parking problem).
@@ -40,6 +43,7 @@ import sympy as sp
 from ._brake import brake_map
 from ._casadi import to_casadi_function
 from ._restarts import manoeuvre_guesses
+from ._scaling import axis_cost, dilation_sizes
 from ._sigint import _SigintWatch
 from ._stages import compiled_stage_functions, structured_nlp
 from ._transcription import compiled, has_compiler, interval_map
@@ -181,6 +185,7 @@ class MPCController:
         self._previous: dict[str, np.ndarray] | None = None
         self._last_applied: tuple[float, float] | None = None  # (V, cost of the first interval)
         self._rollout: ca.Function | None = None
+        self._axis_cost: ca.Function | None = None  # the stage cost along each axis (sizes)
         self._restart_wait = self._restart_backoff = 0  # steps until restarts are tried again, and the next wait
 
     # -- construction ---------------------------------------------------------
@@ -224,11 +229,17 @@ class MPCController:
         self._ng = N * n + n
         self._layout = (n, m, N)
         self._derivatives: dict = {}
+        self._scaled = self.settings.variable_scaling == "dilation"
         if self._structured:
-            stages = structured_nlp(*compiled_stage_functions(self.F), n, m, N)
-            self._nlp, self._J_fun, self._derivatives = stages.nlp, stages.cost, stages.options
+            stages = structured_nlp(*compiled_stage_functions(self.F), n, m, N, scaled=self._scaled)
+            self._nlp, cost, self._derivatives = stages.nlp, stages.cost, stages.options
         else:
-            self._nlp, self._J_fun = self._symbolic_nlp()
+            self._nlp, cost = self._symbolic_nlp()
+        # the value of a plan in the model's own units (a scaled NLP's cost at sizes 1)
+        if self._scaled:
+            w = ca.MX.sym("w", cost.size1_in(0))
+            cost = ca.Function("J", [w], [cost(w, ca.DM.ones(n + m))])
+        self._J_fun = cost
         self._w = self._nlp["x"]
 
     @property
@@ -244,6 +255,8 @@ class MPCController:
         sym = ca.SX if self._expanded else ca.MX
         p = sym.sym("x_init", n)
         scale = sym.sym("objective_scale")
+        sizes = sym.sym("sizes", n + m) if self._scaled else sym.ones(n + m)
+        sx, su = sizes[:n], sizes[n:]
         g = []
         J = 0
         X = [sym.sym(f"x{k}", n) for k in range(N + 1)]
@@ -251,20 +264,22 @@ class MPCController:
         w = ca.vertcat(*[v for k in range(N) for v in (X[k], U[k])], X[N])
         if self._expanded:
             for k in range(N):
-                xf, qf = self._F_nlp(X[k], U[k])
+                xf, qf = self._F_nlp(sx * X[k], su * U[k])
                 J = J + qf
-                g.append(X[k + 1] - xf)  # dynamics gap of stage k first (fatrop's form) ...
+                g.append(X[k + 1] - xf / sx)  # dynamics gap of stage k first (fatrop's form) ...
                 if k == 0:
-                    g.append(X[0] - p)  # ... then the stage's path constraints
+                    g.append(X[0] - p / sx)  # ... then the stage's path constraints
         else:
             # One call of the mapped interval map: its derivatives (and the Hessian of the
             # Lagrangian) are maps of F's derivatives, not N separate calls in the MX graph.
-            XF, QF = self._F_nlp.map(N)(ca.horzcat(*X[:-1]), ca.horzcat(*U))
-            gaps = ca.horzcat(*X[1:]) - XF
+            XF, QF = self._F_nlp.map(N)(ca.repmat(sx, 1, N) * ca.horzcat(*X[:-1]), ca.repmat(su, 1, N) * ca.horzcat(*U))
+            gaps = ca.horzcat(*X[1:]) - XF / ca.repmat(sx, 1, N)
             J = ca.sum2(QF)
-            g = [gaps[:, 0], X[0] - p, ca.vec(gaps[:, 1:])]
-        nlp = {"x": w, "p": ca.vertcat(p, scale), "f": J * scale, "g": ca.vertcat(*g)}
-        return nlp, ca.Function("J", [w], [J])
+            g = [gaps[:, 0], X[0] - p / sx, ca.vec(gaps[:, 1:])]
+        params = ca.vertcat(p, scale, sizes) if self._scaled else ca.vertcat(p, scale)
+        nlp = {"x": w, "p": params, "f": J * scale, "g": ca.vertcat(*g)}
+        cost = ca.Function("J", [w, sizes], [J]) if self._scaled else ca.Function("J", [w], [J])
+        return nlp, cost
 
     def _solver(self, warm: bool) -> ca.Function:
         key = "warm" if warm else "cold"
@@ -594,14 +609,27 @@ class MPCController:
 
     def _attempt(self, x: np.ndarray, w0: np.ndarray, warm: bool, duals: tuple | None = None) -> "_Attempt":
         """One solve of (6) from the measured state ``x`` and the initial guess ``w0`` (with
-        ``duals = (lam_x, lam_g, scale)``, the multipliers of a solve at that objective scale)."""
+        ``duals = (lam_x, lam_g, scale)``, the multipliers of a solve at that objective scale).
+
+        With ``variable_scaling = "dilation"`` the solver works on the plan divided by the sizes
+        of :meth:`sizes` (its bounds and bound multipliers alike) and on the dynamics gaps
+        divided by their states' sizes (their multipliers times them); what it returns is
+        turned back into the model's units here, so that nothing else sees the scaling."""
         scale = self._scale(w0)
-        args = {"x0": w0, "p": np.append(x, scale), "lbx": self._lbw, "ubx": self._ubw, "lbg": 0.0, "ubg": 0.0}
+        n, N = self.n, self.N
+        sizes = self.sizes(x, w0) if self._scaled else None
+        # the plan, its bounds and bound multipliers divided by Sw; the gaps' multipliers times Sg
+        Sw = np.ones(w0.size) if sizes is None else np.concatenate([np.tile(sizes, N), sizes[:n]])
+        Sg = np.ones(self._ng) if sizes is None else np.tile(sizes[:n], N + 1)
+        params = np.append(x, scale) if sizes is None else np.concatenate([x, [scale], sizes])
+        args = {"x0": w0 / Sw, "p": params, "lbx": self._lbw / Sw, "ubx": self._ubw / Sw, "lbg": 0.0, "ubg": 0.0}
         if duals is not None:
             lam_x, lam_g, old = duals
             ratio = scale / old  # multipliers scale with the objective
-            args["lam_x0"], args["lam_g0"] = lam_x * ratio, lam_g * ratio
+            args["lam_x0"], args["lam_g0"] = lam_x * ratio * Sw, lam_g * ratio * Sg
         solver, res, seconds = self._call(warm, args)
+        res = {"x": np.array(res["x"]).ravel() * Sw, "f": res["f"],
+               "lam_x": np.array(res["lam_x"]).ravel() / Sw, "lam_g": np.array(res["lam_g"]).ravel() / Sg}
         stats = solver.stats()
         status = str(stats.get("return_status", "unknown"))
         return _Attempt(
@@ -614,6 +642,18 @@ class MPCController:
             iterations=int(stats.get("iter_count", -1)),
             seconds=seconds,
         )
+
+    def sizes(self, x: Sequence[float], w0: np.ndarray | None = None) -> np.ndarray:
+        """The sizes (``n + m`` numbers in ``(0, 1]``) by which ``variable_scaling = "dilation"``
+        divides the states and inputs of a solve from ``x`` with the initial guess ``w0``
+        (:func:`~designer.control._scaling.dilation_sizes`): for the cost (7) ``eps_i rho^r_i``,
+        the dilation that takes the cost's unit sphere to ``x``, at least the guess's own size."""
+        n, m = self.n, self.m
+        x = np.asarray(x, dtype=float).ravel()
+        if self._axis_cost is None:
+            self._axis_cost = axis_cost(self.l, self.setpoint, n, m)
+        X, U = self._split(np.asarray(w0, dtype=float)) if w0 is not None else (self.setpoint[None, :], np.zeros((1, m)))
+        return dilation_sizes(self._axis_cost, float(self.l(x, np.zeros(m))), X, U, self.setpoint)
 
     def _call(self, warm: bool, args: dict) -> tuple[ca.Function, dict, float]:
         """One solver call; a Ctrl-C inside it (or the solver's construction) is raised here."""

@@ -14,12 +14,13 @@ import sympy as sp
 
 from ..errors import SettingsError
 
-__all__ = ["ControllerSettings", "COST_RULES", "INTEGRATORS", "SOLVERS", "WARM_STARTS"]
+__all__ = ["ControllerSettings", "COST_RULES", "INTEGRATORS", "SOLVERS", "VARIABLE_SCALINGS", "WARM_STARTS"]
 
 INTEGRATORS = ("rk4", "cvodes", "collocation")
 SOLVERS = ("ipopt", "fatrop", "sqpmethod")
 WARM_STARTS = ("none", "primal", "primal-dual")
 COST_RULES = ("integrated", "sampled", "sampled-end")
+VARIABLE_SCALINGS = ("none", "dilation")
 
 
 def _positive_integer(value: object) -> bool:
@@ -122,6 +123,17 @@ class ControllerSettings:
     an objective of order one however far the value has fallen (the car's scaled cost
     spans 30 orders of magnitude along a run)."""
 
+    variable_scaling: str = "none"
+    """How the NLP's variables are scaled: ``"none"``, or ``"dilation"``: each state and input
+    is divided by its size at the measured state's level of the stage cost, ``t_i`` with
+    ``l(t_i e_i) = l(x, 0)`` (at most 1), and each dynamics gap by its state's size.  For the
+    cost (7), ``c_i |z_i|^(d / r_i)``, that size is ``eps_i rho^r_i`` with ``rho`` the homogeneous
+    norm of ``x``: the dilation of the homogeneous approximation (theory note, Section 12), under
+    which the problem at ``x`` looks like the problem on the unit sphere.  Without it, near the
+    setpoint the deepest coordinates (``rho^5`` and less) fall below the solver's absolute
+    tolerances, and its solves end on the iteration limit.  The NLP is the same problem either
+    way; far from the setpoint (every size 1) it is the same numbers."""
+
     expand: bool | None = None
     """Expand the NLP to SX (exact Hessians, fast evaluation).  ``None``: yes for ``rk4``,
     no otherwise (CVODES and collocation cannot be expanded)."""
@@ -223,6 +235,8 @@ class ControllerSettings:
             if not (scale > 0 and math.isfinite(scale)):
                 raise SettingsError(f"objective_scale must be a positive number or 'value', got {self.objective_scale!r}.")
             object.__setattr__(self, "objective_scale", scale)
+        if self.variable_scaling not in VARIABLE_SCALINGS:
+            raise SettingsError(f"variable_scaling must be one of {', '.join(VARIABLE_SCALINGS)}, got {self.variable_scaling!r}.")
         if self.warm_mu_init is not None and not self.warm_mu_init > 0:
             raise SettingsError(f"warm_mu_init must be positive, got {self.warm_mu_init!r}.")
         if self.warm_start not in WARM_STARTS:

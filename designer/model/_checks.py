@@ -32,10 +32,11 @@ SECTIONS: Mapping[str, tuple[str, ...] | None] = {
     "cost": None,
     "controller": None,
     "closed_loop": None,
+    "paper": None,
 }
 
 #: The sections that state design settings rather than the model itself.
-SETTINGS_SECTIONS: tuple[str, ...] = ("cost", "controller", "closed_loop")
+SETTINGS_SECTIONS: tuple[str, ...] = ("cost", "controller", "closed_loop", "paper")
 
 _REQUIRED: Mapping[str, tuple[str, ...]] = {
     "": ("name", "states", "inputs"),

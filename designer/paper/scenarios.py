@@ -3,10 +3,12 @@
 The vehicles and their settings are data: the library's model files ``diffdrive.toml``,
 ``car.toml`` and ``boat.toml`` state the paper's sampling time, horizon, bounds, cost
 weights, start and duration in their ``[cost]``, ``[controller]`` and ``[closed_loop]``
-sections.  A :class:`Scenario` adds only what the paper *reports*: the homogeneity
-parameters it states, the cost weights it uses and the time of first sub-millimetre,
-sub-degree accuracy.  :func:`run_scenario` designs the controller with
-:func:`designer.design` and runs the closed loop.
+sections, and in a ``[paper]`` section what the paper's own run does differently from the
+design of the same model (the car: the design is solved faster and runs until every state
+has parked, the paper's run keeps its solver and its 150 s).  A :class:`Scenario` adds only
+what the paper *reports*: the homogeneity parameters it states, the cost weights it uses and
+the time of first sub-millimetre, sub-degree accuracy.  :func:`run_scenario` designs the
+controller with :func:`designer.design` and runs the closed loop.
 
 >>> SCENARIOS["diffdrive"].paper_time
 26.51
@@ -23,6 +25,7 @@ import sympy as sp
 from .._design import design
 from ..errors import SettingsError
 from ..model import Model, load_model
+from ..settings import design_settings
 from ..symbolic.stage_cost import stage_cost
 
 __all__ = ["CAR_FAST", "SCENARIOS", "Scenario", "format_row", "run_scenario"]
@@ -74,11 +77,13 @@ CAR_FAST: Mapping[str, Any] = {
     "tolerance": 1e-10,
     "solver_options": (),
 }
-"""Changes to the car's settings: tight "acceptable" levels and a primal-dual warm start
-(Ipopt's adaptive barrier update then starts from the small complementarity of the shifted
-solution; a ``warm_mu_init`` would have no effect with it), about 6 Ipopt iterations per step
-instead of 49, but the car parks at 136.10 s instead of the paper's 125.72 s (+8.3 %,
-measured 2026-12-17; docs/paper-results.md)."""
+"""Changes to the car's paper settings (its file's ``[paper]`` section): tight "acceptable"
+levels and a primal-dual warm start (Ipopt's adaptive barrier update then starts from the
+small complementarity of the shifted solution; a ``warm_mu_init`` would have no effect with
+it), about 6 Ipopt iterations per step instead of 49, but the car parks at 136.10 s instead
+of the paper's 125.72 s (+8.3 %, measured 2026-12-17; docs/paper-results.md).  The car's
+design (``designer design car``) adds the dilation's scaling to these and runs until every
+state has settled."""
 
 
 def run_scenario(
@@ -108,7 +113,8 @@ def run_scenario(
         changes["duration"] = duration
     changes.setdefault("certify", False)  # the paper's figures need no certificate
     start = time.perf_counter()
-    d = design(load_model(scenario.name), changes)
+    model = load_model(scenario.name)
+    d = design(model, design_settings(model, changes, paper=True))
     control = d.control_model
     info = {
         "cost_matches_paper": sp.expand(d.cost - scenario.paper_cost(control)) == 0,

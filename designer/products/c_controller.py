@@ -172,6 +172,19 @@ def _c_solver(controller: MPCController) -> tuple[str, tuple[str, ...]]:
     )
 
 
+def _unscaled(controller: MPCController) -> tuple[MPCController, tuple[str, ...]]:
+    """The controller whose NLP the C code solves: with ``variable_scaling = "dilation"`` the
+    same problem unscaled (the C step has no sizes to compute), said in the notes."""
+    s = controller.settings
+    if s.variable_scaling == "none":
+        return controller, ()
+    return MPCController(controller.model, controller.cost, s.replace(variable_scaling="none")), (
+        f"the C controller solves the NLP unscaled; the design scales its variables by the dilation "
+        f"(variable_scaling = {s.variable_scaling!r}): the same problem, whose solves converge less often "
+        "near the setpoint unscaled.",
+    )
+
+
 def _check_generable(controller: MPCController) -> None:
     s = controller.settings
     if s.integrator != "rk4":
@@ -387,6 +400,8 @@ def write_c_controller(
     _check_generable(controller)
     x0 = _start_vector(controller, start)
     solver, notes = _c_solver(controller)
+    controller, unscaled = _unscaled(controller)
+    notes += unscaled
     funs, warm_solver, stages = _casadi_functions(controller, solver)
     casadi_dir = _casadi_dir(solver)
     context = _context(controller, solver, warm_solver is not None, x0, float(duration), casadi_dir, notes)

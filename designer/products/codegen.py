@@ -71,6 +71,7 @@ SETTINGS_IN_MODULE = {
     "cold_max_iterations": "COLD_MAX_ITERATIONS",
     "mu_strategy": "MU_STRATEGY",
     "objective_scale": "OBJECTIVE_SCALE",
+    "variable_scaling": "VARIABLE_SCALING",
     "expand": "EXPAND",
     "warm_start": "WARM_START",
     "warm_mu_init": "WARM_MU_INIT",
@@ -381,6 +382,7 @@ def _module_settings(s: ControllerSettings) -> dict[str, str]:
         "COLD_MAX_ITERATIONS": _pylit(s.cold_max_iterations),
         "MU_STRATEGY": _pylit(s.mu_strategy),
         "OBJECTIVE_SCALE": _pylit(scale if scale == "value" else float(scale)),
+        "VARIABLE_SCALING": _pylit(s.variable_scaling),
         "EXPAND": _pylit(s.expand),
         "WARM_START": _pylit(s.warm_start),
         "WARM_MU_INIT": _pylit(s.warm_mu_init),
@@ -402,6 +404,16 @@ def _restart_code() -> _Emitted:
 
     source = inspect.getsource(_restarts)
     return _Emitted(source[source.index("# Peak speeds"):].rstrip() + "\n")
+
+
+def _scaling_code() -> _Emitted:
+    """The sizes of :mod:`designer.control._scaling`, as the module's own code (one source)."""
+    import inspect
+
+    from ..control import _scaling
+
+    source = inspect.getsource(_scaling)
+    return _Emitted(source[source.index("# Sizes of the dilation"):].rstrip() + "\n")
 
 
 def _aligned(lines: Sequence[str]) -> list[str]:
@@ -469,11 +481,13 @@ def render_controller_module(
                     for p, v in model.parameters],
         settings={k: _Emitted(v) for k, v in _module_settings(ctrl.settings).items()},
         x_lb=_vector(ctrl.x_lb), x_ub=_vector(ctrl.x_ub), u_lb=_vector(ctrl.u_lb), u_ub=_vector(ctrl.u_ub),
+        setpoint=_vector(ctrl.setpoint),
         bounds_text=bounds_text,
         bounded=[nm for nm, lo, hi in zip(names, ctrl.x_lb, ctrl.x_ub) if np.isfinite(lo) or np.isfinite(hi)],
         demo_duration=float(demo_duration),
         start=start,
         restart_code=_restart_code(),
+        scaling_code=_scaling_code(),
         brake_states=_pylit(None if ctrl.brake is None else list(ctrl.brake.states)),
     )
 

@@ -82,8 +82,8 @@ def format_report(doc: dict) -> str:
 #: The settings shown in a design report, in this order (the others are in analysis.json).
 _REPORTED = (
     "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "solver_options", "integrator",
-    "tolerance", "max_iterations", "cold_max_iterations", "objective_scale", "warm_start", "restarts", "terminal_rest",
-    "jit", "start", "duration", "state_tolerances",
+    "tolerance", "max_iterations", "cold_max_iterations", "objective_scale", "variable_scaling", "warm_start", "restarts",
+    "terminal_rest", "jit", "start", "duration", "state_tolerances",
 )
 
 
@@ -105,6 +105,9 @@ def format_design_report(d) -> str:
         **{k: getattr(s.controller, k) for k in ("dt", "horizon", "solver", "integrator", "tolerance", "max_iterations",
                                                  "cold_max_iterations", "objective_scale", "warm_start", "restarts",
                                                  "jit")},
+        "variable_scaling": "dilation, every variable divided by its size at the measured state"
+        if s.controller.variable_scaling == "dilation"
+        else (None if s.origin("variable_scaling").origin == "default" else s.controller.variable_scaling),
         "terminal_rest": "v(T) = 0, every plan ends with the speeds at rest" if s.controller.terminal_rest
         else (None if s.origin("terminal_rest").origin == "default" else "no"),
         "input_bounds": _bounds(s.controller.input_bounds),
