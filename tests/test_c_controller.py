@@ -156,7 +156,13 @@ def test_a_failed_solve_makes_the_demo_exit_non_zero(tmp_path):
     {"jit": False, "warm_start": "primal", "warm_mu_init": None},
     # plans that end at rest: the last state's bounds hold the velocities at 0
     {"jit": False, "warm_start": "primal", "warm_mu_init": None, "terminal_rest": True},
-], ids=["sqpmethod", "stages", "mapped", "terminal-rest"])
+    # the variables divided by the dilation's sizes, started near the setpoint (sizes below 1):
+    # the sizes computed in C, the plan and multipliers turned back, with both NLP forms
+    {"jit": True, "objective_scale": "value", "warm_start": "primal-dual", "variable_scaling": "dilation",
+     "start": {"x": -0.02, "y": 0.01}},
+    {"jit": False, "warm_start": "primal", "warm_mu_init": None, "variable_scaling": "dilation",
+     "start": {"x": -0.02, "y": 0.01}},
+], ids=["sqpmethod", "stages", "mapped", "terminal-rest", "dilation-stages", "dilation-mapped"])
 def test_other_solvers_and_settings_give_the_library_s_inputs(tmp_path, changes):
     # one iteration limit for the cold and the warm solves: where nothing else differs, one solver
     d = design(load_model("diffdrive"), {"certify": False, "horizon": 5, "solver": "ipopt", "cold_max_iterations": None,
@@ -178,6 +184,13 @@ def test_other_solvers_and_settings_give_the_library_s_inputs(tmp_path, changes)
     done = _demo(tmp_path / "c", "--solve", stdin=_lines(X))
     assert done.returncode == 0, done.stderr
     np.testing.assert_allclose(_solved(done.stdout, 2)[1], u_py, atol=1e-6, rtol=0)
+    if "variable_scaling" in changes:  # the C solves divide by the library's sizes, below 1 here
+        d.controller.reset()
+        done = _demo(tmp_path / "c", "--solve", "--cold", stdin=_lines(X))
+        sizes_c = np.array([[float(v) for v in ln.split()[4:]] for ln in done.stdout.splitlines()])
+        sizes_py = np.array([d.controller.sizes(x, d.controller._cold_guess(x)) for x in X])
+        np.testing.assert_allclose(sizes_c, sizes_py, rtol=1e-12, atol=0)
+        assert np.all(sizes_py < 1) and sizes_py.min() < 0.05
 
 
 def test_bad_combinations_are_refused_before_any_work(tmp_path, capsys):

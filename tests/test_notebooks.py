@@ -150,7 +150,7 @@ def test_notebook_runs(name, tmp_path, quick_mode, built):
     if name.startswith("01"):
         assert "first sub-mm, sub-degree accuracy: 26.5" in text
     if name.startswith("02"):
-        assert "recorded in docs/paper-results.md: 127.63 s" in text
+        assert "recorded in docs/paper-results.md: 126.23 s" in text
     if name.startswith("03"):
         assert "first sub-mm, sub-degree accuracy: 34.0" in text
     if name.startswith("04"):

@@ -50,6 +50,7 @@ from typing import Mapping, Sequence
 import casadi as ca
 import numpy as np
 
+from ..control._scaling import axis_cost
 from ..control._transcription import rk4
 from ..control.controller import MPCController
 from ..control.simulation import default_accuracy
@@ -172,19 +173,6 @@ def _c_solver(controller: MPCController) -> tuple[str, tuple[str, ...]]:
     )
 
 
-def _unscaled(controller: MPCController) -> tuple[MPCController, tuple[str, ...]]:
-    """The controller whose NLP the C code solves: with ``variable_scaling = "dilation"`` the
-    same problem unscaled (the C step has no sizes to compute), said in the notes."""
-    s = controller.settings
-    if s.variable_scaling == "none":
-        return controller, ()
-    return MPCController(controller.model, controller.cost, s.replace(variable_scaling="none")), (
-        f"the C controller solves the NLP unscaled; the design scales its variables by the dilation "
-        f"(variable_scaling = {s.variable_scaling!r}): the same problem, whose solves converge less often "
-        "near the setpoint unscaled.",
-    )
-
-
 def _check_generable(controller: MPCController) -> None:
     s = controller.settings
     if s.integrator != "rk4":
@@ -264,6 +252,10 @@ def _casadi_functions(
     ]
     if solver == "sqpmethod":
         funs.append(_kkt_function(ctl))
+    if ctl.settings.variable_scaling == "dilation":
+        t = ca.SX.sym("t", n + m)
+        axis = axis_cost(ctl.l, ctl.setpoint, n, m)
+        funs.append(ca.Function("mpc_axis_cost", [t], [axis(t)], ["t"], ["l"]))
     return funs, warm_solver, stages
 
 
@@ -339,6 +331,7 @@ def _context(controller: MPCController, solver: str, has_warm: bool, start: np.n
         "tol_pr": _c_double(tol_pr),
         "tol_du": _c_double(tol_du),
         "kkt": int(solver == "sqpmethod"),
+        "scaled": int(s.variable_scaling == "dilation"),
         "max_iterations": int(s.max_iterations),
         "state_names": [_c_string(nm) for nm in names],
         "state_comments": [_c_comment(nm) for nm in names],
@@ -400,8 +393,6 @@ def write_c_controller(
     _check_generable(controller)
     x0 = _start_vector(controller, start)
     solver, notes = _c_solver(controller)
-    controller, unscaled = _unscaled(controller)
-    notes += unscaled
     funs, warm_solver, stages = _casadi_functions(controller, solver)
     casadi_dir = _casadi_dir(solver)
     context = _context(controller, solver, warm_solver is not None, x0, float(duration), casadi_dir, notes)
