@@ -104,6 +104,7 @@ __all__ = [
     "RESTARTS",
     "RESTING",
     "RUN_TIME",
+    "SCALED",
     "SIZE_SCALE",
     "COARSE",
     "COARSE_TOLERANCE",
