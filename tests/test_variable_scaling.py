@@ -13,10 +13,9 @@ import importlib.util
 import numpy as np
 import pytest
 
-from designer import SettingsError, design, load_model
+from designer import SettingsError, design, design_settings, load_model
 from designer.control._transcription import has_compiler
 from designer.control.settings import ControllerSettings
-from designer.products.c_controller import _unscaled
 from designer.products.codegen import write_controller_module
 
 # the paper's car: 1e12 x^12 + 1e6 y^4 + 1e6 theta^6 + phi^12 + v1^12 + v2^12 + 1e-2 (u1^12 + u2^12)
@@ -115,18 +114,15 @@ def test_the_generated_module_scales_as_the_library(tmp_path):
         x = sol.x_pred[1]
 
 
-def test_the_c_controller_solves_the_problem_unscaled_and_says_so():
-    c = design(load_model("chained-4"), {"certify": False, "horizon": 4, "jit": False}).controller
-    unscaled, notes = _unscaled(c)
-    assert unscaled.settings.variable_scaling == "none" and "unscaled" in notes[0]
-    assert _unscaled(unscaled) == (unscaled, ())
-
-
-def test_proposed_from_degree_three_and_stated_by_no_paper_vehicle():
+def test_proposed_from_degree_three_and_stated_by_the_car_for_its_design_only():
     for name, expected in (("unicycle", "none"), ("chained-4", "dilation"), ("diffdrive", "none")):
         s = design(load_model(name), {"certify": False}).settings
         assert s.controller.variable_scaling == expected
         assert s.origin("variable_scaling").origin == ("proposed" if expected == "dilation" else "default")
+    car = load_model("car")
+    design_run, paper_run = design_settings(car), design_settings(car, paper=True)
+    assert design_run.controller.variable_scaling == "dilation" and design_run.origin("variable_scaling").origin == "model file"
+    assert paper_run.controller.variable_scaling == "none" and paper_run.origin("variable_scaling").origin == "paper"
 
 
 def test_an_unknown_scaling_is_refused():
