@@ -38,7 +38,7 @@ LIBRARY = ("unicycle", "brockett", "hovercraft", "diffdrive-dynamic", "chained-4
 #: generic system and the perpendicular trailers, are the symbolic benchmarks' cases).
 OWN = tuple(str(ROOT / "benchmarks" / "models" / f"{name}.toml")
             for name in ("front-wheel-car", "offset-point-robot", "unicycle-trailer", "off-axle-trailer",
-                         "robot-two-trailers"))
+                         "robot-two-trailers", "skid-steer-wheels"))
 #: The paper's vehicles, whose files state the paper's settings (nothing is proposed for them).
 PAPER = ("diffdrive", "boat", "car")
 

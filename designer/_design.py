@@ -244,6 +244,29 @@ def design(
         raise SettingsError(f"design() needs a designer Model (see designer.load_model), got {type(model).__name__}.")
     if not isinstance(settings, DesignSettings):
         settings = design_settings(model, settings)
+    try:
+        return _design(model, settings, progress)
+    except SettingsError as exc:
+        raise _in_file(exc, model, settings) from None
+
+
+#: The origins of settings that no model file stated.
+_NOT_FROM_FILE = ("default", "proposed", "command line", "form", "argument", "command")
+
+
+def _in_file(exc: SettingsError, model: Model, settings: DesignSettings) -> SettingsError:
+    """``exc`` naming the model file first where the setting at fault came from it."""
+    field = getattr(exc, "field", None)
+    try:
+        origin = settings.origin(field).origin if field else None
+    except SettingsError:  # a field that is no setting
+        origin = None
+    if origin in (None, *_NOT_FROM_FILE) or not model.source or str(exc).startswith(str(model.source)):
+        return exc
+    return SettingsError(f"{model.source}: {exc}", field=field, entry=getattr(exc, "entry", None))
+
+
+def _design(model: Model, settings: DesignSettings, progress) -> "Design":
     notes: list[str] = []
     analysed = model
     if model.kind == "driftless" and model.actuation is None:

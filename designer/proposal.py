@@ -22,6 +22,9 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   ``z_i`` then costs what keeping it costs.  With ``kappa_i = 1`` the car with two trailers
   (``kappa_6 = 1e-5``) stood still 0.5 m short of its setpoint: the manoeuvre cost
   ``1 / kappa_6^2`` times more than the offset.
+  Where an input's vector field moves a coordinate at the setpoint slower than at unit rate
+  (wheel speeds as inputs), its velocity and input get the size ``1 / min_i |G_ij(p)|``, at
+  every degree: moving a metre a second then costs what a metre of offset does.
 * **Objective scaling.** The value falls by many orders of magnitude along a run: each
   solve's objective is divided by the cost of its initial guess and Ipopt's barrier is
   updated adaptively (theory note, Section 11), with the shifted primal warm start.
@@ -272,6 +275,27 @@ def _brakes(analysis) -> bool:
     return brake_map(analysis.control_model) is not None
 
 
+def _speed_sizes(analysis) -> tuple[sp.Expr, ...] | None:
+    """Per input ``v_j`` of the kinematics ``qdot = G(q) v``, ``1 / min_i |G_ij(p)|`` over the
+    coordinates its vector field moves at the setpoint ``p``: the speed at which it moves each
+    of them at unit rate or faster.  ``None`` where all are 1 (every library vehicle: a unit
+    speed is a metre or a radian a second) or for a model with drift.  A robot driven by its
+    wheel speeds (``r/2 = 0.05`` m per radian) otherwise pays for the 20 rad/s that a metre a
+    second takes as much as for 20 m of offset, and creeps: 1.6 cm short after its 40 s with
+    sizes 5 (the fastest coordinate's), parked at 27 s with 20."""
+    ext = getattr(analysis, "extension", None)
+    model = analysis.model
+    G = getattr(model, "G", None)
+    if ext is None or G is None:
+        return None
+    at = G.subs(dict(zip(model.states, model.setpoint))).subs(dict(model.parameters))
+    sizes = []
+    for j in range(at.shape[1]):
+        rates = [sp.nsimplify(sp.Abs(at[i, j])) for i in range(at.shape[0]) if at[i, j] != 0]
+        sizes.append(1 / min(rates) if rates else sp.Integer(1))
+    return tuple(sizes) if any(size != 1 for size in sizes) else None
+
+
 def _weights(analysis) -> tuple[sp.Rational, ...]:
     ext = getattr(analysis, "extension", None)
     hp = ext.homogeneity if ext is not None else analysis.homogeneity
@@ -296,22 +320,28 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
                 f"2 lcm(r, s) = {d_lcm} spans too many orders of magnitude for floating point near the setpoint; "
                 f"2 max(r, s) = {d} keeps every exponent d/r_i >= 2",
             )
-    if k >= SIZED and not {"cost_weights", "sizes"} & set(stated):
+    speeds = _speed_sizes(analysis)
+    if (k >= SIZED or speeds is not None) and not {"cost_weights", "sizes"} & set(stated):
         ext = getattr(analysis, "extension", None)
         hp = ext.homogeneity if ext is not None else analysis.homogeneity
         n_kin = len(analysis.coordinates.symbols) if ext is not None else len(hp.states)
         r_states = list(hp.r)[:n_kin]
         scale = [sp.Integer(1)] * n_kin
-        why = (f"states of weight r_i get the size {SIZE_SCALE}^r_i, velocities and inputs 1: moving is cheap "
-               f"against being away (degree of nonholonomy {k})")
+        a = SIZE_SCALE if k >= SIZED else sp.Integer(1)
+        moving = "velocities and inputs 1" if speeds is None else (
+            f"velocities and inputs {', '.join(map(str, speeds))}: the speed of each input at which its vector "
+            "field moves every coordinate it moves at the setpoint at unit rate or faster")
+        states = f"states of weight r_i get the size {a}^r_i" if k >= SIZED else "states 1"
+        why = f"{states}, {moving}: moving is cheap against being away (degree of nonholonomy {k})"
         if k >= BALANCED and ext is not None:
             d = changes["d"][0] if "d" in changes else (settings.analysis.d or cost_degree(weights, settings.analysis.d_rule))
             scale, estimated = _displacement_scale(analysis, int(d))
             why = (f"states of weight r_i get the size kappa_i {SIZE_SCALE}^r_i, kappa_i the pure displacement of z_i "
                    f"by a manoeuvre of unit speed and duration ({_kappa_text(scale, estimated)}): undoing an offset then costs "
-                   f"what keeping it costs; velocities and inputs 1 (degree of nonholonomy {k})")
-        sizes = [c * SIZE_SCALE ** sp.Rational(r) for c, r in zip(scale, r_states)]
-        sizes += [1] * (len(hp.r) - n_kin + len(hp.s))
+                   f"what keeping it costs; {moving} (degree of nonholonomy {k})")
+        sizes = [c * a ** sp.Rational(r) for c, r in zip(scale, r_states)]
+        extra = len(hp.r) - n_kin + len(hp.s)
+        sizes += [1] * extra if speeds is None else list(speeds) * (extra // len(speeds))
         changes["sizes"] = (tuple(sizes), why)
     if "objective_scale" not in stated:
         changes["objective_scale"] = ("value", "the value falls by many orders of magnitude along a run: each solve "

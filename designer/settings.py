@@ -43,7 +43,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Mapping
 
 from .control.settings import ControllerSettings
-from .errors import SettingsError
+from .errors import ParseError, SettingsError
 from .model import Model, parse_number
 from .symbolic.settings import AnalysisSettings
 
@@ -301,8 +301,8 @@ def design_settings(
                 raise SettingsError(f"{label}: {name!r} belongs in [{home}], not in [{section}].")
         try:
             applied = settings.with_changes(values, origin=file_origin, why=file_why)
-        except SettingsError as exc:
-            raise SettingsError(f"{label}, [{section}]: {exc}") from None
+        except (SettingsError, ParseError) as exc:  # a value of the wrong kind, or not a number
+            raise SettingsError(f"{label}, [{section}]: {exc}", field=exc.field, entry=exc.entry) from None
         if section != "paper" or paper:
             settings = applied
     if changes:

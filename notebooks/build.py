@@ -25,7 +25,7 @@ HERE = Path(__file__).resolve().parent
 #: (quick) and with ``FULL_REPRODUCTION = True``.
 TIMES = {
     "01": ("20 s", "25 s"),
-    "02": ("30 s", "15 minutes"),
+    "02": ("30 s", "6 minutes"),
     "03": ("1.5 minutes", "2 minutes"),
     "04": ("15 s", "30 s"),
     "05": ("10 s", "30 s"),
@@ -335,7 +335,10 @@ $10^{12} x^{12} + 10^6 y^4 + 10^6 \\theta^6 + \\varphi^{12} + v_1^{12} + v_2^{12
 any positive weights keep the homogeneity. `design` uses the paper's weights for its vehicles.
 """),
     code('''
-d = design(model)
+from designer import design_settings
+
+# the paper's own experiment: the [paper] section of car.toml over the settings of its design
+d = design(model, design_settings(model, paper=True))
 print("r_bar =", d.analysis.extension.homogeneity.r, " d =", d.analysis.extension.stage_cost.d)
 display(d.certificate)
 display(Math(r"\\ell = " + sp.latex(d.cost)))
@@ -373,7 +376,7 @@ print(result)
 fig_path = result.plot_path()
 fig_states = result.plot()
 '''),
-    paper_comparison(125.72, recorded="127.63 s (paper: 125.72 s, difference +1.52 %)"),
+    paper_comparison(125.72, recorded="126.23 s (paper: 125.72 s, difference +0.41 %)"),
     md("""
 The car parks by a sequence of back-and-forth manoeuvres, each shorter than the last: the homogeneous cost
 keeps the sideways error $y$ (weight 3) in proportion to the cheap directions, so the optimiser never

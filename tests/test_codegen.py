@@ -175,6 +175,10 @@ def test_running_the_module_prints_the_final_state(designs):
                          timeout=300, check=True)
     assert "final state after 0.30 s" in run.stdout
     assert "theta = " in run.stdout and "value = " in run.stdout
+    for bad in ("-1", "0", "0.01", "nan", "soon"):  # nothing to simulate: argparse's message, exit 2
+        run = subprocess.run([sys.executable, "-I", str(designs["diffdrive"][1]), "--duration", bad],
+                             capture_output=True, text=True, timeout=300)
+        assert run.returncode == 2 and "Traceback" not in run.stderr and "--duration" in run.stderr, run.stderr
 
 
 # ------------------------------------------------------------------ edited constants

@@ -118,7 +118,10 @@ def test_cli_design(tmp_path, capsys):
     rc = main(["design", "diffdrive", "--out", str(out), "--duration", "0.5", "--no-pdf", "--no-progress"])
     text = capsys.readouterr().out
     assert rc == 3  # half a second does not park it: the run is kept, and the exit code says so
-    assert "DID NOT PARK" in text and "longer horizon" in text
+    assert "DID NOT PARK" in text
+    # what to try, in this run's numbers: the paper's N = 60, dt = 0.1 s of diffdrive.toml, doubled
+    assert "a longer horizon time T = N dt, now 6 s (--horizon 120 --dt 0.1 for 12 s;" in text
+    assert "a longer run (--duration 1)" in text and "designer horizon MODEL" in text
     assert "Growth vector".lower() in text.lower() and "wrote controller" in text
     assert (out / "controller.py").exists() and (out / "value.png").exists() and (out / "proof-diffdrive.tex").exists()
 

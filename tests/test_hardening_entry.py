@@ -575,3 +575,63 @@ def test_a_drift_stage_past_its_budget_is_one_line(monkeypatch: pytest.MonkeyPat
     code, _, err = run_cli("analyze", "boat", "--budget", "1e-9", "--no-progress")
     assert_one_line_error(code, err, r"the symbolic stage 'Taylor monomials' \(in its equilibrium check\) ran past its "
                                      r"time budget of 1e-09 s; .*--budget SECONDS")
+
+
+# ------------------------------------------------------------------ settings of the wrong kind in a file
+UNICYCLE_FILE = """name = "u"
+states = ["x", "y", "theta"]
+inputs = ["v", "w"]
+[kinematics]
+G = [["cos(theta)", 0], ["sin(theta)", 0], [0, 1]]
+[controller]
+"""
+
+
+@pytest.mark.parametrize("line, match", [
+    ('horizon = "forty"', r"the horizon N must be a positive integer number of intervals, got 'forty'"),
+    ('restarts = "two"', r"restarts must be a whole number of initial guesses from 0 to 100, got 'two'"),
+    ('steps = "abc"', r"steps must be a positive integer, got 'abc'"),
+    ('input_bounds = "x"', r"input bounds must be a table \{ name = b \} or \{ name = \[lower, upper\] \}, got 'x'"),
+    ('state_bounds = 3', r"state bounds must be a table"),
+    ('solver_options = "abc"', r"solver_options must be a table of options, e\.g\. \{ max_iter = 100 \}, got 'abc'"),
+    ('solver_options = { tol = [1] }', r"solver_options: the option 'tol' must be a number, true/false or text, got \[1\]"),
+    ('jit = "false"', r"jit must be true or false, got 'false'"),  # a non-empty string would read as true
+    ('expand = 1', r"expand must be true or false \(or unset\), got 1"),
+    ('warm_mu_init = true', r"warm_mu_init must be a number"),
+])
+def test_a_setting_of_the_wrong_kind_in_a_file_is_one_line(tmp_path, line, match):
+    path = tmp_path / "u.toml"
+    path.write_text(UNICYCLE_FILE + line + "\n")
+    code, _, err = run_cli("analyze", str(path), "--no-certificate", "--no-progress")
+    assert_one_line_error(code, err, re.escape(f"{path}, [controller]: ") + match)
+    # whole numbers written as decimals are still whole numbers
+    path.write_text(UNICYCLE_FILE + "horizon = 40.0\nrestarts = 2.0\n")
+    code, _, err = run_cli("analyze", str(path), "--no-certificate", "--no-progress", "--json")
+    assert code == 0, err
+
+
+def test_a_file_s_solver_option_of_the_wrong_kind_is_refused_before_any_work(tmp_path):
+    path = tmp_path / "u.toml"
+    path.write_text(UNICYCLE_FILE + 'solver_options = { tol = "abc" }\n')  # a CasADi type error at the first solve, before
+    code, out, err = run_cli("simulate", str(path), "--duration", "0.4", "--no-progress")
+    assert_one_line_error(code, err, re.escape(f"{path}: solver_options tol='abc': ipopt's option 'tol' takes a number, "
+                                               "not text; write e.g. tol=1e-6."))
+    assert out == ""
+
+
+@pytest.mark.parametrize("section, line, match", [
+    ("controller", "input_bounds = { u3 = 1 }", r"input_bounds: u3 is not an input of the controlled system; those are u1, u2\."),
+    ("closed_loop", "start = { xx = 1 }", r"start: 'xx' is not a state \(did you mean 'x'\?\)"),
+    ("cost", "cost_weights = [1, 2]", r"2 cost weights for 7 cost variables"),
+    ("controller", 'tolerance = "small"', r"tolerance: non-numeric value: 'small' is a name"),
+])
+def test_an_error_in_a_file_s_setting_names_the_file(tmp_path, section, line, match):
+    path = tmp_path / "u.toml"
+    path.write_text(UNICYCLE_FILE.replace("[controller]", f"[{section}]") + line + "\n")
+    code, _, err = run_cli("analyze", str(path), "--no-certificate", "--no-progress")
+    assert_one_line_error(code, err, "^designer: error: " + re.escape(str(path)) + r"(, \[\w+\])?: .*" + match)
+    # the same mistake on the command line is the command line's: no file named
+    if section == "controller" and line.startswith("input_bounds"):
+        path.write_text(UNICYCLE_FILE)
+        code, _, err = run_cli("analyze", str(path), "--no-certificate", "--no-progress", "--bounds", "u3=1")
+        assert_one_line_error(code, err, r"^designer: error: input_bounds: u3 is not an input")

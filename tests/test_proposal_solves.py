@@ -1,6 +1,8 @@
-"""What the proposal sets for the solves: the iteration limits and the compiled controller."""
+"""What the proposal sets for the solves: the iteration limits, the compiled controller, the sizes of slow inputs."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import pytest
 
@@ -42,3 +44,21 @@ def test_a_stated_iteration_limit_holds_for_the_cold_solves_too():
     stated = design(load_model("unicycle"), {"certify": False, "max_iterations": 40})
     assert stated.settings.controller.cold_max_iterations is None
     assert stated.settings.origin("cold_max_iterations").origin == "default"
+
+
+MODELS = Path(__file__).resolve().parent.parent / "benchmarks" / "models"
+
+
+def test_inputs_that_move_the_vehicle_slowly_get_their_speed_as_size():
+    skid = load_model(str(MODELS / "skid-steer-wheels.toml"))  # r/2 = 0.05 m and r/b = 0.2 rad per rad/s
+    d = design(skid, {"certify": False})
+    assert d.settings.analysis.sizes == (1, 1, 1, 20, 20, 20, 20)  # x, y, theta; wl, wr; u1, u2
+    assert d.settings.origin("sizes").origin == "proposed" and "20, 20" in d.settings.origin("sizes").why
+    # an independent check of the weights: moving at 1 m/s (20 rad/s on both wheels) costs what 1 m of x does
+    x, y, theta, wl, wr = d.control_model.states
+    assert d.cost.subs({x: 1, y: 0, theta: 0, wl: 0, wr: 0, **dict.fromkeys(d.control_model.inputs, 0)}) == \
+        d.cost.subs({x: 0, y: 0, theta: 0, wl: 20, wr: 0, **dict.fromkeys(d.control_model.inputs, 0)})
+    # unit speeds (every library vehicle) propose nothing at degree 2, and a stated size is kept
+    assert design(load_model("unicycle"), {"certify": False}).settings.origin("sizes").origin == "default"
+    stated = design(skid, {"certify": False, "sizes": [1, 1, 1, 5, 5, 5, 5]}).settings
+    assert stated.analysis.sizes == (1, 1, 1, 5, 5, 5, 5) and stated.origin("sizes").origin == "argument"

@@ -100,7 +100,8 @@ def add_closed_loop_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("closed loop (defaults: the model file's [closed_loop])")
     g.add_argument("--start", default=None,
                    help="start state, absolute, e.g. 'x=-1.5,y=0.75'; unlisted states start at the setpoint")
-    g.add_argument("--duration", default=None, help="simulated seconds (default 20)")
+    g.add_argument("--duration", default=None,
+                   help="simulated seconds (default: the file's, else proposed by the degree of nonholonomy)")
     g.add_argument("--state-tolerances", default=None,
                    help="tolerances for 'parked', e.g. 'x=0.01,phi=0.05' (default 1 mm for lengths, 1 degree for angles)")
 
@@ -249,6 +250,11 @@ def _design_from_args(args: argparse.Namespace, certify: bool, quiet: bool, extr
     if "solver_options" not in changes and kept.origin == "command line":  # dropped with --solver
         print(f"note: {kept.why}; give {settings.controller.solver}'s own with --solver-option KEY=VALUE",
               file=sys.stderr)
+    stated = settings.origin("solver_options")
+    if settings.controller.solver_options and stated.origin not in ("default", "proposed", "command line"):
+        # a model file's options, tried before any work as the command line's are
+        check_solver_options(settings.controller.solver, dict(settings.controller.solver_options), settings.controller,
+                             where=f"{model.source or model.name}: solver_options")
     if edits:  # before any work: an option of the wrong kind, one the solver does not have, one not there to remove
         check_solver_options(settings.controller.solver, edits, settings.controller)
         apply_solver_options({**_proposable_options(settings), **dict(settings.controller.solver_options)}, edits)

@@ -109,8 +109,11 @@ def apply_solver_options(options: Mapping[str, object], edits: Mapping[str, obje
     return out
 
 
-def check_solver_options(solver: str, edits: Mapping[str, object], settings) -> None:
+def check_solver_options(solver: str, edits: Mapping[str, object], settings, where: str = "--solver-option") -> None:
     """Try each option of ``edits`` (not the removed ones) on a tiny problem of ``solver``.
+
+    ``where`` names the options in the messages (the command line's ``--solver-option``, or a
+    model file's ``solver_options``).
 
     A value of the wrong kind is a :class:`SettingsError` naming the option and the kind it
     takes; an option the solver does not have is the controller's own error for it
@@ -146,12 +149,12 @@ def check_solver_options(solver: str, edits: Mapping[str, object], settings) -> 
                 # the problem solves without the option: whatever else the solver says is about it
                 lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
                 detail = re.sub(r"^\.\.\./\S+:\d+:\s*", "", lines[-1]) if lines else "refused"
-                raise SettingsError(f"--solver-option {key}={value!r}: {solver} refuses it ({detail}); see the "
+                raise SettingsError(f"{where} {key}={value!r}: {solver} refuses it ({detail}); see the "
                                     f"solver's documentation of {key!r} for the values it takes.",
                                     field="solver_options") from None
             kind = next((k for word, k in _KINDS.items() if f'{word}()' in text or f"to {word}" in text), "another kind")
             raise SettingsError(
-                f"--solver-option {key}={value!r}: {solver}'s option {key!r} takes {kind}, not "
+                f"{where} {key}={value!r}: {solver}'s option {key!r} takes {kind}, not "
                 f"{_kind_of(value)}; write e.g. {key}={_example(kind)}.",
                 field="solver_options",
             ) from None

@@ -23,9 +23,31 @@ COST_RULES = ("integrated", "sampled", "sampled-end")
 VARIABLE_SCALINGS = ("none", "dilation")
 
 
-def _positive_integer(value: object) -> bool:
+def _whole(value: object) -> bool:
+    """Whether ``value`` is a whole number (``40`` or ``40.0``; not ``True``, ``"forty"``)."""
     return (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-            and int(value) == value and value >= 1)
+            and int(value) == value)
+
+
+def _positive_integer(value: object) -> bool:
+    return _whole(value) and value >= 1
+
+
+def _solver_option_pairs(options: object) -> tuple[tuple[str, object], ...]:
+    """``{key: value}`` (or ``((key, value), ...)``) as sorted pairs; keys are names, values
+    numbers, true/false or text."""
+    if isinstance(options, Mapping):
+        items = list(options.items())
+    elif isinstance(options, (tuple, list)) and all(isinstance(kv, (tuple, list)) and len(kv) == 2 for kv in options):
+        items = [tuple(kv) for kv in options]
+    else:
+        raise SettingsError(f"solver_options must be a table of options, e.g. {{ max_iter = 100 }}, got {options!r}.")
+    for key, value in items:
+        if not isinstance(key, str) or not key:
+            raise SettingsError(f"solver_options: the option names must be text, got {key!r}.")
+        if not isinstance(value, (bool, int, float, str)):
+            raise SettingsError(f"solver_options: the option {key!r} must be a number, true/false or text, got {value!r}.")
+    return tuple(sorted(items, key=lambda kv: kv[0]))
 
 
 def _number(value: object, what: str) -> float:
@@ -42,7 +64,12 @@ def _bounds_pairs(bounds: object, what: str) -> tuple[tuple[str, tuple[float, fl
     """Normalise ``{name: (lo, hi)}`` or ``{name: b}`` (meaning ``|.| <= b``) to sorted pairs."""
     if bounds is None:
         return ()
-    items = bounds.items() if isinstance(bounds, Mapping) else bounds
+    if isinstance(bounds, Mapping):
+        items = list(bounds.items())
+    elif isinstance(bounds, (tuple, list)) and all(isinstance(kv, (tuple, list)) and len(kv) == 2 for kv in bounds):
+        items = list(bounds)
+    else:
+        raise SettingsError(f"{what}s must be a table {{ name = b }} or {{ name = [lower, upper] }}, got {bounds!r}.")
     out = []
     for name, value in items:
         name = getattr(name, "name", name)
@@ -205,22 +232,24 @@ class ControllerSettings:
         if not (dt > 0 and math.isfinite(dt)):
             raise SettingsError(f"dt must be a positive sampling time in seconds, got {self.dt!r}.")
         object.__setattr__(self, "dt", dt)
-        if isinstance(self.horizon, bool) or int(self.horizon) != self.horizon or self.horizon < 1:
+        if not _positive_integer(self.horizon):
             raise SettingsError(f"the horizon N must be a positive integer number of intervals, got {self.horizon!r}.")
         object.__setattr__(self, "horizon", int(self.horizon))
         object.__setattr__(self, "input_bounds", _bounds_pairs(self.input_bounds, "input bound"))
         object.__setattr__(self, "state_bounds", _bounds_pairs(self.state_bounds, "state bound"))
         if self.integrator not in INTEGRATORS:
             raise SettingsError(f"unknown integrator {self.integrator!r}; choose one of {', '.join(INTEGRATORS)}.")
-        if int(self.steps) != self.steps or self.steps < 1:
+        if not _positive_integer(self.steps):
             raise SettingsError(f"steps must be a positive integer, got {self.steps!r}.")
         object.__setattr__(self, "steps", int(self.steps))
         if self.cost_rule not in COST_RULES:
             raise SettingsError(f"unknown cost_rule {self.cost_rule!r}; choose one of {', '.join(COST_RULES)}.")
         if self.solver not in SOLVERS:
             raise SettingsError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}.")
-        if not (self.tolerance > 0 and math.isfinite(self.tolerance)):
+        tolerance = _number(self.tolerance, "tolerance")
+        if not (tolerance > 0 and math.isfinite(tolerance)):
             raise SettingsError(f"the solver tolerance must be a positive finite number, got {self.tolerance!r}.")
+        object.__setattr__(self, "tolerance", tolerance)
         if not _positive_integer(self.max_iterations):
             raise SettingsError(f"max_iterations must be a positive integer, got {self.max_iterations!r}.")
         if self.cold_max_iterations is not None and not _positive_integer(self.cold_max_iterations):
@@ -237,10 +266,16 @@ class ControllerSettings:
             object.__setattr__(self, "objective_scale", scale)
         if self.variable_scaling not in VARIABLE_SCALINGS:
             raise SettingsError(f"variable_scaling must be one of {', '.join(VARIABLE_SCALINGS)}, got {self.variable_scaling!r}.")
+        if self.warm_mu_init is not None:
+            object.__setattr__(self, "warm_mu_init", _number(self.warm_mu_init, "warm_mu_init"))
         if self.warm_mu_init is not None and not self.warm_mu_init > 0:
             raise SettingsError(f"warm_mu_init must be positive, got {self.warm_mu_init!r}.")
         if self.warm_start not in WARM_STARTS:
             raise SettingsError(f"warm_start must be one of {', '.join(WARM_STARTS)}, got {self.warm_start!r}.")
+        if not isinstance(self.jit, bool):
+            raise SettingsError(f"jit must be true or false, got {self.jit!r}.")
+        if self.expand is not None and not isinstance(self.expand, bool):
+            raise SettingsError(f"expand must be true or false (or unset), got {self.expand!r}.")
         if self.jit and self.integrator != "rk4":
             raise SettingsError(
                 f"jit=True compiles the RK4 interval map; {self.integrator!r} calls a numerical integrator. "
@@ -266,7 +301,7 @@ class ControllerSettings:
                     "Use solver='ipopt' or time_limit=None."
                 )
             object.__setattr__(self, "time_limit", limit)
-        if isinstance(self.restarts, bool) or int(self.restarts) != self.restarts or not 0 <= self.restarts <= 100:
+        if not (_whole(self.restarts) and 0 <= self.restarts <= 100):
             raise SettingsError(f"restarts must be a whole number of initial guesses from 0 to 100, got {self.restarts!r}.")
         object.__setattr__(self, "restarts", int(self.restarts))
         decrease = _number(self.restart_decrease, "restart_decrease")
@@ -278,9 +313,7 @@ class ControllerSettings:
         object.__setattr__(self, "restart_decrease", decrease)
         if not isinstance(self.terminal_rest, bool):
             raise SettingsError(f"terminal_rest must be true or false, got {self.terminal_rest!r}.")
-        opts = self.solver_options
-        opts = tuple(sorted((opts.items() if isinstance(opts, Mapping) else opts), key=lambda kv: kv[0]))
-        object.__setattr__(self, "solver_options", opts)
+        object.__setattr__(self, "solver_options", _solver_option_pairs(self.solver_options))
 
     @property
     def expanded(self) -> bool:

@@ -171,6 +171,21 @@ def rise_text(factor: float) -> str:
     return f"{100 * (factor - 1):.2g} %" if factor < 2 else f"a factor {factor:.3g}"
 
 
+def _remedies(result) -> str:
+    """What to try after a run that did not park, with this run's numbers."""
+    settings = result.metadata.get("settings") or {}
+    N, dt = settings.get("horizon"), settings.get("dt") or result.dt
+    run = float(result.t[-1] - result.t[0]) if result.t.size > 1 else 0.0
+    longer = f" (--duration {2 * run:g})" if run > 0 else " (--duration SECONDS)"
+    if N:
+        horizon = (f"a longer horizon time T = N dt, now {N * dt:g} s (--horizon {2 * N} --dt {dt:g} for "
+                   f"{2 * N * dt:g} s; --horizon alone keeps T where dt is proposed)")
+    else:
+        horizon = "a longer horizon time T = N dt (--horizon N --dt DT)"
+    return (f"{horizon}, a longer run{longer}, or `designer horizon MODEL` to search for a horizon; where "
+            "moving costs more than being away, larger sizes of the velocities and inputs ([cost] sizes)")
+
+
 def format_closed_loop(result) -> str:
     """What the closed loop showed, in plain words: parked or not, and what to try."""
     s = result.summary()
@@ -234,5 +249,5 @@ def format_closed_loop(result) -> str:
         lines.append(f"  real time: first solve {1e3 * s['first_solve_time']:.1f} ms (from rest), then at most "
                      f"{1e3 * s['step_time_max']:.1f} ms per step against dt = {1e3 * result.dt:.0f} ms: {verdict}")
     if not s["settled"] and not s["interrupted"]:
-        lines.append("  try: a longer horizon (--horizon N) or a longer run (--duration SECONDS)")
+        lines.append("  try: " + _remedies(result))
     return "\n".join(lines)

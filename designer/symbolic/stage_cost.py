@@ -160,7 +160,8 @@ def stage_cost(
         raise SettingsError("give either cost weights or characteristic sizes, not both.")
     if cost_weights is not None:
         if len(cost_weights) != len(variables):
-            raise SettingsError(f"{len(cost_weights)} cost weights for {len(variables)} cost variables {list(map(str, variables))}.")
+            raise SettingsError(f"{len(cost_weights)} cost weights for {len(variables)} cost variables {list(map(str, variables))}.",
+                                field="cost_weights")
         cs = []
         for w, v in zip(cost_weights, variables):
             w = _exact(w)
@@ -169,7 +170,8 @@ def stage_cost(
             cs.append(w)
     elif sizes is not None:
         if len(sizes) != len(variables):
-            raise SettingsError(f"{len(sizes)} sizes for {len(variables)} cost variables {list(map(str, variables))}.")
+            raise SettingsError(f"{len(sizes)} sizes for {len(variables)} cost variables {list(map(str, variables))}.",
+                                field="sizes")
         cs = []
         for eps, e, v in zip(sizes, exps, variables):
             eps = _exact(eps)
