@@ -53,8 +53,9 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
 * **Tolerances.** From :data:`COARSE` on, "parked" means within :data:`COARSE_TOLERANCE`
   (1 cm) on lengths and velocities and 1 degree on angles; below, the defaults by kind
   (1 mm, 1 degree).
-* **Input bounds.** None: the proposal does not invent actuator limits; bounds make the
-  horizon needed longer (state them in ``[controller]`` where they are known).  At
+* **Input bounds.** None, recorded as proposed with its reason: the proposal does not invent
+  actuator limits; bounds make the horizon needed longer (state them in ``[controller]``
+  where they are known).  At
   :data:`SPEED_BOUNDED` and from :data:`BALANCED` on, the speeds (the velocity states of the extension) get
   ``|v_j| <= 1 / dt``, one unit (a metre, a radian) per sampling interval.  A robot with an off-axle trailer
   otherwise planned 20 m/s from rest into a point where it stood still for good, and at degree 5
@@ -440,6 +441,11 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
             "the dilation): near the setpoint the deepest coordinates otherwise fall below the solver's absolute "
             "tolerances, and its solves end on the iteration limit",
         )
+    if "input_bounds" not in stated:
+        # proposed as none, with the reason: a bound the actuator does not have lengthens the
+        # horizon needed, and one it has is the user's to state
+        changes["input_bounds"] = ((), "none: the designer invents no actuator limits (bounds lengthen the horizon "
+                                       "a loop needs); state the real ones in [controller] input_bounds or --bounds")
     if "duration" not in stated:
         top = max(RUN_TIME)
         duration = RUN_TIME[k] if k in RUN_TIME else RUN_TIME[top] * k / top

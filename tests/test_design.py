@@ -38,7 +38,7 @@ def test_design_uses_the_papers_settings_and_certificate(diffdrive_design):
     assert doc["residual"]["certificate"]["eta"] == 2
     assert doc["settings"]["controller"]["horizon"] == 60 and doc["closed_loop"]["start"] == {"x": -1.5, "y": 0.75}
     assert doc["settings"]["origins"]["horizon"]["origin"] == "paper"
-    assert "Controller (6)" in d.report() and "rho = " in d.report()
+    assert "Settings: controller (6), cost (7), closed loop" in d.report() and "rho = " in d.report()
 
 
 def test_write_design_products(diffdrive_design, tmp_path):

@@ -104,7 +104,7 @@ def test_a_look_alike_parameter_is_the_parameter_the_expressions_use() -> None:
         ("l = 1.0", 'l = 1.0\n"ℓ" = 2', "parameters", "ℓ", r"parameters: 'ℓ' and 'l' \(parameters\) are the same name"),
         ('inputs = ["v1", "v2"]', 'inputs = ["v1", "ｙ"]', "inputs", "ｙ", r"inputs: 'ｙ' and 'y' \(states\)"),
         ('"phi"]', '"φ₁"]', "states", "φ₁", r"states: 'φ₁' is not a valid name: the superscript or subscript '₁'"),
-        ('"phi"]', '"ｉｆ"]', "states", "ｉｆ", r"states: 'ｉｆ' is not a valid name"),
+        ('"phi"]', '"ｉｆ"]', "states", "ｉｆ", r"states: 'ｉｆ' is a Python keyword, .* \(e\.g\. if_ or if1\)"),
     ],
 )
 def test_names_that_read_alike_or_as_reserved_names_are_refused(old, new, field, entry, match) -> None:
@@ -635,3 +635,12 @@ def test_an_error_in_a_file_s_setting_names_the_file(tmp_path, section, line, ma
         path.write_text(UNICYCLE_FILE)
         code, _, err = run_cli("analyze", str(path), "--no-certificate", "--no-progress", "--bounds", "u3=1")
         assert_one_line_error(code, err, r"^designer: error: input_bounds: u3 is not an input")
+
+
+def test_an_unknown_option_is_said_by_its_command_with_the_closest_one(tmp_path):
+    code, out, err = run_cli("design", "unicycle", "--out", str(tmp_path / "u"), "--horizn", "40")
+    assert code == 2 and out == "" and "Traceback" not in err
+    assert err.startswith("usage: designer design ")  # the command's usage, not the top level's
+    assert err.strip().endswith("designer design: error: unrecognized arguments: --horizn 40 "
+                                "(--horizn: did you mean --horizon?)")
+    assert not (tmp_path / "u").exists()

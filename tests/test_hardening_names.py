@@ -110,7 +110,7 @@ def test_the_command_line_takes_sympys_names(tmp_path, capsys) -> None:
 
 @pytest.mark.parametrize("name", ["lambda", "None", "True", "pi", "sin", "Abs"])
 def test_keywords_and_the_parsers_own_names_stay_refused(name) -> None:
-    with pytest.raises(ModelError, match=rf"states: '{name}' is (not a valid name|reserved)") as info:
+    with pytest.raises(ModelError, match=rf"states: '{name}' is (a Python keyword|reserved)") as info:
         model_from_strings("m", ["x", name], ["v"], G=[[1], [0]])
     assert (info.value.field, info.value.entry) == ("states", name)
 

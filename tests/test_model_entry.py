@@ -441,7 +441,7 @@ BAD_FILES = [
      r"states must be a list of names, e.g. \[\"x\", \"y\"\]; got 'x y theta phi'"),
     (BASE.replace('"phi"]', '4]', 1), ModelError, r"states: names must be strings, got 4"),
     (BASE.replace('"phi"]', '"p hi"]', 1), ModelError, r"states: 'p hi' is not a valid name"),
-    (BASE.replace('"phi"]', '"lambda"]', 1), ModelError, r"states: 'lambda' is not a valid name"),
+    (BASE.replace('"phi"]', '"lambda"]', 1), ModelError, r"states: 'lambda' is a Python keyword, which expressions cannot use as a name; choose another \(e\.g\. lambda_ or lambda1\)"),
     (BASE.replace('"phi"]', '"pi"]', 1), ModelError, r"states: 'pi' is reserved"),
     (BASE.replace('inputs = ["v1", "v2"]', 'inputs = ["v1", "sin"]'), ModelError, r"inputs: 'sin' is reserved"),
     (BASE.replace("[parameters]\nl = 1.0", "parameters = 1\n"), ModelError, r"\[parameters\] must be a section"),

@@ -38,7 +38,25 @@ def build_parser() -> argparse.ArgumentParser:
                 continue  # command not built yet
             raise
         module.add_parser(sub)
+    parser.set_defaults(_commands=sub.choices)
     return parser
+
+
+def _refuse_unknown(args: argparse.Namespace, extra: list[str]) -> None:
+    """Unrecognised arguments, said by the command's own parser (its usage, exit 2), with the
+    closest of its options for each unknown one."""
+    import difflib
+
+    command = args._commands[args.command]
+    known = [o for action in command._actions for o in action.option_strings]
+    hints = []
+    for word in extra:
+        name = word.split("=", 1)[0]
+        if name.startswith("--"):
+            close = difflib.get_close_matches(name, known, n=1)
+            if close:
+                hints.append(f"{name}: did you mean {close[0]}?")
+    command.error(f"unrecognized arguments: {' '.join(extra)}" + (f" ({'; '.join(hints)})" if hints else ""))
 
 
 INTERRUPTED = 130
@@ -110,7 +128,9 @@ def _interrupt_message(exc: BaseException, interrupts: _Interrupts) -> str | Non
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        _refuse_unknown(args, extra)
     # `designer ...` passes no argv; a caller in Python gets its own SIGINT handler back
     with _Interrupts(keep=argv is None) as interrupts:
         try:

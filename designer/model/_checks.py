@@ -229,7 +229,14 @@ def _check_identifier(name: object, field: str) -> str:
             entry=name,
         )
     plain = normalized(name)
-    if not plain.isidentifier() or keyword.iskeyword(plain):
+    if keyword.iskeyword(plain):
+        raise ModelError(
+            f"{what}: {name!r} is a Python keyword, which expressions cannot use as a name; choose another "
+            f"(e.g. {plain}_ or {plain}1).",
+            field=field,
+            entry=name,
+        )
+    if not plain.isidentifier():
         raise ModelError(
             f"{what}: {name!r} is not a valid name; use letters, digits and underscores, "
             "not starting with a digit (e.g. theta1, x_dot).",

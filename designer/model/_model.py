@@ -20,7 +20,7 @@ from typing import Mapping
 import sympy as sp
 
 from ..errors import DomainError, MissingActuation, ModelError
-from ._parsing import normalized
+from ._parsing import did_you_mean, normalized
 
 __all__ = ["Actuation", "Model", "PARAMETER_RANGE", "Pose"]
 
@@ -425,7 +425,8 @@ class Model:
             for k, v in setpoint.items():
                 if normalized(str(k)) not in names:
                     raise ModelError(
-                        f"setpoint names unknown state {k!r}; states are {[s.name for s in self.states]}.",
+                        f"setpoint names unknown state {k!r}{did_you_mean(str(k), [s.name for s in self.states])}; "
+                        f"states are {', '.join(s.name for s in self.states)}.",
                         field="setpoint",
                         entry=str(k),
                     )

@@ -6,7 +6,18 @@ driftless and drift analyses share one printer.
 
 from __future__ import annotations
 
+import re
+
 __all__ = ["format_closed_loop", "format_design_report", "format_report"]
+
+# a power of ten of 7 digits or more, as sympy prints it (1000000000000 in 1000000000000*z1**12)
+_POWER_OF_TEN = re.compile(r"(?<![\d.eE])10{6,}(?![\d.])")
+
+
+def _readable(text: str) -> str:
+    """``text`` with every long power of ten written ``10**k``: the same expression, which a
+    reader counts at a glance (the cost weights of a deep system are ``10**36`` and more)."""
+    return _POWER_OF_TEN.sub(lambda m: f"10**{len(m.group()) - 1}", text)
 
 
 def _vec(xs) -> str:
@@ -62,9 +73,9 @@ def format_report(doc: dict) -> str:
     cost = doc["stage_cost"]
     add("")
     add(f"Stage cost (7), d = {cost['d']}")
-    add(f"  l = {cost['expression']}")
+    add("  l = " + _readable(cost['expression']))
     if cost["in_states"] != cost["expression"]:
-        add(f"    = {cost['in_states']}   (in the model's states)")
+        add("    = " + _readable(cost['in_states']) + "   (in the model's states)")
     ext = doc.get("extension")
     if ext:
         add("")
@@ -73,9 +84,9 @@ def format_report(doc: dict) -> str:
         add(f"  hbar = {_vec(ext['approximation'])}")
         add(f"  rbar = {_vec(ext['r'])}, sbar = {_vec(ext['s'])}, tau = {ext['tau']}")
         add(f"  stage cost, d = {ext['stage_cost']['d']}:")
-        add(f"  l = {ext['stage_cost']['expression']}")
+        add("  l = " + _readable(ext['stage_cost']['expression']))
         if ext["stage_cost"]["in_states"] != ext["stage_cost"]["expression"]:
-            add(f"    = {ext['stage_cost']['in_states']}   (in the model's states)")
+            add("    = " + _readable(ext['stage_cost']['in_states']) + "   (in the model's states)")
     return "\n".join(out)
 
 
@@ -128,7 +139,7 @@ def format_design_report(d) -> str:
     if model_bounds:  # what the controller enforces: the model's bounds, the settings' winning
         merged = dict(model_bounds) | dict(s.controller.state_bounds)
         values["state_bounds"] = _bounds(sorted(merged.items()))
-    lines.append(f"\nController (6) for {d.control_model.name}")
+    lines.append(f"\nSettings: controller (6), cost (7), closed loop, for {d.control_model.name}")
     reasons: list[tuple[str, str]] = []
     for name in _REPORTED:
         value = values[name]
@@ -138,7 +149,7 @@ def format_design_report(d) -> str:
         if value is None or (value == "" and o.origin == "default"):
             continue
         if isinstance(value, tuple):
-            value = "(" + ", ".join(str(v) for v in value) + ")"
+            value = _readable("(" + ", ".join(str(v) for v in value) + ")")
         tag = o.origin
         if o.why and o.origin not in ("default",):
             if (o.origin, o.why) not in reasons:
