@@ -107,6 +107,7 @@ __all__ = [
     "RESTARTED",
     "RESTARTS",
     "RESTING",
+    "RANGE_PER_INTERVAL",
     "RUN_TIME",
     "SCALED",
     "SIZE_SCALE",
@@ -256,13 +257,33 @@ def _kappa_text(scale, estimated=()) -> str:
     return text
 
 
+#: The share of a bounded state's range that a proposed speed bound lets it cross in one
+#: sampling interval: the bounds hold at the samples only, and a steering that swings its whole
+#: range in one interval overshoots between them (a car with |phi| <= 0.5 and |w| <= 1 / dt
+#: reached 0.75 rad, then tan(phi) blew up at pi/2).
+RANGE_PER_INTERVAL = 0.25
+
+
 def _speed_bounds(analysis, dt: float) -> dict[str, tuple[float, float]]:
-    """``|v_j| <= 1 / dt`` on the extension's velocity states the model leaves unbounded."""
+    """``|v_j| <= 1 / dt`` on the extension's velocity states the model leaves unbounded, and
+    where ``v_j`` moves a bounded state ``q_i`` (``G_ij(p) != 0``) at most
+    :data:`RANGE_PER_INTERVAL` of its range per interval."""
     model = analysis.model
-    bounded = {s.name for s, _ in analysis.control_model.state_bounds}
+    control = analysis.control_model
+    bounded = {s.name for s, _ in control.state_bounds}
     speed = 1.0 / float(dt)
-    names = [s.name for s in analysis.control_model.states[model.n:]]
-    return {name: (-speed, speed) for name in names if name not in bounded}
+    names = [s.name for s in control.states[model.n:]]
+    limits = [speed] * len(names)
+    at = _fields_at_setpoint(model)
+    if at is not None and at.shape[1] == len(names):
+        for sym, interval in model.state_bounds:
+            i = list(model.states).index(sym)
+            width = float(control.numeric(interval.end)) - float(control.numeric(interval.start))
+            for j in range(len(names)):
+                rate = abs(float(at[i, j]))
+                if rate > 0 and math.isfinite(width):
+                    limits[j] = min(limits[j], RANGE_PER_INTERVAL * width / (rate * float(dt)))
+    return {name: (-lim, lim) for name, lim in zip(names, limits) if name not in bounded}
 
 
 def _speed_text(bounds) -> str:
@@ -276,6 +297,14 @@ def _brakes(analysis) -> bool:
     return brake_map(analysis.control_model) is not None
 
 
+def _fields_at_setpoint(model) -> sp.Matrix | None:
+    """``G(p)`` of a driftless model (its vector fields at the setpoint), else ``None``."""
+    G = getattr(model, "G", None)
+    if G is None:
+        return None
+    return G.subs(dict(zip(model.states, model.setpoint))).subs(dict(model.parameters))
+
+
 def _speed_sizes(analysis) -> tuple[sp.Expr, ...] | None:
     """Per input ``v_j`` of the kinematics ``qdot = G(q) v``, ``1 / min_i |G_ij(p)|`` over the
     coordinates its vector field moves at the setpoint ``p``: the speed at which it moves each
@@ -284,12 +313,9 @@ def _speed_sizes(analysis) -> tuple[sp.Expr, ...] | None:
     wheel speeds (``r/2 = 0.05`` m per radian) otherwise pays for the 20 rad/s that a metre a
     second takes as much as for 20 m of offset, and creeps: 1.6 cm short after its 40 s with
     sizes 5 (the fastest coordinate's), parked at 27 s with 20."""
-    ext = getattr(analysis, "extension", None)
-    model = analysis.model
-    G = getattr(model, "G", None)
-    if ext is None or G is None:
+    at = _fields_at_setpoint(analysis.model)
+    if getattr(analysis, "extension", None) is None or at is None:
         return None
-    at = G.subs(dict(zip(model.states, model.setpoint))).subs(dict(model.parameters))
     sizes = []
     for j in range(at.shape[1]):
         rates = [sp.nsimplify(sp.Abs(at[i, j])) for i in range(at.shape[0]) if at[i, j] != 0]
@@ -395,7 +421,8 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
         if bounds:
             changes["state_bounds"] = (
                 bounds,
-                f"speeds of at most one unit (a metre, a radian) per sampling interval ({_speed_text(bounds)}): "
+                f"speeds of at most one unit (a metre, a radian) per sampling interval, and a quarter of a bounded "
+                f"state's range ({_speed_text(bounds)}): "
                 + ("the plant then follows the RK4 prediction between samples, where the bounds are not enforced"
                    if k >= BALANCED else
                    "unbounded, a first plan can race into a point where the vehicle then stands still for good "

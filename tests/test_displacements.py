@@ -17,6 +17,7 @@ import sympy as sp
 
 from designer import analyze, design, load_model
 from designer.control._displacements import _extrapolated, bracket_displacements
+from designer.proposal import RANGE_PER_INTERVAL
 
 
 def _kappa(name: str):
@@ -67,7 +68,10 @@ def test_deepest_vehicle_gets_displacement_sizes_and_speed_bounds():
     assert "pure displacement" in d.settings.origin("sizes").why
     dt = d.settings.controller.dt
     bounds = dict(d.settings.controller.state_bounds)
-    assert bounds == {"v1": (-1 / dt, 1 / dt), "v2": (-1 / dt, 1 / dt)}
+    # the steering rate v2 moves the bounded phi (|phi| <= pi/3): a quarter of its range per interval
+    steer = RANGE_PER_INTERVAL * float(2 * sp.pi / 3) / dt
+    assert set(bounds) == {"v1", "v2"}
+    assert bounds["v1"] == pytest.approx((-1 / dt, 1 / dt)) and bounds["v2"] == pytest.approx((-steer, steer))
     assert d.settings.origin("state_bounds").origin == "proposed"
     assert d.settings.controller.warm_start == "primal-dual"
     # the controller enforces them, beside the model's own steering bound

@@ -7,8 +7,10 @@ planned, without them, 20 m/s from rest into a point where it then stood still f
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from designer import design, load_model
+from designer.proposal import RANGE_PER_INTERVAL
 
 OFF_AXLE = Path(__file__).resolve().parent.parent / "benchmarks" / "models" / "off-axle-trailer.toml"
 
@@ -28,3 +30,60 @@ def test_the_first_plan_of_the_off_axle_trailer_keeps_to_the_speed_bounds():
     # the same first solve without them drives several times faster
     free = design(load_model(str(OFF_AXLE)), {"certify": False, "state_bounds": {}}).controller
     assert np.max(np.abs(free.solve(start).x_pred[:, 4:])) > 2 * speed
+
+
+LONG_CAR = Path(__file__).resolve().parent / "models" / "long-car.toml"  # wheelbase 2.5 m, |phi| <= 0.5
+
+
+def test_a_bounded_steering_crosses_a_quarter_of_its_range_per_interval():
+    """|phi| <= 0.5 in [bounds]: the steering rate w moves phi at rate 1, so |w| <= 1 / 4 / dt.
+    With |w| <= 1 / dt the steering swung its whole range in one interval and overshot the bound
+    between the samples, to 0.75 rad, until tan(phi) blew up at pi/2 and the plant failed."""
+    d = design(load_model(str(LONG_CAR)), {"certify": False})
+    dt = d.settings.controller.dt
+    bounds = dict(d.settings.controller.state_bounds)
+    names = [sym.name for sym in d.controller.model.states]
+    assert d.controller.x_ub[names.index("phi")] == pytest.approx(0.5)  # the model's, kept
+    assert bounds["w"] == pytest.approx((-RANGE_PER_INTERVAL / dt, RANGE_PER_INTERVAL / dt))
+    assert bounds["v"] == pytest.approx((-1 / dt, 1 / dt))  # moves no bounded state
+    result = d.simulate(duration=12, progress=False)
+    assert result.metadata.get("plant_failure") is None
+    phi = result.fine_x[:, names.index("phi")]
+    assert 0.45 < np.max(np.abs(phi)) <= 0.5 * 1.2  # it steers to the bound, and between the samples hardly past it
+
+
+def test_a_run_that_stopped_says_how_far_it_got_and_the_proof_does_not_claim_it(tmp_path):
+    from designer.products.proof import proof_sketch
+    from designer.products.report import format_closed_loop
+
+    d = design(load_model(str(LONG_CAR)), {"certify": False})  # parked facing north: theta = pi/2
+    result = d.simulate(duration=4, progress=False)  # too short to park
+    text = format_closed_loop(result)
+    assert "DID NOT PARK within 4 s" in text and "(--duration 8)" in text
+    tex = proof_sketch(d.analysis, controller_settings=d.settings.controller, controller=d.controller, result=result)
+    assert r"\title{Proof sketch: an MPC for the long car (its closed loop did not park)}" in tex
+    assert r"|\theta - \frac{\pi}{2}| = " in tex  # the deviation from the setpoint, not the angle itself
+    # a Ctrl-C after every state was inside: said as such, and not as "passing through"
+    unicycle = design(load_model("unicycle"), {"certify": False})
+
+    def stop(step, t, x, value):
+        if t > 45:
+            raise KeyboardInterrupt
+
+    stopped = unicycle.simulate(duration=100, progress=False, on_step=stop)
+    text = format_closed_loop(stopped)
+    assert "DID NOT PARK within 45.2 s of 100 s (interrupted)" in text
+    assert "every state inside its tolerance from t = 35.05 s until the interruption" in text
+    assert "passing through" not in text and "try:" not in text
+
+
+def test_a_plant_that_left_its_domain_is_said_with_what_to_try(monkeypatch):
+    from designer import proposal
+    from designer.products.report import format_closed_loop
+
+    monkeypatch.setattr(proposal, "RANGE_PER_INTERVAL", 100.0)  # the old bound, |w| <= 1 / dt
+    result = design(load_model(str(LONG_CAR)), {"certify": False}).simulate(duration=12, progress=False)
+    text = format_closed_loop(result)
+    assert "DID NOT PARK within 8.6 s of 12 s (the plant failed)" in text
+    assert "the plant left the model's domain between two samples" in text and "--state-bounds" in text
+    assert "try:" not in text  # a longer run would not help

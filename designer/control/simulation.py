@@ -638,9 +638,11 @@ def simulate(
                     raise KeyboardInterrupt from None
                 # the plant left the model's domain inside an interval (e.g. a steering angle past
                 # pi/2 between two samples): the run stops there and says so; it did not park
+                detail = next((ln for ln in str(exc).strip().splitlines() if "returned" in ln or "failed" in ln),
+                              str(exc).strip().splitlines()[-1])
                 plant_failure = (
-                    f"the plant integration failed in the interval from t = {t[k]:g} s "
-                    f"({str(exc).strip().splitlines()[-1][:160]})"
+                    f"the plant integration failed in the interval from t = {t[k]:g} s: the plant left the model's "
+                    f"domain between two samples ({detail.strip()[-120:]})"
                 )
                 break
             rows = slice(k * substeps + 1, (k + 1) * substeps + 1)
@@ -678,6 +680,7 @@ def simulate(
         "plant": plant,
         "substeps": int(substeps),
         "x0": X[0].tolist(),
+        "planned_duration": K * dt,  # what was asked for; the run may end earlier (Ctrl-C, the plant)
     }
     meta.update(metadata or {})
     if plant_failure is not None:
@@ -686,6 +689,8 @@ def simulate(
     settle = settling_time(
         fine_t[:nf], fine_x[:nf], [names.index(nm) for nm, _ in tol_all], [tol for _, tol in tol_all], sp_
     )
+    if interrupted and settle is not None:  # inside from then until the Ctrl-C: said, not judged parked
+        meta["inside_until_interrupted"] = settle
     pose = controller.model.pose
     return SimulationResult(
         t=t[: done + 1],

@@ -360,6 +360,16 @@ def _drift_context(analysis) -> dict:
     }
 
 
+def _deviation(name: str, result) -> str:
+    """``name - p`` in LaTeX, ``p`` the state's setpoint (written as a rational multiple of pi
+    where it is one, e.g. ``theta - pi/2``), or ``name`` where the setpoint is 0."""
+    value = float(result.setpoint[list(result.state_names).index(name)])
+    if value == 0:
+        return _tex(sp.Symbol(name))
+    p = sp.nsimplify(value, [sp.pi], tolerance=1e-12, rational=False)
+    return _tex(sp.Symbol(name) - sp.UnevaluatedExpr(p))
+
+
 def _closed_loop_context(result) -> dict | None:
     """What the closed loop run with these settings showed (the proof sketch tells it as it was)."""
     if result is None:
@@ -378,7 +388,7 @@ def _closed_loop_context(result) -> dict | None:
         steps=int(s["steps"]),
         interrupted=bool(s["interrupted"]),
         outside=[
-            (_tex(sp.Symbol(name)), f"{d['deviation']:.3g}", f"{d['tolerance']:.3g}")
+            (_deviation(name, result), f"{d['deviation']:.3g}", f"{d['tolerance']:.3g}")
             for name, d in s["out_of_tolerance"].items()
         ],
         tolerances=[(f"{tol:.3g}", ", ".join(f"${_tex(sp.Symbol(n))}$" for n in names))

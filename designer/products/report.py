@@ -186,7 +186,7 @@ def _remedies(result) -> str:
     """What to try after a run that did not park, with this run's numbers."""
     settings = result.metadata.get("settings") or {}
     N, dt = settings.get("horizon"), settings.get("dt") or result.dt
-    run = float(result.t[-1] - result.t[0]) if result.t.size > 1 else 0.0
+    run = result.metadata.get("planned_duration") or (float(result.t[-1] - result.t[0]) if result.t.size > 1 else 0.0)
     longer = f" (--duration {2 * run:g})" if run > 0 else " (--duration SECONDS)"
     if N:
         horizon = (f"a longer horizon time T = N dt, now {N * dt:g} s (--horizon {2 * N} --dt {dt:g} for "
@@ -208,15 +208,24 @@ def format_closed_loop(result) -> str:
                      + "; ".join(f"{_tolerance_text(tol)} on {', '.join(names)}"
                                  for tol, names in result.tolerance_groups().items()))
     else:
-        lines.append(f"  DID NOT PARK within {s['duration']:g} s" + (" (interrupted)" if s["interrupted"] else ""))
         failure = result.metadata.get("plant_failure")
+        planned = result.metadata.get("planned_duration")
+        of = f" of {planned:g} s" if planned and (failure or s["interrupted"]) and planned > s["duration"] else ""
+        lines.append(f"  DID NOT PARK within {s['duration']:g} s{of}" + (" (interrupted)" if s["interrupted"] else "")
+                     + (" (the plant failed)" if failure else ""))
         if failure:
-            lines.append(f"    {failure}; try a shorter sampling time (--dt) or state bounds")
+            lines.append(f"    {failure}; bounds hold at the samples only: try a shorter sampling time (--dt), or "
+                         "tighter bounds on the speeds that move a bounded state (--state-bounds)")
         for name, dev in s["out_of_tolerance"].items():
             lines.append(f"    {name}: |deviation| = {dev['deviation']:.3g} at the end (tolerance {dev['tolerance']:.3g})")
+        inside = result.metadata.get("inside_until_interrupted")
+        if s["interrupted"] and inside is not None:
+            lines.append(f"    every state inside its tolerance from t = {inside:.2f} s until the interruption "
+                         "(parked means until the end of the run)")
     lines.append("  first sub-mm, sub-degree pose (the paper's figure): "
                  + ("not reached" if t is None else f"t = {t:.2f} s"
-                    + ("" if s["settled"] else " (passing through: the pose alone, not every state, and not to stay)")))
+                    + ("" if s["settled"] or result.metadata.get("inside_until_interrupted") is not None
+                       else " (passing through: the pose alone, not every state, and not to stay)")))
     rise = s["value_increase_max"]
     if rise is None:
         lines.append("  value function: fewer than two steps")
@@ -259,6 +268,6 @@ def format_closed_loop(result) -> str:
         verdict = "every step within dt" if not late else f"{late} step{'s' if late != 1 else ''} took longer than dt"
         lines.append(f"  real time: first solve {1e3 * s['first_solve_time']:.1f} ms (from rest), then at most "
                      f"{1e3 * s['step_time_max']:.1f} ms per step against dt = {1e3 * result.dt:.0f} ms: {verdict}")
-    if not s["settled"] and not s["interrupted"]:
+    if not s["settled"] and not s["interrupted"] and not result.metadata.get("plant_failure"):
         lines.append("  try: " + _remedies(result))
     return "\n".join(lines)
