@@ -259,8 +259,8 @@ def _kappa_text(scale, estimated=()) -> str:
 
 #: The share of a bounded state's range that a proposed speed bound lets it cross in one
 #: sampling interval: the bounds hold at the samples only, and a steering that swings its whole
-#: range in one interval overshoots between them (a car with |phi| <= 0.5 and |w| <= 1 / dt
-#: reached 0.75 rad, then tan(phi) blew up at pi/2).
+#: range in one interval overshoots between them (a car with ``abs(phi) <= 0.5`` and
+#: ``abs(w) <= 1 / dt`` reached 0.75 rad, then ``tan(phi)`` blew up at ``pi/2``).
 RANGE_PER_INTERVAL = 0.25
 
 
