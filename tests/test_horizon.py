@@ -112,3 +112,18 @@ def test_design_with_a_searched_horizon_states_the_evidence(tmp_path, capsys):
         assert doc["settings"]["controller"]["horizon"] == search["shortest"]
         assert doc["settings"]["origins"]["horizon"]["origin"] == "proposed"
     assert "horizon search for unicycle" in out
+
+
+def test_failed_solves_count_against_a_horizon_only_where_the_decrease_is_read():
+    from designer.control.horizon import HorizonTrial, LoopResult
+
+    def loop(failed, read, kind="sphere"):
+        return LoopResult(kind=kind, start=(0.1, 0.0, 0.0), min_decrease=0.5, steps=30, failed_steps=failed,
+                          value_ratio=1e-12, settled=True if kind == "start" else None, failed_read_steps=read)
+
+    # 16 failed solves at the floor of the value (after the loop settled): still stabilizing
+    floor = HorizonTrial(horizon=30, dt=0.2, loops=(loop(0, 0), loop(16, 0, "start")))
+    assert floor.stabilizing and floor.failed_read_steps == 0
+    # one failed solve where the value is still read: not shown to work
+    read = HorizonTrial(horizon=30, dt=0.2, loops=(loop(1, 1), loop(0, 0, "start")))
+    assert not read.stabilizing and read.to_dict()["failed_read_steps"] == 1

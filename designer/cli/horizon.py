@@ -106,11 +106,13 @@ def parse_horizons(text: str) -> list[int]:
 
 
 def format_search(search) -> str:
-    lines = [f"horizon search for {search.model}:", f"  {'N':>5} {'T/s':>8} {'min a':>10}  parked  stabilizing"]
+    lines = [f"horizon search for {search.model}:",
+             f"  {'N':>5} {'T/s':>8} {'min a':>10}  parked  failed  stabilizing"]
     for t in search.trials:
         a = "n/a" if t.min_decrease is None else f"{t.min_decrease:.3g}"
         parked = {True: "yes", False: "no", None: "-"}[t.parked]
-        lines.append(f"  {t.horizon:5d} {t.time:8.3g} {a:>10}  {parked:6s}  {'yes' if t.stabilizing else 'no'}")
+        lines.append(f"  {t.horizon:5d} {t.time:8.3g} {a:>10}  {parked:6s}  {t.failed_read_steps:6d}  "
+                     f"{'yes' if t.stabilizing else 'no'}")
     if search.shortest is not None:
         lines.append(f"shortest stabilizing horizon: N = {search.shortest} (T = {search.shortest * search.trials[0].dt:g} s)")
     elif not search.interrupted:

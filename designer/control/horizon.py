@@ -75,6 +75,9 @@ class LoopResult:
     min_decrease: ``min_k a_k`` over the steps whose value is above the floor (``None``
         when no step was read).
     steps, failed_steps: steps run and solves that did not converge.
+    failed_read_steps: those of them at steps whose value is above the floor, where the
+        decrease is read (below it, at the solver's accuracy, a failed solve is no evidence
+        against the horizon: ``designer design`` counts those after settling apart too).
     value_ratio: ``V(last) / V(0)``.
     settled, settling_time: for ``"start"`` loops, whether the run parked and when.
     """
@@ -87,6 +90,7 @@ class LoopResult:
     value_ratio: float | None
     settled: bool | None = None
     settling_time: float | None = None
+    failed_read_steps: int = 0
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -121,12 +125,14 @@ def run_loop(task: LoopTask) -> LoopResult:
         raise KeyboardInterrupt
     stage = np.array([float(ctrl.F(x, u)[1]) for x, u in zip(res.x[:-1], res.u)])
     a = decrease_ratios(res.V, stage)
+    read = res.V > VALUE_FLOOR * res.V[0] if res.V.size else np.zeros(0, bool)
     return LoopResult(
         kind=task.kind,
         start=task.start,
         min_decrease=float(a.min()) if a.size else None,
         steps=int(res.u.shape[0]),
         failed_steps=res.failures,
+        failed_read_steps=int(np.sum(~res.success & read)),
         value_ratio=float(res.V[-1] / res.V[0]) if res.V.size and res.V[0] > 0 else None,
         settled=res.settled if task.kind == "start" else None,
         settling_time=res.settling_time if task.kind == "start" else None,
@@ -182,13 +188,18 @@ class HorizonTrial:
         return all(starts) if starts else None
 
     @property
+    def failed_read_steps(self) -> int:
+        """Failed solves where the decrease is read (the value above the floor), over all loops."""
+        return sum(lp.failed_read_steps for lp in self.loops)
+
+    @property
     def stabilizing(self) -> bool:
         """Every sample's value fell by a fraction of the stage cost at every step, no solve
-        failed, and the user's closed loop parked."""
+        failed while the value was above the floor, and the user's closed loop parked."""
         a = self.min_decrease
         return (
             a is not None and a > 0 and self.parked is not False
-            and all(lp.failed_steps == 0 for lp in self.loops) and len(self.loops) > 0
+            and self.failed_read_steps == 0 and len(self.loops) > 0
         )
 
     def to_dict(self) -> dict:
@@ -198,6 +209,7 @@ class HorizonTrial:
             "min_decrease": self.min_decrease,
             "parked": self.parked,
             "stabilizing": self.stabilizing,
+            "failed_read_steps": self.failed_read_steps,
             "samples": len(self.loops),
             "loops": [lp.to_dict() for lp in self.loops],
         }
