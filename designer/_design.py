@@ -446,4 +446,7 @@ def write_design(
         files["tex"] = proof.tex
         if proof.pdf is not None:
             files["pdf"] = proof.pdf
+    removed = folder.remove_stale_matching(DESIGN_FILES)
+    if removed:
+        notes.append(f"removed what an earlier run wrote here and this one did not: {', '.join(removed)}.")
     return DesignFiles(folder=out, files=files, notes=tuple(notes), result=result)

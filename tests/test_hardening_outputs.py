@@ -532,3 +532,19 @@ def test_ctrl_c_during_the_compile_of_simulate_exits_130(tmp_path):
     time.sleep(0.2)
     assert not [p for p in compiler if _running(p)]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith("designer-jit-")]
+
+
+def test_a_design_rewritten_without_its_run_keeps_no_earlier_run(tmp_path, capsys):
+    """The products of a folder are one run's: an earlier run's plots and result do not stay
+    beside a report written without them, and the user's own files stay."""
+    out = tmp_path / "design"
+    assert main(["design", "unicycle", "--out", str(out), "--duration", "1", "--no-pdf", "--no-progress"]) == 3
+    assert SIM_FILES <= {p.name for p in out.iterdir()}
+    (out / "notes.txt").write_text("mine")
+    capsys.readouterr()
+    assert main(["design", "unicycle", "--out", str(out), "--no-simulation", "--no-pdf", "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert not SIM_FILES & {p.name for p in out.iterdir()}
+    assert "removed what an earlier run wrote here and this one did not: path.png, result.csv, result.npz" in err
+    assert (out / "notes.txt").read_text() == "mine" and (out / "proof-unicycle.tex").exists()
+    assert not SIM_FILES & _manifest(out)

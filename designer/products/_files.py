@@ -224,6 +224,14 @@ class OutputFolder:
             self._write_manifest()
         return removed
 
+    def remove_stale_matching(self, patterns: Iterable[str]) -> list[str]:
+        """:meth:`remove_stale` for every file designer wrote here before whose name matches one
+        of ``patterns`` (``fnmatch``): a folder rewritten by one command holds that command's
+        products of this run only (no earlier run's plots beside a new report, no earlier
+        proof sketch beside a run cut short)."""
+        patterns = tuple(patterns)
+        return self.remove_stale(sorted(n for n in self._owned if any(fnmatch(n, p) for p in patterns)))
+
     def save_figure(self, fig, name: str) -> Path:
         """A Matplotlib figure as PNG (:func:`designer.products.plots.save_figure`)."""
         from .plots import save_figure
