@@ -485,7 +485,9 @@ def _plant(controller: MPCController, plant: str, substeps: int) -> ca.Function:
     if plant == "cvodes":
         I = ca.integrator(
             "plant", "cvodes", {"x": x, "p": u, "ode": ode}, 0.0, grid,
-            {"abstol": 1e-13, "reltol": 1e-13, "max_num_steps": 1_000_000},
+            # SUNDIALS' own warnings (a step size underflowing as the plant leaves its domain) would go
+            # to stderr unasked; the failure itself is reported with the run
+            {"abstol": 1e-13, "reltol": 1e-13, "max_num_steps": 1_000_000, "disable_internal_warnings": True},
         )
         xs, us = ca.MX.sym("x", n), ca.MX.sym("u", m)
         return ca.Function("P", [xs, us], [I(x0=xs, p=us)["xf"]])
