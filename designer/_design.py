@@ -250,18 +250,14 @@ def design(
         raise _in_file(exc, model, settings) from None
 
 
-#: The origins of settings that no model file stated.
-_NOT_FROM_FILE = ("default", "proposed", "command line", "form", "argument", "command")
-
-
 def _in_file(exc: SettingsError, model: Model, settings: DesignSettings) -> SettingsError:
     """``exc`` naming the model file first where the setting at fault came from it."""
     field = getattr(exc, "field", None)
     try:
-        origin = settings.origin(field).origin if field else None
+        from_file = settings.origin(field).from_file if field else False
     except SettingsError:  # a field that is no setting
-        origin = None
-    if origin in (None, *_NOT_FROM_FILE) or not model.source or str(exc).startswith(str(model.source)):
+        from_file = False
+    if not from_file or not model.source or str(exc).startswith(str(model.source)):
         return exc
     return SettingsError(f"{model.source}: {exc}", field=field, entry=getattr(exc, "entry", None))
 

@@ -156,6 +156,16 @@ class Origin:
     origin: str
     why: str = ""
 
+    @property
+    def from_file(self) -> bool:
+        """Whether a model file stated the value (origin ``model file``, or a section's own
+        ``origin`` such as ``paper``)."""
+        return self.origin not in _NOT_FROM_FILE
+
+
+#: The origins of values that no model file stated.
+_NOT_FROM_FILE = ("default", "proposed", "command line", "form", "argument", "command")
+
 
 #: Every setting by group; a name belongs to exactly one group.
 SETTING_GROUPS: Mapping[str, tuple[str, ...]] = {

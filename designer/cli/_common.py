@@ -250,8 +250,7 @@ def _design_from_args(args: argparse.Namespace, certify: bool, quiet: bool, extr
     if "solver_options" not in changes and kept.origin == "command line":  # dropped with --solver
         print(f"note: {kept.why}; give {settings.controller.solver}'s own with --solver-option KEY=VALUE",
               file=sys.stderr)
-    stated = settings.origin("solver_options")
-    if settings.controller.solver_options and stated.origin not in ("default", "proposed", "command line"):
+    if settings.controller.solver_options and settings.origin("solver_options").from_file:
         # a model file's options, tried before any work as the command line's are
         check_solver_options(settings.controller.solver, dict(settings.controller.solver_options), settings.controller,
                              where=f"{model.source or model.name}: solver_options")

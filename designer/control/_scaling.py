@@ -23,16 +23,17 @@ __all__ = ["axis_cost", "dilation_sizes"]
 
 
 # Sizes of the dilation (variable_scaling = "dilation"), as designer computes them.
-def axis_cost(stage_cost, setpoint, n, m):
+def axis_cost(stage_cost, setpoint, n, m, name="axis_cost"):
     """``t -> (l(p + t_i e_i, 0))_i``, ``i`` over the ``n`` states and ``m`` inputs: the stage cost
-    ``stage_cost(x, u)`` with one variable at ``t_i`` and the others at the setpoint ``p`` (inputs 0)."""
+    ``stage_cost(x, u)`` with one variable at ``t_i`` and the others at the setpoint ``p`` (inputs 0);
+    ``name``: the function's (the C controller's is ``mpc_axis_cost``)."""
     t = ca.SX.sym("t", n + m)
     rows = []
     for i in range(n + m):
         e = ca.SX.zeros(n + m)
         e[i] = t[i]
         rows.append(stage_cost(ca.DM(setpoint) + e[:n], e[n:]))
-    return ca.Function("axis_cost", [t], [ca.vertcat(*rows)])
+    return ca.Function(name, [t], [ca.vertcat(*rows)], ["t"], ["l"])
 
 
 def dilation_sizes(axis, level, X, U, setpoint):

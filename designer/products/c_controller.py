@@ -253,9 +253,7 @@ def _casadi_functions(
     if solver == "sqpmethod":
         funs.append(_kkt_function(ctl))
     if ctl.settings.variable_scaling == "dilation":
-        t = ca.SX.sym("t", n + m)
-        axis = axis_cost(ctl.l, ctl.setpoint, n, m)
-        funs.append(ca.Function("mpc_axis_cost", [t], [axis(t)], ["t"], ["l"]))
+        funs.append(axis_cost(ctl.l, ctl.setpoint, n, m, name="mpc_axis_cost"))
     return funs, warm_solver, stages
 
 

@@ -44,6 +44,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
+from ..control import _restarts, _scaling
 from ..control.controller import MPCController
 from ..control.settings import ControllerSettings
 from ..errors import ModelError, SettingsError
@@ -395,25 +396,14 @@ def _module_settings(s: ControllerSettings) -> dict[str, str]:
     }
 
 
-def _restart_code() -> _Emitted:
-    """The manoeuvre guesses of :mod:`designer.control._restarts`, as the module's own code:
-    one source, so the generated controller restarts exactly as the library's."""
+def _library_code(module, marker: str) -> _Emitted:
+    """A library module's code from the comment ``marker`` on, as the generated module's own
+    code: one source, so that the generated controller computes exactly what the library's
+    does (the manoeuvre guesses of the restarts, the sizes of the dilation)."""
     import inspect
 
-    from ..control import _restarts
-
-    source = inspect.getsource(_restarts)
-    return _Emitted(source[source.index("# Peak speeds"):].rstrip() + "\n")
-
-
-def _scaling_code() -> _Emitted:
-    """The sizes of :mod:`designer.control._scaling`, as the module's own code (one source)."""
-    import inspect
-
-    from ..control import _scaling
-
-    source = inspect.getsource(_scaling)
-    return _Emitted(source[source.index("# Sizes of the dilation"):].rstrip() + "\n")
+    source = inspect.getsource(module)
+    return _Emitted(source[source.index(marker):].rstrip() + "\n")
 
 
 def _aligned(lines: Sequence[str]) -> list[str]:
@@ -486,8 +476,8 @@ def render_controller_module(
         bounded=[nm for nm, lo, hi in zip(names, ctrl.x_lb, ctrl.x_ub) if np.isfinite(lo) or np.isfinite(hi)],
         demo_duration=float(demo_duration),
         start=start,
-        restart_code=_restart_code(),
-        scaling_code=_scaling_code(),
+        restart_code=_library_code(_restarts, "# Peak speeds"),
+        scaling_code=_library_code(_scaling, "# Sizes of the dilation"),
         brake_states=_pylit(None if ctrl.brake is None else list(ctrl.brake.states)),
     )
 
