@@ -38,7 +38,9 @@ LIBRARY = ("unicycle", "brockett", "hovercraft", "diffdrive-dynamic", "chained-4
 #: generic system and the perpendicular trailers, are the symbolic benchmarks' cases).
 OWN = tuple(str(ROOT / "benchmarks" / "models" / f"{name}.toml")
             for name in ("front-wheel-car", "offset-point-robot", "unicycle-trailer", "off-axle-trailer",
-                         "robot-two-trailers", "skid-steer-wheels"))
+                         "robot-two-trailers", "skid-steer-wheels")) + (
+    # found by a new-user trial: a turning radius of 4.6 m (tests/models/, a test parks it too)
+    str(ROOT / "tests" / "models" / "long-car.toml"),)
 #: The paper's vehicles, whose files state the paper's settings (nothing is proposed for them).
 PAPER = ("diffdrive", "boat", "car")
 

@@ -37,6 +37,11 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
 * **Sampling time and horizon.** What must be long enough is the horizon *time*
   ``T = N dt``, and it grows with the degree of nonholonomy (the shunting manoeuvres get
   longer): :data:`HORIZON_TIME` per degree, with ``N =`` :data:`INTERVALS` (``dt = T / N``).
+  Where state bounds slow a turn (a car's heading turns through its bounded steering), the
+  horizon holds at least two quarter turns at the tightest turning they allow, at unit speed
+  (:func:`_turning_time`), with more intervals of the same ``dt``, and the duration grows with
+  it: a car of wheelbase 2.5 m with ``abs(phi) <= 0.5`` gets 14.4 s instead of 6 s and parks at
+  132 s of its 144 s, where it stood still 1.06 m off.
 * **Duration.** :data:`RUN_TIME` per degree of nonholonomy, long enough to settle (the car
   with a trailer, degree 4, settles to 1 cm and 1 degree at 347 s; its value falls about
   an order of magnitude every 17 s near the setpoint, its position like the 8th root of it).
@@ -85,8 +90,9 @@ A proposal never overrides a stated value: the library's paper vehicles keep the
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
+import numpy as np
 import sympy as sp
 
 from .settings import DesignSettings
@@ -316,11 +322,70 @@ def _speed_sizes(analysis) -> tuple[sp.Expr, ...] | None:
     at = _fields_at_setpoint(analysis.model)
     if getattr(analysis, "extension", None) is None or at is None:
         return None
+    sizes = _unit_speeds(at)
+    return sizes if any(size != 1 for size in sizes) else None
+
+
+def _unit_speeds(at: sp.Matrix) -> tuple[sp.Expr, ...]:
+    """Per column of ``G(p)``, the speed ``1 / min_i |G_ij(p)|`` at which it moves every
+    coordinate it moves at unit rate or faster (1 for a column that is zero at ``p``)."""
     sizes = []
     for j in range(at.shape[1]):
         rates = [sp.nsimplify(sp.Abs(at[i, j])) for i in range(at.shape[0]) if at[i, j] != 0]
         sizes.append(1 / min(rates) if rates else sp.Integer(1))
-    return tuple(sizes) if any(size != 1 for size in sizes) else None
+    return tuple(sizes)
+
+
+class _Turn(NamedTuple):
+    """Two quarter turns at the tightest turning the state bounds allow (:func:`_turning_time`)."""
+
+    time: float  #: seconds, at unit speed
+    state: str  #: the coordinate turned
+    rate: float  #: its largest rate at unit speed, inside the bounds
+    bounded: tuple[str, ...]  #: the bounded states that limit it
+
+    def text(self) -> str:
+        return (f"two quarter turns of {self.state} (pi at its largest rate inside the bounds of "
+                f"{', '.join(self.bounded)}, {self.rate:.3g} a second at unit speed) take {self.time:.3g} s")
+
+
+#: Grid points per bounded state over which :func:`_turning_time` looks for the largest rate.
+_TURN_GRID = 201
+
+
+def _turning_time(model) -> _Turn | None:
+    """The slowest two quarter turns (pi, an S-shaped shunt) that bounded states impose on a
+    driftless model: ``pi / max |G_ij(q)|`` over the ranges of the bounded states ``G_ij`` depends
+    on, the other states at the setpoint, for every field component that vanishes at the setpoint
+    (a direction the vehicle turns into only through a bounded state, as a car's heading through
+    its steering).  ``None`` where no such component exists.  A car of wheelbase 2.5 m steering
+    ``abs(phi) <= 0.5`` turns its heading at 0.218 rad/s at most, and its two quarter turns take
+    14.4 s: with the 6 s of its degree it stood still 1.06 m from the setpoint."""
+    G = getattr(model, "G", None)
+    at = _fields_at_setpoint(model)
+    if G is None or at is None or not model.state_bounds:
+        return None
+    bounded = {sym: interval for sym, interval in model.state_bounds}
+    setpoint = dict(zip(model.states, model.setpoint))
+    speeds = _unit_speeds(at)
+    slowest = None
+    for i, j in ((i, j) for i in range(G.rows) for j in range(G.cols)):
+        entry = model.numeric(G[i, j])
+        limiting = sorted((s for s in entry.free_symbols if s in bounded), key=lambda s: s.name)
+        if at[i, j] != 0 or not limiting:
+            continue
+        ranges = [(float(model.numeric(bounded[s].start)), float(model.numeric(bounded[s].end))) for s in limiting]
+        if not all(map(math.isfinite, (v for r in ranges for v in r))):
+            continue
+        points = max(3, round(_TURN_GRID ** (1 / len(limiting))))
+        grid = np.meshgrid(*(np.linspace(lo, hi, points) for lo, hi in ranges))
+        rate_of = sp.lambdify(limiting, entry.subs({s: v for s, v in setpoint.items() if s not in bounded}), "numpy")
+        with np.errstate(all="ignore"):
+            rates = np.abs(np.broadcast_to(np.asarray(rate_of(*grid), float), grid[0].shape))
+        rate = float(np.nanmax(rates)) * float(speeds[j]) if np.isfinite(rates).any() else 0.0
+        if rate > 0 and math.isfinite(rate) and (slowest is None or math.pi / rate > slowest.time):
+            slowest = _Turn(math.pi / rate, model.states[i].name, rate, tuple(s.name for s in limiting))
+    return slowest
 
 
 def _weights(analysis) -> tuple[sp.Rational, ...]:
@@ -399,15 +464,24 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
     if "cold_max_iterations" not in stated and "max_iterations" not in stated:
         changes["cold_max_iterations"] = (COLD_MAX_ITERATIONS, "the first solve has no plan to fall back on, and a "
                                                                "restart's guess starts far from an optimum")
-    T = _by_depth(HORIZON_TIME, k)
+    T_degree = _by_depth(HORIZON_TIME, k)
     N = int(_by_depth(INTERVALS, k))
+    dt = T_degree / N
+    T, horizon_why = T_degree, f" for a degree of nonholonomy of {k}"
+    turn = _turning_time(analysis.model)
+    if turn is not None and turn.time > T_degree:
+        # the sampling time of the degree, more intervals: a longer dt let the long car's
+        # steering rate bound shrink with it, and it stood still as short as with 6 s
+        N = math.ceil(turn.time / dt - 1e-9)
+        T = N * dt
+        horizon_why = f", longer than the {T_degree:g} s of a degree of nonholonomy of {k}: {turn.text()}"
     if "horizon" not in stated and "dt" not in stated:
-        changes["dt"] = (T / N, f"T / N for the proposed horizon time T = {T:g} s")
-        changes["horizon"] = (N, f"T = N dt = {T:g} s for a degree of nonholonomy of {k}")
+        changes["dt"] = (dt, f"T / N for the proposed horizon time T = {T:g} s")
+        changes["horizon"] = (N, f"T = N dt = {T:g} s{horizon_why}")
     elif "horizon" not in stated:
         dt = settings.controller.dt
         N = max(1, int(round(T / dt)))
-        changes["horizon"] = (N, f"T = N dt = {N * dt:g} s for a degree of nonholonomy of {k}")
+        changes["horizon"] = (N, f"T = N dt = {N * dt:g} s{horizon_why}")
     elif "dt" not in stated:
         N = settings.controller.horizon
         dt = min(T / N, MAX_SAMPLING_TIME)
@@ -476,7 +550,11 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
     if "duration" not in stated:
         top = max(RUN_TIME)
         duration = RUN_TIME[k] if k in RUN_TIME else RUN_TIME[top] * k / top
-        changes["duration"] = (duration, f"long enough to settle at a degree of nonholonomy of {k}")
+        why = f"long enough to settle at a degree of nonholonomy of {k}"
+        if T > T_degree:
+            duration *= T / T_degree
+            why += f", as many horizons of {T:g} s as of its {T_degree:g} s"
+        changes["duration"] = (duration, why)
     out = settings
     for name, (value, why) in changes.items():
         out = out.with_changes({name: value}, origin="proposed", why=why)

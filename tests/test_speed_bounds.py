@@ -82,8 +82,53 @@ def test_a_plant_that_left_its_domain_is_said_with_what_to_try(monkeypatch):
     from designer.products.report import format_closed_loop
 
     monkeypatch.setattr(proposal, "RANGE_PER_INTERVAL", 100.0)  # the old bound, |w| <= 1 / dt
-    result = design(load_model(str(LONG_CAR)), {"certify": False}).simulate(duration=12, progress=False)
+    # and the old horizon of 6 s (the proposal's now holds two quarter turns)
+    settings = {"certify": False, "horizon": 30, "dt": 0.2}
+    result = design(load_model(str(LONG_CAR)), settings).simulate(duration=12, progress=False)
     text = format_closed_loop(result)
     assert "DID NOT PARK within 8.6 s of 12 s (the plant failed)" in text
     assert "the plant left the model's domain between two samples" in text and "--state-bounds" in text
     assert "try:" not in text  # a longer run would not help
+
+
+def test_a_bounded_steering_lengthens_the_horizon_to_two_quarter_turns():
+    """The long car turns its heading at tan(0.5) / 2.5 = 0.219 rad/s at most: pi of it takes
+    14.4 s, longer than the 6 s proposed at its degree, with which it stood still 1.06 m off."""
+    d = design(load_model(str(LONG_CAR)), {"certify": False})
+    c = d.settings.controller
+    rate = np.tan(0.5) / 2.5
+    assert c.dt == pytest.approx(6.0 / 30)  # the degree's sampling time, more intervals
+    assert c.horizon == int(np.ceil(np.pi / rate / c.dt))
+    assert c.horizon * c.dt >= np.pi / rate
+    assert d.settings.origin("horizon").origin == "proposed"
+    assert "two quarter turns of theta" in d.settings.origin("horizon").why
+    assert d.settings.closed_loop.duration == pytest.approx(60.0 * c.horizon * c.dt / 6.0)
+    # a tighter turn keeps the degree's horizon: the front-wheel car turns at sin(pi/3) rad/s
+    front = design(load_model(str(OFF_AXLE.parent / "front-wheel-car.toml")), {"certify": False}).settings
+    assert front.controller.horizon * front.controller.dt == pytest.approx(6.0)
+    assert "quarter turns" not in front.origin("horizon").why
+
+
+def test_an_asymmetric_bound_is_read_over_its_whole_range():
+    import dataclasses
+
+    import sympy as sp
+
+    from designer.proposal import _turning_time
+
+    model = load_model(str(LONG_CAR))
+    asymmetric = dataclasses.replace(model, state_bounds=((model.states[3], sp.Interval(-0.2, 0.6)),))
+    turn = _turning_time(asymmetric)
+    assert turn.state == "theta" and turn.bounded == ("phi",)
+    assert turn.rate == pytest.approx(np.tan(0.6) / 2.5, rel=1e-9)  # the wider side
+    assert turn.time == pytest.approx(np.pi / turn.rate)
+    assert _turning_time(load_model("unicycle")) is None  # nothing bounded
+
+
+def test_the_long_car_parks_with_the_proposed_settings():
+    """As `designer design tests/models/long-car.toml` with no flags: exit 0 (settled at 132 s)."""
+    d = design(load_model(str(LONG_CAR)), {"certify": False})
+    result = d.simulate(progress=False)
+    summary = result.summary()
+    assert summary["settled"], summary["out_of_tolerance"]
+    assert summary["value_falls"]
