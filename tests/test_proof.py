@@ -223,3 +223,22 @@ def test_a_latex_failure_quotes_the_log(tmp_path, monkeypatch):
     )
     with pytest.raises(LatexError, match=r"pdflatex failed on .*Undefined control sequence"):
         write_proof(analyze(load_model("diffdrive")), tmp_path, pdf=True)
+
+
+def test_a_sum_times_a_power_of_alpha_keeps_its_parentheses():
+    """Identity (2) for wheel speeds: h_2 = R w_l / 2 + R w_r / 2 is dilated to alpha (R w_l / 2 + R w_r / 2);
+    without the parentheses it read alpha R w_l / 2 + R w_r / 2 (found by a new-user trial)."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "models" / "skid-steer-wheels.toml"
+    tex = proof_sketch(analyze(load_model(str(path))))
+    rows = re.findall(r"h_\{\d+\}\(\\Lambda_\\alpha \\boldsymbol x, \\Delta_\\alpha \\boldsymbol u\) &= .*", tex)
+    assert rows
+    sums = 0
+    for row in rows:
+        rhs = row.rsplit(" = ", 1)[1].rstrip(" \\")
+        power, _, factor = rhs.partition(r"\,")
+        if power.startswith(r"\alpha") and (" + " in factor or " - " in factor or factor.startswith("-")):
+            sums += 1
+            assert factor.startswith(r"\left(") and factor.endswith(r"\right)"), row
+    assert sums >= 2  # the heading's and a position's rows are sums here

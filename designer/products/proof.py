@@ -139,7 +139,10 @@ def _homogeneity_rows(states, inputs, h, r, s, tau, *, name: str = "h", start: i
         if hj == 0:
             rows.append(f"{lhs} &= 0")
             continue
-        rows.append(f"{lhs} &= {_dilated_latex(hj, weights)} = {_alpha_power(sp.sympify(rj) + tau)}\\,{_tex(hj)}")
+        power = _alpha_power(sp.sympify(rj) + tau)
+        # a sum or a negative term times the power needs its parentheses: alpha^2 (-a - b), not alpha^2 - a - b
+        factor = rf"\left({_tex(hj)}\right)" if power and (hj.is_Add or hj.could_extract_minus_sign()) else _tex(hj)
+        rows.append(f"{lhs} &= {_dilated_latex(hj, weights)} = {power}\\,{factor}")
     return rows
 
 
