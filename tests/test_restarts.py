@@ -187,7 +187,8 @@ def test_fruitless_restarts_back_off(monkeypatch):
 def test_shifted_plan_is_kept_when_the_solve_ends_above_it(monkeypatch):
     from dataclasses import replace
 
-    from designer.control.controller import KEPT_SHIFT_STATUS, MPCController
+    from designer.control._fallbacks import KEPT_SHIFT_STATUS
+    from designer.control.controller import MPCController
 
     d = design(load_model("unicycle"), {"certify": False, "restarts": 1})
     c = d.controller
@@ -200,10 +201,11 @@ def test_shifted_plan_is_kept_when_the_solve_ends_above_it(monkeypatch):
     tail = c.value_of(np.vstack([X[1:], kept.w[-c.n:][None, :]]), np.vstack([U[1:], U[-1:]]))
     assert kept.value == pytest.approx(tail, rel=1e-9)
     assert kept.value < first.value
-    # a solve that ends above the plan it started from: the shifted plan is applied instead
+    # a solve that ends above the plan it started from (here at standing still, which the
+    # shifted plan is below): the shifted plan is applied instead
     real = MPCController._attempt
-    monkeypatch.setattr(MPCController, "_attempt",
-                        lambda self, *a, **k: replace(real(self, *a, **k), value=10 * first.value))
+    still = c._join(np.tile(x1, (c.N + 1, 1)), np.zeros((c.N, c.m)))
+    monkeypatch.setattr(MPCController, "_attempt", lambda self, *a, **k: replace(real(self, *a, **k), w=still))
     second = c.solve(x1)
     assert second.kept_shift and second.status == KEPT_SHIFT_STATUS and second.success
     assert second.value == pytest.approx(kept.value, rel=1e-9)
@@ -213,7 +215,8 @@ def test_shifted_plan_is_kept_when_the_solve_ends_above_it(monkeypatch):
 def test_a_failed_solves_iterate_is_applied_where_it_is_below_the_shifted_plan(monkeypatch):
     from dataclasses import replace
 
-    from designer.control.controller import ITERATE_APPLIED, KEPT_SHIFT_STATUS, MPCController
+    from designer.control._fallbacks import ITERATE_APPLIED, KEPT_SHIFT_STATUS
+    from designer.control.controller import MPCController
 
     d = design(load_model("unicycle"), {"certify": False, "restarts": 1})
     c = d.controller
@@ -253,7 +256,7 @@ def test_a_failed_solves_iterate_is_applied_where_it_is_below_the_shifted_plan(m
 
 
 def test_the_generated_module_applies_a_failed_solves_iterate_too(tmp_path):
-    from designer.control.controller import ITERATE_APPLIED
+    from designer.control._fallbacks import ITERATE_APPLIED
 
     d = design(load_model("unicycle"), {"certify": False, "restarts": 1})
     path = write_controller_module(d.controller, tmp_path / "uni.py")
@@ -319,3 +322,36 @@ def test_the_shifted_plan_may_brake_in_its_new_last_interval(tmp_path):
     res, value, _, _ = ctrl._rolled_shift(x1, shifted)
     assert value == pytest.approx(kept.value, rel=1e-9)
     np.testing.assert_allclose(np.array(res["x"]).ravel(), kept.w, atol=1e-12)
+
+
+def test_standing_still_is_applied_where_the_solve_ends_above_it(monkeypatch):
+    """A converged solve is valued by its inputs rolled out from the state (an "acceptable" end
+    leaves dynamics gaps), and standing still is a candidate: at the floor of the cost of the
+    robot towing two trailers the solves ended at plans dearer than standing still."""
+    from dataclasses import replace
+
+    from designer.control._fallbacks import REST_STATUS
+    from designer.control.controller import MPCController
+
+    d = design(load_model("unicycle"), {"certify": False, "restarts": 1})
+    c = d.controller
+    x0 = np.array([-0.3, 0.1, 0.0, 0.0, 0.0])  # at rest: v = w = 0
+    real = MPCController._attempt
+    optimum = real(c, x0, c._cold_guess(x0), False)
+    X, U = c._split(optimum.w)
+    # its states moved off the dynamics (gaps), its value as if they held: the rolled-out inputs count
+    gapped = c._join(X + 1e-3, U)
+    monkeypatch.setattr(MPCController, "_attempt", lambda self, *a, **k: replace(real(self, *a, **k), w=gapped,
+                                                                                 value=0.0))
+    got = c.solve(x0)
+    rolled = np.vstack([x0, c._states_after(x0, got.u_pred)])
+    assert got.value == pytest.approx(c.value_of(rolled, got.u_pred), rel=1e-12) and got.value > 0
+    # inputs that drive away: standing still costs N dt l(x0, 0) (the integrand is constant), and is applied
+    away = c._join(np.tile(x0, (c.N + 1, 1)), np.full((c.N, c.m), 0.5))
+    monkeypatch.setattr(MPCController, "_attempt", lambda self, *a, **k: replace(real(self, *a, **k), w=away))
+    c.reset()
+    got = c.solve(x0)
+    assert got.status == REST_STATUS and got.success
+    np.testing.assert_array_equal(got.u_pred, 0.0)
+    rest = c.N * c.settings.dt * float(c.l(x0, np.zeros(c.m)))
+    assert got.value == pytest.approx(rest, rel=1e-9)

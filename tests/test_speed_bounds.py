@@ -50,6 +50,19 @@ def test_a_bounded_steering_crosses_a_quarter_of_its_range_per_interval():
     assert result.metadata.get("plant_failure") is None
     phi = result.fine_x[:, names.index("phi")]
     assert 0.45 < np.max(np.abs(phi)) <= 0.5 * 1.2  # it steers to the bound, and between the samples hardly past it
+    # what passed the bound between the samples is said, with how far
+    left = result.metadata.get("bounds_left_between_samples", {})
+    if np.max(np.abs(phi)) > 0.5 * (1 + 1e-6):
+        assert left["phi"] == pytest.approx([phi.min(), phi.max(), -0.5, 0.5])
+        from designer.products.report import format_closed_loop
+
+        assert f"phi from {phi.min():.4g} to {phi.max():.4g} (bounds -0.5, 0.5)" in format_closed_loop(result)
+        from designer.products.proof import proof_sketch
+
+        tex = proof_sketch(d.analysis, controller_settings=d.settings.controller, controller=d.controller, result=result)
+        assert f"$\\phi$ ranged over\n$[{phi.min():.4g}, {phi.max():.4g}]$ against $[-0.5, 0.5]$" in tex
+    else:
+        assert "phi" not in left
 
 
 def test_a_run_that_stopped_says_how_far_it_got_and_the_proof_does_not_claim_it(tmp_path):
@@ -82,8 +95,9 @@ def test_a_plant_that_left_its_domain_is_said_with_what_to_try(monkeypatch):
     from designer.products.report import format_closed_loop
 
     monkeypatch.setattr(proposal, "RANGE_PER_INTERVAL", 100.0)  # the old bound, |w| <= 1 / dt
-    # and the old horizon of 6 s (the proposal's now holds two quarter turns)
-    settings = {"certify": False, "horizon": 30, "dt": 0.2}
+    # and the old horizon of 6 s (the proposal's now holds two quarter turns), without restarts
+    # (whose candidate plans, standing still among them, now steer this run clear of the failure)
+    settings = {"certify": False, "horizon": 30, "dt": 0.2, "restarts": 0}
     result = design(load_model(str(LONG_CAR)), settings).simulate(duration=12, progress=False)
     text = format_closed_loop(result)
     assert "DID NOT PARK within 8.6 s of 12 s (the plant failed)" in text

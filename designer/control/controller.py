@@ -53,12 +53,8 @@ from ..model._model import Model
 
 __all__ = ["ControllerSettings", "MPCController", "Solution", "build_controller", "INTEGRATORS", "SOLVERS"]
 
-#: A measured state may cross a state bound by this much (relative) before solve() refuses it.
-_MEASURED_SLACK = 1e-6
-#: The status of a step that applied the shifted plan because the solve ended above it.
-KEPT_SHIFT_STATUS = "shifted plan (below the solve's)"
-#: Appended to a failed solve's status when its last iterate, rolled out, was applied.
-ITERATE_APPLIED = "; its last iterate, rolled out, applied (below the shifted plan)"
+from ._fallbacks import _MEASURED_SLACK, ITERATE_APPLIED, FallbackPlans, _Attempt
+
 _IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
 
@@ -99,22 +95,7 @@ class Solution:
     kept_shift: bool = False
 
 
-@dataclass(frozen=True)
-class _Attempt:
-    """One solver call of :meth:`MPCController.solve`: the solver's result, its plan ``w``,
-    the unscaled value, the objective scale, status, convergence, iterations and seconds."""
-
-    res: dict
-    w: np.ndarray
-    value: float
-    scale: float
-    status: str
-    success: bool
-    iterations: int
-    seconds: float
-
-
-class MPCController:
+class MPCController(FallbackPlans):
     """Model predictive controller solving (6) for a measured state.
 
     Build it with :func:`build_controller`.  ``solve(x)`` is stateful only through
@@ -497,11 +478,15 @@ class MPCController:
         w0 = shifted["w"] if warm else self._cold_guess(x)
         duals = (shifted["lam_x"], shifted["lam_g"], shifted["scale"]) if dual else None
         found = self._attempt(x, w0, warm, duals)
+        found = self._consistent(x, found) if s.restarts else found
         # with restarts on, the shifted plan is a candidate too: the solver can end above the plan
         # it started from (an "acceptable" point of large multipliers), and the shifted plan rolled
         # out from the measured state is feasible, so applying the lower one keeps the decrease
         # of suboptimal MPC (feasibility implies stability; Scokaert, Mayne and Rawlings 1999)
         rolled = self._rolled_shift(x, shifted) if shifted is not None and s.restarts else None
+        if s.restarts:  # standing still is a plan too: no optimum costs more
+            rolled = min((p for p in (rolled, self._at_rest(x, found)) if p is not None), key=lambda p: p.value,
+                         default=None)
         kept = rolled if rolled is not None and found.success and rolled.value < found.value else None
         if kept is not None:
             found = replace(kept, iterations=found.iterations, seconds=found.seconds)
@@ -557,55 +542,6 @@ class MPCController:
             restarted=restarted,
             kept_shift=kept is not None,
         )
-
-    def _rolled_shift(self, x: np.ndarray, shifted: dict) -> "_Attempt | None":
-        """The previous plan's inputs shifted by one interval, rolled out from the measured
-        state ``x`` through the NLP's interval map: a plan that satisfies the dynamics, with
-        its cost (6); ``None`` when it leaves a state bound.
-
-        Its last interval, new to the plan, repeats the last input or, where the model has
-        velocity states driven by the inputs alone (:func:`brake_map`), brakes them to 0,
-        whichever costs less: the repeated acceleration drives away from where the plan
-        ended, and braking keeps the shifted plan's value near ``V - l``, the decrease that
-        suboptimal MPC relies on.  With ``terminal_rest`` it brakes (:meth:`_rolled` does)."""
-        U = self._split(shifted["w"])[1]
-        tails = [U]
-        if self.brake is not None and not self.settings.terminal_rest:
-            tails.append(self._braked(x, U))
-        plans = [self._rolled(x, Uc, shifted["scale"], shifted, KEPT_SHIFT_STATUS) for Uc in tails]
-        plans = [p for p in plans if p is not None]
-        return min(plans, key=lambda p: p.value) if plans else None
-
-    def _brake_input(self, x: np.ndarray) -> np.ndarray:
-        """The input that brings the velocity states from ``x`` to 0 in one interval, inside
-        the input bounds."""
-        return np.clip(self.brake.input(x, self.settings.dt), self.u_lb, self.u_ub)
-
-    def _braked(self, x: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """``U`` with its last interval braking the velocity states to 0 from where the
-        others, rolled out from ``x``, leave them."""
-        braked = U.copy()
-        braked[-1] = self._brake_input(x if self.N == 1 else self._states_after(x, U)[self.N - 2])
-        return braked
-
-    def _rolled(self, x: np.ndarray, U: np.ndarray, scale: float, duals, status: str) -> "_Attempt | None":
-        """The inputs ``U`` rolled out from ``x`` as an :class:`_Attempt` (``duals`` holds the
-        ``lam_x`` and ``lam_g`` to warm-start from), ``None`` when it leaves a state bound.
-        With ``terminal_rest`` the last interval brakes (:meth:`_brake_input`): a failed solve's
-        iterate need not end at rest, and the plan followed must."""
-        X = np.vstack([x, self._states_after(x, U)])
-        if self.settings.terminal_rest:  # only the last interval changes: no second roll-out
-            U = U.copy()
-            U[-1] = self._brake_input(X[-2])
-            X[-1] = np.array(self.F(X[-2], U[-1])[0]).ravel()
-        slack = _MEASURED_SLACK
-        if not (np.all(np.isfinite(X)) and np.all(X[1:] >= self.x_lb - slack) and np.all(X[1:] <= self.x_ub + slack)):
-            return None
-        w = self._join(np.clip(X, self.x_lb, self.x_ub), U)
-        value = float(self._J_fun(w))
-        res = {"x": w, "f": value * scale, "lam_x": duals["lam_x"], "lam_g": duals["lam_g"]}
-        return _Attempt(res=res, w=w, value=value, scale=scale, status=status,
-                        success=True, iterations=0, seconds=0.0)
 
     def _attempt(self, x: np.ndarray, w0: np.ndarray, warm: bool, duals: tuple | None = None) -> "_Attempt":
         """One solve of (6) from the measured state ``x`` and the initial guess ``w0`` (with
@@ -692,7 +628,7 @@ class MPCController:
                                     (self.x_lb, self.x_ub), self.settings.restarts)
         best, iterations, seconds = None, 0, 0.0
         for X, U in guesses:
-            found = self._attempt(x, self._join(X, U), warm=False)
+            found = self._consistent(x, self._attempt(x, self._join(X, U), warm=False))  # (restarts are on)
             iterations += max(0, found.iterations)
             seconds += found.seconds
             if not found.success:  # its last iterate, rolled out, is a plan all the same

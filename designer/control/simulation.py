@@ -33,7 +33,8 @@ import numpy as np
 
 from ._transcription import rk4
 from ._sigint import _SigintWatch
-from .controller import KEPT_SHIFT_STATUS, MPCController
+from ._fallbacks import KEPT_SHIFT_STATUS, REST_STATUS
+from .controller import MPCController
 from ..errors import SettingsError
 
 __all__ = [
@@ -198,6 +199,16 @@ class SimulationResult:
             until = later <= self.settling_time
         return value_rises(self.V, where=~until if after_settling else until)
 
+    def value_climb_after_settling(self) -> float | None:
+        """``V`` at the end over its lowest after the run settled: the net climb that single
+        steps, each small, add up to (a wheel-speed robot: 67 rises of at most 2.5 times, and
+        8e7 times from its lowest to its end); ``None`` where it did not settle."""
+        if self.settling_time is None or not self.V.size:
+            return None
+        after = self.V[self.t[:self.V.size] >= self.settling_time]
+        low = float(np.min(after)) if after.size else 0.0
+        return float(after[-1] / low) if low > 0 else None
+
     @property
     def value_falls(self) -> bool:
         """The value fell at every step until the run settled: no step ends above ``1 +``
@@ -240,6 +251,7 @@ class SimulationResult:
             "value_rise_factor_max": rise_factor,
             "value_rise_time": None if rise_step is None else float(self.t[rise_step + 1]),
             "value_rise_steps_after_settling": self.value_rises(after_settling=True)[0],
+            "value_climb_after_settling": self.value_climb_after_settling(),
             "final_value": float(self.V[-1]) if self.V.size else None,
             "final_state": dict(zip(self.state_names, map(float, self.x[-1]))) if self.x.size else {},
             "wall_time": self.wall_time,
@@ -258,6 +270,7 @@ class SimulationResult:
             "restart_solves": int(np.sum(self.restarts)),
             "restarted_steps": int(np.count_nonzero(self.restarted)),
             "shift_kept_steps": sum(1 for st_ in self.status if st_ == KEPT_SHIFT_STATUS),
+            "rest_steps": sum(1 for st_ in self.status if st_ == REST_STATUS),
             "interrupted": self.interrupted,
         }
 
@@ -406,6 +419,29 @@ def value_increase(V: np.ndarray) -> tuple[float | None, int | None]:
     rise = np.diff(V) / V[0]
     k = int(np.argmax(rise))
     return float(rise[k]), k
+
+
+def bounds_left_between_samples(fine_x: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                                names: Sequence[str]) -> dict[str, list[float]]:
+    """Per state whose plant trajectory left its bounds, ``[lowest, highest, lower, upper]``:
+    the controller enforces the bounds at the samples only, and between them the plant may
+    overshoot (a bicycle steering ``delta`` in ``[-0.3, 0.6]`` reached -0.356 and 0.612).
+    Excursions within the measured-state slack (``1e-6`` relative) are not counted.
+
+    >>> import numpy as np
+    >>> bounds_left_between_samples(np.array([[0.0, 0.5], [0.1, 0.7]]), np.array([-1, -0.6]), np.array([1, 0.6]), "ab")
+    {'b': [0.5, 0.7, -0.6, 0.6]}
+    """
+    out = {}
+    if not fine_x.size:
+        return out
+    low, high = np.min(fine_x, axis=0), np.max(fine_x, axis=0)
+    for i, name in enumerate(names):
+        lo, hi = float(lower[i]), float(upper[i])
+        slack = 1e-6 * max(1.0, abs(lo) if np.isfinite(lo) else 0.0, abs(hi) if np.isfinite(hi) else 0.0)
+        if low[i] < lo - slack or high[i] > hi + slack:
+            out[name] = [float(low[i]), float(high[i]), lo, hi]
+    return out
 
 
 def value_rises(
@@ -693,6 +729,9 @@ def simulate(
     )
     if interrupted and settle is not None:  # inside from then until the Ctrl-C: said, not judged parked
         meta["inside_until_interrupted"] = settle
+    outside = bounds_left_between_samples(fine_x[:nf], controller.x_lb, controller.x_ub, names)
+    if outside:
+        meta["bounds_left_between_samples"] = outside
     pose = controller.model.pose
     return SimulationResult(
         t=t[: done + 1],

@@ -53,11 +53,15 @@ def plot_values(results: Mapping[str, "SimulationResult"], *, floor: float = 1e-
         V = np.maximum(np.asarray(res.V, float), floor)
         ax.semilogy(res.t[: V.size], V, label=str(label))
         if res.first_accuracy_time is not None:
-            ax.axvline(res.first_accuracy_time, ls=":", lw=0.8, color=ax.lines[-1].get_color())
+            ax.axvline(res.first_accuracy_time, ls=":", lw=0.8, color=ax.lines[-1].get_color(),
+                       label=f"first sub-mm, sub-degree pose, t = {res.first_accuracy_time:.2f} s")
+        if res.settling_time is not None:
+            ax.axvline(res.settling_time, ls="--", lw=0.8, color=ax.lines[-1].get_color(),
+                       label=f"parked from t = {res.settling_time:.2f} s")
     ax.set_xlabel("time t in s")
     ax.set_ylabel("optimal value V")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize="small")
     fig.tight_layout()
     return fig
 
@@ -161,7 +165,8 @@ def plot_horizon_search(search) -> "Figure":
     ax.minorticks_off()
     ax.set_xlabel("prediction horizon T = N dt in s")
     ax.set_ylabel("smallest decrease ratio a")
-    ax.set_title(f"{search.model}: decrease ratio a = (V(x) - V(x+)) / l")
+    # two lines: a long model name pushed the formula past the figure's edge
+    ax.set_title(f"{search.model}\ndecrease ratio a = (V(x) - V(x+)) / l", fontsize="medium")
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     return fig

@@ -396,6 +396,8 @@ def _closed_loop_context(result) -> dict | None:
         ],
         tolerances=[(f"{tol:.3g}", ", ".join(f"${_tex(sp.Symbol(n))}$" for n in names))
                     for tol, names in result.tolerance_groups().items()],
+        left_bounds=[(_tex(sp.Symbol(name)), f"{lo:.4g}", f"{hi:.4g}", f"{blo:.4g}", f"{bhi:.4g}")
+                     for name, (lo, hi, blo, bhi) in result.metadata.get("bounds_left_between_samples", {}).items()],
     )
     return out
 

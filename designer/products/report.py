@@ -139,6 +139,9 @@ def format_design_report(d) -> str:
     if model_bounds:  # what the controller enforces: the model's bounds, the settings' winning
         merged = dict(model_bounds) | dict(s.controller.state_bounds)
         values["state_bounds"] = _bounds(sorted(merged.items()))
+        kept = [name for name, _ in model_bounds if name not in dict(s.controller.state_bounds)]
+        if kept and s.controller.state_bounds:  # not the settings' own: say where they come from
+            values["state_bounds"] += f" ({', '.join(kept)}: the model's [bounds])"
     lines.append(f"\nSettings: controller (6), cost (7), closed loop, for {d.control_model.name}")
     reasons: list[tuple[str, str]] = []
     for name in _REPORTED:
@@ -237,6 +240,12 @@ def format_closed_loop(result) -> str:
             line += (f" until the run settled; after it, with every state inside its tolerance, it rose at {n} "
                      f"step{'s' if n != 1 else ''} by up to {rise_text(factor)} (at {result.V[k + 1] / result.V[0]:.1e} "
                      "V(0))")
+            from ..control.simulation import VALUE_STEP_TOLERANCE
+
+            climb = s.get("value_climb_after_settling")
+            if climb is not None and climb > 1 + VALUE_STEP_TOLERANCE:
+                line += (f", and from its lowest after settling to its end by {rise_text(climb)} "
+                         f"(to {result.V[-1] / result.V[0]:.1e} V(0))")
         lines.append(line)
     else:
         n = s["value_rise_steps"]
@@ -263,6 +272,16 @@ def format_closed_loop(result) -> str:
         n = s["shift_kept_steps"]
         lines.append(f"  shifted plan kept: at {n} step{'s' if n != 1 else ''} the solve ended above the previous plan "
                      "shifted by one interval, which was applied instead")
+    if s.get("rest_steps"):
+        n = s["rest_steps"]
+        lines.append(f"  stood still: at {n} step{'s' if n != 1 else ''} the solve ended above the plan of standing "
+                     "still, which was applied instead")
+    left = result.metadata.get("bounds_left_between_samples")
+    if left:
+        ranges = "; ".join(f"{name} from {lo:.4g} to {hi:.4g} (bounds {blo:.4g}, {bhi:.4g})"
+                           for name, (lo, hi, blo, bhi) in left.items())
+        lines.append(f"  between the samples, outside its bounds: {ranges}; the controller holds them at the samples "
+                     "only: tighter [bounds], a shorter dt or a lower bound on the rate that moves it keep the plant inside")
     if s["step_time_max"] is not None:
         late = s["steps_over_dt"]
         verdict = "every step within dt" if not late else f"{late} step{'s' if late != 1 else ''} took longer than dt"

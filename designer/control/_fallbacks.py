@@ -1,0 +1,112 @@
+"""The plans a step of :class:`~designer.control.controller.MPCController` may apply besides its
+solve's own: the previous plan shifted by one interval, a failed solve's last iterate, standing
+still, each rolled out from the measured state through the NLP's interval map, so that each is
+feasible and its value is what its inputs cost (suboptimal MPC: feasibility implies stability;
+Scokaert, Mayne and Rawlings 1999)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+#: A measured state may cross a state bound by this much (relative) before solve() refuses it.
+_MEASURED_SLACK = 1e-6
+#: The status of a step that applied the shifted plan because the solve ended above it.
+KEPT_SHIFT_STATUS = "shifted plan (below the solve's)"
+#: Appended to a failed solve's status when its last iterate, rolled out, was applied.
+ITERATE_APPLIED = "; its last iterate, rolled out, applied (below the shifted plan)"
+#: The status of a step that applied the plan of standing still (``FallbackPlans._at_rest``).
+REST_STATUS = "standing still (below the solve's plan)"
+
+
+@dataclass(frozen=True)
+class _Attempt:
+    """One solver call of :meth:`~designer.control.controller.MPCController.solve`: the solver's result, its plan ``w``,
+    the unscaled value, the objective scale, status, convergence, iterations and seconds."""
+
+    res: dict
+    w: np.ndarray
+    value: float
+    scale: float
+    status: str
+    success: bool
+    iterations: int
+    seconds: float
+
+
+class FallbackPlans:
+    """The rolled-out plans of :class:`~designer.control.controller.MPCController` (a mixin: it
+    uses the controller's interval map ``F``, rollout, bounds, brake and cost)."""
+
+    def _at_rest(self, x: np.ndarray, found: "_Attempt") -> "_Attempt | None":
+        """The plan that stops and stands still, rolled out from ``x``: the velocity states braked to
+        0 over the first interval (where the model has them, :func:`brake_map`), then no input.
+        Near the setpoint of the robot towing two trailers the solves ended, on the iteration
+        limit, at plans dearer than standing still (2.4e-8 against 8e-9), and the value rose."""
+        U = np.zeros((self.N, self.m))
+        if self.brake is not None:
+            U[0] = self._brake_input(x)
+        return self._rolled(x, np.clip(U, self.u_lb, self.u_ub), found.scale, found.res, REST_STATUS)
+
+    def _consistent(self, x: np.ndarray, found: "_Attempt") -> "_Attempt":
+        """A converged solve valued by its inputs rolled out from ``x`` (:meth:`_rolled`): what
+        they cost through the interval map.  An "acceptable" termination leaves dynamics gaps up
+        to Ipopt's ``acceptable_constr_viol_tol`` (of the scaled gaps), and the cost of such an
+        iterate understates what its inputs cost: near the setpoint of the robot towing two
+        trailers the previous plan, shifted and rolled out, cost ten times the value recorded for
+        it.  The iterate stays the next warm start: its multipliers belong to it (warm-started
+        from the rolled-out plans, the front-wheel car's solves failed 115 times instead of 15)."""
+        if not found.success:
+            return found
+        rolled = self._rolled(x, self._split(found.w)[1], found.scale, found.res, found.status)
+        return found if rolled is None else replace(found, value=rolled.value)
+
+    def _rolled_shift(self, x: np.ndarray, shifted: dict) -> "_Attempt | None":
+        """The previous plan's inputs shifted by one interval, rolled out from the measured
+        state ``x`` through the NLP's interval map: a plan that satisfies the dynamics, with
+        its cost (6); ``None`` when it leaves a state bound.
+
+        Its last interval, new to the plan, repeats the last input or, where the model has
+        velocity states driven by the inputs alone (:func:`brake_map`), brakes them to 0,
+        whichever costs less: the repeated acceleration drives away from where the plan
+        ended, and braking keeps the shifted plan's value near ``V - l``, the decrease that
+        suboptimal MPC relies on.  With ``terminal_rest`` it brakes (:meth:`_rolled` does)."""
+        U = self._split(shifted["w"])[1]
+        tails = [U]
+        if self.brake is not None and not self.settings.terminal_rest:
+            tails.append(self._braked(x, U))
+        plans = [self._rolled(x, Uc, shifted["scale"], shifted, KEPT_SHIFT_STATUS) for Uc in tails]
+        plans = [p for p in plans if p is not None]
+        return min(plans, key=lambda p: p.value) if plans else None
+
+    def _brake_input(self, x: np.ndarray) -> np.ndarray:
+        """The input that brings the velocity states from ``x`` to 0 in one interval, inside
+        the input bounds."""
+        return np.clip(self.brake.input(x, self.settings.dt), self.u_lb, self.u_ub)
+
+    def _braked(self, x: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """``U`` with its last interval braking the velocity states to 0 from where the
+        others, rolled out from ``x``, leave them."""
+        braked = U.copy()
+        braked[-1] = self._brake_input(x if self.N == 1 else self._states_after(x, U)[self.N - 2])
+        return braked
+
+    def _rolled(self, x: np.ndarray, U: np.ndarray, scale: float, duals, status: str) -> "_Attempt | None":
+        """The inputs ``U`` rolled out from ``x`` as an :class:`_Attempt` (``duals`` holds the
+        ``lam_x`` and ``lam_g`` to warm-start from), ``None`` when it leaves a state bound.
+        With ``terminal_rest`` the last interval brakes (:meth:`_brake_input`): a failed solve's
+        iterate need not end at rest, and the plan followed must."""
+        X = np.vstack([x, self._states_after(x, U)])
+        if self.settings.terminal_rest:  # only the last interval changes: no second roll-out
+            U = U.copy()
+            U[-1] = self._brake_input(X[-2])
+            X[-1] = np.array(self.F(X[-2], U[-1])[0]).ravel()
+        slack = _MEASURED_SLACK
+        if not (np.all(np.isfinite(X)) and np.all(X[1:] >= self.x_lb - slack) and np.all(X[1:] <= self.x_ub + slack)):
+            return None
+        w = self._join(np.clip(X, self.x_lb, self.x_ub), U)
+        value = float(self._J_fun(w))
+        res = {"x": w, "f": value * scale, "lam_x": duals["lam_x"], "lam_g": duals["lam_g"]}
+        return _Attempt(res=res, w=w, value=value, scale=scale, status=status,
+                        success=True, iterations=0, seconds=0.0)
