@@ -246,11 +246,11 @@ def design(
         settings = design_settings(model, settings)
     try:
         return _design(model, settings, progress)
-    except SettingsError as exc:
+    except (SettingsError, DomainError) as exc:  # a setting at fault (a start outside the bounds, too)
         raise _in_file(exc, model, settings) from None
 
 
-def _in_file(exc: SettingsError, model: Model, settings: DesignSettings) -> SettingsError:
+def _in_file(exc: SettingsError | DomainError, model: Model, settings: DesignSettings) -> SettingsError | DomainError:
     """``exc`` naming the model file first where the setting at fault came from it."""
     field = getattr(exc, "field", None)
     try:
@@ -259,7 +259,7 @@ def _in_file(exc: SettingsError, model: Model, settings: DesignSettings) -> Sett
         from_file = False
     if not from_file or not model.source or str(exc).startswith(str(model.source)):
         return exc
-    return SettingsError(f"{model.source}: {exc}", field=field, entry=getattr(exc, "entry", None))
+    return type(exc)(f"{model.source}: {exc}", field=field, entry=getattr(exc, "entry", None))
 
 
 def _design(model: Model, settings: DesignSettings, progress) -> "Design":
@@ -297,17 +297,22 @@ def _design(model: Model, settings: DesignSettings, progress) -> "Design":
 
 
 def _check_controller_bounds(control: Model, settings: DesignSettings) -> None:
-    """Bounds that name no variable of the controlled system are a mistake of the user's."""
+    """Bounds and tolerances that name no variable of the controlled system are a mistake of
+    the user's, said before any product is written."""
+    from .model._parsing import did_you_mean
+
     c = settings.controller
+    states = [s.name for s in control.states]
     for what, names, bounds in (
         ("input_bounds", [u.name for u in control.inputs], c.input_bounds),
-        ("state_bounds", [s.name for s in control.states], c.state_bounds),
+        ("state_bounds", states, c.state_bounds),
+        ("state_tolerances", states, settings.closed_loop.state_tolerances or ()),
     ):
         unknown = sorted(set(dict(bounds)) - set(names))
         if unknown:
             raise SettingsError(
                 f"{what}: {', '.join(unknown)} is not {'an input' if what == 'input_bounds' else 'a state'} of the "
-                f"controlled system; those are {', '.join(names)}.",
+                f"controlled system{did_you_mean(unknown[0], names)}; those are {', '.join(names)}.",
                 field=what,
                 entry=unknown[0],
             )

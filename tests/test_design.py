@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,3 +141,35 @@ def test_cli_design_bad_input_exits_2(tmp_path, capsys):
     assert main(["design", "diffdrive", "--out", str(tmp_path), "--horizon", "0", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err and "horizon" in err
+
+
+def test_a_tolerance_on_no_state_is_refused_before_anything_is_written(tmp_path, capsys):
+    """Found by a new-user trial: `designer analyze` listed it, `design` refused it only after
+    writing the controller, without naming the file."""
+    text = (Path(__file__).resolve().parent / "models" / "long-car.toml").read_text()
+    path = tmp_path / "car.toml"
+    path.write_text(text + "\n[closed_loop]\nstate_tolerances = { psi = 0.01 }\n")
+    out = tmp_path / "out"
+    assert main(["design", str(path), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}: state_tolerances: psi is not a state of the controlled system (did you mean 'phi'?)" in err
+    assert not out.exists()
+
+
+def test_a_start_outside_the_bounds_in_a_file_names_the_file(tmp_path, capsys):
+    text = (Path(__file__).resolve().parent / "models" / "long-car.toml").read_text()
+    path = tmp_path / "car.toml"
+    path.write_text(text + "\n[closed_loop]\nstart = { x = 0.5, phi = 0.9 }\n")
+    assert main(["design", str(path), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"designer: error: {path}: start: phi = 0.9 lies outside the bounds [-0.5, 0.5]" in err
+
+
+def test_a_model_file_named_without_its_suffix_is_pointed_to(tmp_path, monkeypatch):
+    from designer.errors import ModelError
+
+    (tmp_path / "mycar.toml").write_text("name = 'x'\n")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ModelError, match=r"'mycar' is neither a library model nor a model file; did you mean the "
+                                         r"file 'mycar.toml'\?"):
+        load_model("mycar")

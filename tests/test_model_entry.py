@@ -477,10 +477,15 @@ BAD_FILES = [
     (BASE + '[setpoint]\nphi = "pi/2"\n', DomainError, r"entry \(3, 1\) = tan\(phi\)/l is not defined at the setpoint"),
     (HEADER.replace('"theta", "phi"', '"theta"') + '[kinematics]\nG = [[1, 0], ["1/x", 0], [0, 1]]\n', DomainError,
      r"entry \(2, 1\) = 1/x is not defined at the setpoint \(x=0, y=0, theta=0\)"),
+    (BASE.replace("l = 1.0", "l = 0"), DomainError,
+     r"tan\(phi\)/l is not defined with the parameter values l = 0: 1/l is infinite .*give l a value where the model "
+     r"is defined \(\[parameters\]\)"),
     # actuation
     (BASE + '[actuation]\nD = ["1"]\ninputs = ["u1", "u2"]\n', ModelError, r"\[actuation\] needs one entry of D and one input"),
     (BASE + '[actuation]\nD = ["theta", 1]\ninputs = ["u1", "u2"]\n', ModelError, r"D must be constant"),
-    (BASE + '[actuation]\nD = [0, 1]\ninputs = ["u1", "u2"]\n', ModelError, r"it must be a nonzero constant"),
+    (BASE + '[actuation]\nD = [0, 1]\ninputs = ["u1", "u2"]\n', ModelError,
+     r"\[actuation\] D entry 1 of 2 \(0\) evaluates to 0; each entry must be a nonzero constant"),
+    (BASE + '[actuation]\nD = [1, "0*l"]\ninputs = ["u1", "u2"]\n', ModelError, r"D entry 2 of 2 \(0\) evaluates to 0"),
     (BASE + '[actuation]\nD = [1, 1]\ninputs = ["u1", "v1"]\n', ModelError, r"the name 'v1' is declared twice"),
     # bounds
     (BASE + '[bounds]\npsi = [-1, 1]\n', ModelError, r"bounds names unknown state 'psi'"),

@@ -372,6 +372,8 @@ def load_model(spec: str | os.PathLike[str]) -> Model:
         return model_from_toml(files[key].read_text(encoding="utf-8"), source=f"library:{key}")
     if Path(key).is_file():
         return model_from_toml(Path(key))
+    if not key.endswith(".toml") and Path(key + ".toml").is_file():
+        raise ModelError(f"{key!r} is neither a library model nor a model file; did you mean the file {key + '.toml'!r}?")
     raise ModelError(
         f"{key!r} is neither a library model nor a model file{did_you_mean(key, files)}; library models are "
         f"{', '.join(files)}; or give the path of a .toml model file ({_FORMAT_HELP})."

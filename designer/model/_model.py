@@ -220,7 +220,7 @@ class Model:
                 extra = sp.sympify(d).free_symbols - params
                 if extra:
                     raise ModelError(
-                        f"model {self.name!r}: actuation entry {d} uses {sorted(map(str, extra))}; "
+                        f"model {self.name!r}: [actuation] D entry {k} of {m} ({d}) uses {sorted(map(str, extra))}; "
                         "D must be constant (numbers and parameters only).",
                         field="actuation_D",
                         entry=f"entry {k}",
@@ -228,7 +228,8 @@ class Model:
                 val = sp.sympify(d).subs(self.parameter_values)
                 if not (val.is_number and val.is_finite and val != 0):
                     raise ModelError(
-                        f"model {self.name!r}: actuation entry {d} evaluates to {val}; it must be a nonzero constant.",
+                        f"model {self.name!r}: [actuation] D entry {k} of {m} ({d}) evaluates to {val}; each entry "
+                        "must be a nonzero constant, the gain from an actuator input to its velocity's rate.",
                         field="actuation_D",
                         entry=f"entry {k}",
                     )
@@ -269,7 +270,16 @@ class Model:
                     entry=_position(what, i, j),
                 )
             # the entry is fine elsewhere: it is the setpoint that has to move (or the entry is wrong)
-            if kind == "undefined":
+            params = sorted((p for p, _ in self.parameters if p in sp.sympify(part).free_symbols), key=str)
+            if kind == "undefined" and params and not set(self.states) & sp.sympify(part).free_symbols:
+                # no state in it: the parameters' values are at fault, wherever the setpoint
+                values = ", ".join(f"{p} = {v}" for p, v in self.parameters if p in params)
+                message = (
+                    f"{where} is not defined with the parameter values {values}: {inside or 'it '}is "
+                    f"{_undefined_text(value)}; give {', '.join(map(str, params))} a value where the model is "
+                    "defined ([parameters])."
+                )
+            elif kind == "undefined":
                 message = (
                     f"{where} is not defined at the setpoint {self.setpoint_dict_str()}: {inside or 'it '}is "
                     f"{_undefined_text(value)} there; choose a setpoint inside the model's domain."
