@@ -127,3 +127,28 @@ def test_failed_solves_count_against_a_horizon_only_where_the_decrease_is_read()
     # one failed solve where the value is still read: not shown to work
     read = HorizonTrial(horizon=30, dt=0.2, loops=(loop(1, 1), loop(0, 0, "start")))
     assert not read.stabilizing and read.to_dict()["failed_read_steps"] == 1
+
+
+def test_ctrl_c_at_the_terminal_stops_a_dask_search_quietly(tmp_path):
+    """A Ctrl-C reaches the terminal's whole process group, the LocalCluster's workers too: each
+    printed its KeyboardInterrupt traceback, the nanny its warnings and multiprocessing a leaked
+    semaphore (found by a new-user trial).  Now: exit 130, what ran kept, one line on stderr."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    model = Path(__file__).resolve().parent / "models" / "long-car.toml"
+    out = tmp_path / "hz"
+    cli = Path(sys.executable).parent / "designer"
+    proc = subprocess.Popen([str(cli), "horizon", str(model), "--horizons", "10,20,30,40", "--samples", "2",
+                             "--duration", "60", "--no-progress", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    time.sleep(15)  # the cluster is up and its workers are inside closed loops
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert stderr.strip().splitlines() == [f"designer: interrupted; the horizons tried so far are kept in {out}"]
+    assert (out / "horizon.json").exists()

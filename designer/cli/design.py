@@ -53,7 +53,7 @@ def with_searched_horizon(args: argparse.Namespace, d, out=None):
     from dataclasses import replace
 
     search = search_horizon(args, d)
-    print(format_search(search))
+    print(format_search(search, duration=d.duration))
     print()
     if search.interrupted:
         if out is not None:

@@ -105,7 +105,7 @@ def parse_horizons(text: str) -> list[int]:
     return values
 
 
-def format_search(search) -> str:
+def format_search(search, duration: float | None = None) -> str:
     lines = [f"horizon search for {search.model}:",
              f"  {'N':>5} {'T/s':>8} {'min a':>10}  parked  failed  stabilizing"]
     for t in search.trials:
@@ -116,8 +116,15 @@ def format_search(search) -> str:
     if search.shortest is not None:
         lines.append(f"shortest stabilizing horizon: N = {search.shortest} (T = {search.shortest * search.trials[0].dt:g} s)")
     elif not search.interrupted:
-        lines.append("no stabilizing horizon up to the longest tried: try longer ones (--horizons), a larger dt, "
-                     "or input bounds (--bounds)")
+        decreasing = [t.horizon for t in search.trials
+                      if t.min_decrease is not None and t.min_decrease > 0 and not t.failed_read_steps and t.parked is False]
+        if decreasing:
+            run = "" if duration is None else f", now {duration:g} s"
+            lines.append(f"no stabilizing horizon up to the longest tried; N = {decreasing[0]} lowered the value at every "
+                         f"step but its closed loop did not park within the run: try a longer run (--duration{run})")
+        else:
+            lines.append("no stabilizing horizon up to the longest tried: try longer ones (--horizons) or a larger dt "
+                         "(a longer horizon time T = N dt)")
     return "\n".join(lines)
 
 
@@ -137,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
         json.dump(doc, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        print(format_search(search))
+        print(format_search(search, duration=d.duration))
         if args.out:
             print(f"wrote {args.out}/horizon.json" + (", horizon.png" if search.trials else ""))
     if search.interrupted:

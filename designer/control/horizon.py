@@ -391,9 +391,24 @@ class _executor:
         except ImportError as exc:  # pragma: no cover - a dependency of the package
             raise SettingsError("the parallel search needs dask.distributed: pip install 'dask[distributed]'.") from exc
         if self.scheduler == "local":
-            # processes, one thread each: CasADi and Ipopt hold the GIL
-            self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                        dashboard_address=None)
+            import signal
+            import sys
+
+            # processes, one thread each: CasADi and Ipopt hold the GIL.  Started with SIGINT
+            # ignored, which they inherit (Python then installs no KeyboardInterrupt handler):
+            # a Ctrl-C at the terminal reaches the whole process group, and each worker printed
+            # its traceback; here it interrupts the search, which cancels their loops
+            previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+            # multiprocessing's resource tracker, started here with these interpreter flags,
+            # cleans up after a worker stopped inside a solve; its notice of that is not for users
+            options = list(sys.warnoptions)
+            sys.warnoptions.append("ignore:resource_tracker:UserWarning")
+            try:
+                self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                            dashboard_address=None)
+            finally:
+                signal.signal(signal.SIGINT, previous)
+                sys.warnoptions[:] = options
             self.client = Client(self.cluster)
             # Ctrl-C cancels the loops still running; our own workers need not log each cancellation
             self.client.run(_quiet_cancellations)
@@ -408,6 +423,11 @@ class _executor:
 
     def __exit__(self, *exc) -> None:
         if self.cluster is not None:
+            import logging
+
+            # a worker inside a solve cannot answer the close, and is stopped: said by the
+            # search's interrupted result, not by the nanny's warnings
+            logging.getLogger("distributed").setLevel(logging.CRITICAL)
             self.client.close()
             self.cluster.close()
         elif self.client is not None and isinstance(self.scheduler, str):
