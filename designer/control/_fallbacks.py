@@ -22,8 +22,9 @@ REST_STATUS = "standing still (below the solve's plan)"
 
 @dataclass(frozen=True)
 class _Attempt:
-    """One solver call of :meth:`~designer.control.controller.MPCController.solve`: the solver's result, its plan ``w``,
-    the unscaled value, the objective scale, status, convergence, iterations and seconds."""
+    """One solver call of :meth:`~designer.control.controller.MPCController.solve`: the solver's
+    result, its plan ``w``, the unscaled value, the objective scale, status, convergence,
+    iterations and seconds."""
 
     res: dict
     w: np.ndarray
@@ -41,7 +42,7 @@ class FallbackPlans:
 
     def _at_rest(self, x: np.ndarray, found: "_Attempt") -> "_Attempt | None":
         """The plan that stops and stands still, rolled out from ``x``: the velocity states braked to
-        0 over the first interval (where the model has them, :func:`brake_map`), then no input.
+        0 over the first interval (where the model has them, ``brake_map``), then no input.
         Near the setpoint of the robot towing two trailers the solves ended, on the iteration
         limit, at plans dearer than standing still (2.4e-8 against 8e-9), and the value rose."""
         U = np.zeros((self.N, self.m))
@@ -68,7 +69,7 @@ class FallbackPlans:
         its cost (6); ``None`` when it leaves a state bound.
 
         Its last interval, new to the plan, repeats the last input or, where the model has
-        velocity states driven by the inputs alone (:func:`brake_map`), brakes them to 0,
+        velocity states driven by the inputs alone (``brake_map``), brakes them to 0,
         whichever costs less: the repeated acceleration drives away from where the plan
         ended, and braking keeps the shifted plan's value near ``V - l``, the decrease that
         suboptimal MPC relies on.  With ``terminal_rest`` it brakes (:meth:`_rolled` does)."""

@@ -77,9 +77,9 @@ class Solution:
     restarts: alternative initial guesses solved at this step (settings ``restarts``),
         whose iterations and time are included in ``iterations`` and ``solve_time``.
     restarted: the plan is one of those, lower than the warm-started solve's.
-    kept_shift: the solver ended above the plan it started from, and the previous plan
-        shifted by one interval (rolled out from ``x``, so feasible) is applied instead
-        (``status`` says so).
+    kept_shift: the solver ended above the previous plan shifted by one interval or above
+        standing still (each rolled out from ``x``, so feasible), and the lower of those is
+        applied instead (``status`` says which).
     """
 
     u: np.ndarray
