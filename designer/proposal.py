@@ -47,6 +47,10 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   an order of magnitude every 17 s near the setpoint, its position like the 8th root of it).
   At degree 5 the balanced cost settles the car with two trailers to 1 cm and 1 degree at
   68 s, and 150 s keep its design within 10 minutes here (500 s before).
+* **Fallback plans.** At every degree (``fallbacks``): each solve, valued by its inputs
+  rolled out from the measured state, is compared with the shifted plan, a failed solve's
+  rolled-out iterate and standing still (``designer.control._fallbacks``), and the lowest
+  is applied; the offset-point robot (degree 2) rose 13 times after settling without them.
 * **Restarts.** From a degree of nonholonomy of :data:`RESTARTED` on, a step whose value does
   not fall by a tenth of its stage cost (relaxed dynamic programming) solves
   :data:`RESTARTS` manoeuvre guesses as well and keeps the lowest optimum
@@ -502,6 +506,13 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
                    "unbounded, a first plan can race into a point where the vehicle then stands still for good "
                    "(a robot with an off-axle trailer: 20 m/s from rest)"),
             )
+    if "fallbacks" not in stated:
+        changes["fallbacks"] = (
+            True,
+            "each solve, valued by its inputs rolled out, against the shifted plan, a failed solve's iterate and "
+            "standing still, the lowest applied: the value of the plan applied cannot rise above the shifted "
+            "plan's, and near the setpoint solves end on the iteration limit above standing still",
+        )
     if "restarts" not in stated and k >= RESTARTED:
         changes["restarts"] = (
             RESTARTS,

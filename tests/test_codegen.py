@@ -489,3 +489,15 @@ def test_codegen_writes_a_controller_of_the_extension_only(diffdrive_model):
 def test_start_must_name_states(designs):
     with pytest.raises(SettingsError, match="the start names"):
         render_controller_module(designs["diffdrive"][0].controller, start={"q": 1.0})
+
+
+def test_the_real_part_sympy_writes_for_a_real_variable_is_the_variable():
+    """SymPy writes abs(exp(x / 8)) as exp(re(x) / 8) (its symbols are complex); the model's are
+    real (found by the property test above)."""
+    expr = sp.Abs(sp.exp(X / 8)) + sp.im(X)
+    assert expr == sp.exp(sp.re(X) / 8) + sp.im(X)
+    values = [0.31, 0.73, 1.17, 1.41]
+    symbols = ca.SX.sym("s", 4)
+    library = ca.Function("e", [symbols], [_casadi.to_casadi(expr, dict(zip([X, Y, TH, L], ca.vertsplit(symbols))))])
+    assert float(library(values)) == pytest.approx(np.exp(0.31 / 8))
+    assert _evaluate(python_casadi(expr, NAMES), values) == pytest.approx(np.exp(0.31 / 8))

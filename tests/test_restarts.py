@@ -355,3 +355,25 @@ def test_standing_still_is_applied_where_the_solve_ends_above_it(monkeypatch):
     np.testing.assert_array_equal(got.u_pred, 0.0)
     rest = c.N * c.settings.dt * float(c.l(x0, np.zeros(c.m)))
     assert got.value == pytest.approx(rest, rel=1e-9)
+
+
+def test_fallback_plans_are_proposed_at_every_degree_and_the_paper_vehicles_apply_their_solutions():
+    from designer.errors import SettingsError
+
+    unicycle = design(load_model("unicycle"), {"certify": False}).settings  # degree 2: no restarts
+    assert unicycle.controller.restarts == 0 and unicycle.controller.compares_plans
+    assert unicycle.origin("fallbacks").origin == "proposed"
+    for name in ("diffdrive", "boat", "car"):  # the paper's controller: its solution, or the shifted plan
+        s = design(load_model(name), {"certify": False}).settings.controller
+        assert s.fallbacks is False and not s.compares_plans, name
+    # left out, it follows the restarts (the library's own default)
+    from designer.control.controller import ControllerSettings
+
+    assert ControllerSettings(restarts=2).compares_plans and not ControllerSettings().compares_plans
+    with pytest.raises(SettingsError, match="fallbacks must be true or false"):
+        ControllerSettings(fallbacks=1)
+    # the generated module states the resolved choice
+    from designer.products.codegen import render_controller_module
+
+    d = design(load_model("unicycle"), {"certify": False, "fallbacks": False})
+    assert "\nFALLBACKS = False\n" in render_controller_module(d.controller)

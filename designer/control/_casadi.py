@@ -129,6 +129,10 @@ def to_casadi(
             return _pow(convert(e.base), e.exp, convert)
         if isinstance(e, sp.atan2):
             return ca.atan2(convert(e.args[0]), convert(e.args[1]))
+        if isinstance(e, sp.re):  # SymPy's Abs(exp(x)) = exp(re(x)): the models' variables are real
+            return convert(e.args[0])
+        if isinstance(e, sp.im):
+            return ca.SX(0.0)
         for cls, op in _UNARY.items():
             if isinstance(e, cls):
                 return op(convert(e.args[0]))

@@ -478,13 +478,14 @@ class MPCController(FallbackPlans):
         w0 = shifted["w"] if warm else self._cold_guess(x)
         duals = (shifted["lam_x"], shifted["lam_g"], shifted["scale"]) if dual else None
         found = self._attempt(x, w0, warm, duals)
-        found = self._consistent(x, found) if s.restarts else found
-        # with restarts on, the shifted plan is a candidate too: the solver can end above the plan
+        compares = s.compares_plans
+        found = self._consistent(x, found) if compares else found
+        # with fallbacks on, the shifted plan is a candidate too: the solver can end above the plan
         # it started from (an "acceptable" point of large multipliers), and the shifted plan rolled
         # out from the measured state is feasible, so applying the lower one keeps the decrease
         # of suboptimal MPC (feasibility implies stability; Scokaert, Mayne and Rawlings 1999)
-        rolled = self._rolled_shift(x, shifted) if shifted is not None and s.restarts else None
-        if s.restarts:  # standing still is a plan too: no optimum costs more
+        rolled = self._rolled_shift(x, shifted) if shifted is not None and compares else None
+        if compares:  # standing still is a plan too: no optimum costs more
             rolled = min((p for p in (rolled, self._at_rest(x, found)) if p is not None), key=lambda p: p.value,
                          default=None)
         kept = rolled if rolled is not None and found.success and rolled.value < found.value else None
@@ -628,7 +629,8 @@ class MPCController(FallbackPlans):
                                     (self.x_lb, self.x_ub), self.settings.restarts)
         best, iterations, seconds = None, 0, 0.0
         for X, U in guesses:
-            found = self._consistent(x, self._attempt(x, self._join(X, U), warm=False))  # (restarts are on)
+            found = self._attempt(x, self._join(X, U), warm=False)
+            found = self._consistent(x, found) if self.settings.compares_plans else found
             iterations += max(0, found.iterations)
             seconds += found.seconds
             if not found.success:  # its last iterate, rolled out, is a plan all the same

@@ -210,6 +210,14 @@ class ControllerSettings:
     """The fraction ``a`` of the stage cost below which a step's decrease starts the
     ``restarts`` (``0 < a <= 1``)."""
 
+    fallbacks: bool | None = None
+    """Compare the solve's plan with the plans a step can apply without it, each rolled out
+    from the measured state (``designer.control._fallbacks``): the previous plan shifted by one
+    interval, a failed solve's last iterate and standing still, and apply the lowest; a
+    converged solve is valued by its inputs rolled out too (an "acceptable" termination leaves
+    dynamics gaps).  ``None``: with ``restarts`` (the paper's controller, ``restarts = 0``,
+    applies its solution, or after a failed solve the shifted plan)."""
+
     terminal_rest: bool = False
     """End every plan at rest: the velocity states of the second-order extension (5) are
     bounded to 0 at the horizon's end, ``v(T) = 0``, a terminal constraint that (6) does not
@@ -313,7 +321,14 @@ class ControllerSettings:
         object.__setattr__(self, "restart_decrease", decrease)
         if not isinstance(self.terminal_rest, bool):
             raise SettingsError(f"terminal_rest must be true or false, got {self.terminal_rest!r}.")
+        if self.fallbacks is not None and not isinstance(self.fallbacks, bool):
+            raise SettingsError(f"fallbacks must be true or false (or left out: with restarts), got {self.fallbacks!r}.")
         object.__setattr__(self, "solver_options", _solver_option_pairs(self.solver_options))
+
+    @property
+    def compares_plans(self) -> bool:
+        """Whether a step compares its solve with the fallback plans (``fallbacks`` resolved)."""
+        return bool(self.restarts) if self.fallbacks is None else self.fallbacks
 
     @property
     def expanded(self) -> bool:

@@ -81,6 +81,7 @@ SETTINGS_IN_MODULE = {
     "solver_options": "SOLVER_OPTIONS",
     "restarts": "RESTARTS",
     "restart_decrease": "RESTART_DECREASE",
+    "fallbacks": "FALLBACKS",
     "terminal_rest": "TERMINAL_REST",
 }
 
@@ -283,6 +284,10 @@ def python_casadi(expr: sp.Basic, names: Mapping[sp.Symbol, str]) -> str:
             return f"ca.power({emit(base)[0]}, {emit(exponent)[0]})", _ATOM
         if isinstance(e, sp.atan2):
             return f"ca.atan2({emit(e.args[0])[0]}, {emit(e.args[1])[0]})", _ATOM
+        if isinstance(e, sp.re):  # SymPy's Abs(exp(x)) = exp(re(x)): the models' variables are real
+            return emit(e.args[0])
+        if isinstance(e, sp.im):
+            return "0", _ATOM
         for cls, function in _FUNCTIONS.items():
             if isinstance(e, cls):
                 return f"{function}({emit(e.args[0])[0]})", _ATOM
@@ -392,6 +397,7 @@ def _module_settings(s: ControllerSettings) -> dict[str, str]:
         "SOLVER_OPTIONS": _pylit(dict(s.solver_options)),
         "RESTARTS": _pylit(s.restarts),
         "RESTART_DECREASE": _pylit(s.restart_decrease),
+        "FALLBACKS": _pylit(s.compares_plans),
         "TERMINAL_REST": _pylit(s.terminal_rest),
     }
 

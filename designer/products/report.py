@@ -94,7 +94,7 @@ def format_report(doc: dict) -> str:
 _REPORTED = (
     "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "solver_options", "integrator",
     "tolerance", "max_iterations", "cold_max_iterations", "objective_scale", "variable_scaling", "warm_start", "restarts",
-    "terminal_rest", "jit", "start", "duration", "state_tolerances",
+    "fallbacks", "terminal_rest", "jit", "start", "duration", "state_tolerances",
 )
 
 
@@ -119,6 +119,9 @@ def format_design_report(d) -> str:
         "variable_scaling": "dilation, every variable divided by its size at the measured state"
         if s.controller.variable_scaling == "dilation"
         else (None if s.origin("variable_scaling").origin == "default" else s.controller.variable_scaling),
+        "fallbacks": ("the lowest of the solve, the shifted plan, a failed solve's iterate and standing still, "
+                      "each rolled out" if s.controller.compares_plans else "no, the solve's plan (the shifted plan "
+                      "after a failure)") if s.origin("fallbacks").origin != "default" or s.controller.restarts else None,
         "terminal_rest": "v(T) = 0, every plan ends with the speeds at rest" if s.controller.terminal_rest
         else (None if s.origin("terminal_rest").origin == "default" else "no"),
         "input_bounds": _bounds(s.controller.input_bounds),
