@@ -108,8 +108,10 @@ def quick_mode(monkeypatch):
 
 def _run(name: str, folder: Path):
     nb = nbformat.read(folder / name, as_version=4)
+    # iopub_timeout: on a loaded machine nbclient's 4 s let a cell's printed output go missing
+    # (notebook 01's "equal to the paper's cost: True", CI 2026-12-24, passed alone)
     client = nbclient.NotebookClient(
-        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(folder)}}
+        nb, timeout=600, iopub_timeout=60, kernel_name="python3", resources={"metadata": {"path": str(folder)}}
     )
     try:
         client.execute()
