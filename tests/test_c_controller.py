@@ -129,9 +129,11 @@ def test_a_failed_solve_makes_the_demo_exit_non_zero(tmp_path):
     model = model_from_strings(HOSTILE, ["_", "__class__", "θ"], ["v1", "v2"],
                                G=[["cos(θ)", 0], ["sin(θ)", 0], [0, 1]],
                                actuation={"D": [2, "1/2"], "inputs": ["u1", "u2"]})
+    # without the fallback plans of the Python controllers, which the C controller does not have
     d = design(model, {"certify": False, "horizon": 5, "dt": 0.1, "max_iterations": 1, "cold_max_iterations": 1,
-                       "input_bounds": {"u1": 1, "u2": 1}})
+                       "input_bounds": {"u1": 1, "u2": 1}, "fallbacks": False})
     files = write_c_controller(d.controller, tmp_path / "failing", start=dict(d.start), duration=0.3)
+    assert not files.notes
     assert files.solver == "ipopt"
     _build(tmp_path / "failing")
     done = _demo(tmp_path / "failing")
@@ -253,3 +255,10 @@ def test_c_literals_keep_every_character(tmp_path):
     out = subprocess.run([str(tmp_path / "t")], capture_output=True, check=True).stdout.decode("utf-8")
     # fputs stops at a NUL, as C strings do: the rest of that name is cut, nothing else
     assert out.split("\n--\n")[:-1] == [nm.split("\x00")[0] for nm in names]
+
+
+def test_what_the_c_controller_leaves_out_is_said(tmp_path):
+    d = design(load_model("unicycle"), {"certify": False})  # the fallback plans proposed
+    assert d.settings.controller.compares_plans
+    files = write_c_controller(d.controller, tmp_path / "c", start=dict(d.start), duration=0.3)
+    assert any("no restarts and no fallback plans" in note for note in files.notes)

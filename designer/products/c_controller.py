@@ -391,6 +391,12 @@ def write_c_controller(
     _check_generable(controller)
     x0 = _start_vector(controller, start)
     solver, notes = _c_solver(controller)
+    s = controller.settings
+    if s.restarts or s.compares_plans:  # said, not silently dropped
+        notes = (*notes, "the C controller solves once per step and, after a failed solve, applies the previous plan "
+                         "shifted by one interval; it has no restarts and no fallback plans (standing still, the "
+                         "solves valued by their rolled-out inputs), which the design's Python controllers have: "
+                         "its closed loop can differ from theirs")
     funs, warm_solver, stages = _casadi_functions(controller, solver)
     casadi_dir = _casadi_dir(solver)
     context = _context(controller, solver, warm_solver is not None, x0, float(duration), casadi_dir, notes)
