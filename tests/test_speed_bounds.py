@@ -95,9 +95,9 @@ def test_a_plant_that_left_its_domain_is_said_with_what_to_try(monkeypatch):
     from designer.products.report import format_closed_loop
 
     monkeypatch.setattr(proposal, "RANGE_PER_INTERVAL", 100.0)  # the old bound, |w| <= 1 / dt
-    # and the old horizon of 6 s (the proposal's now holds two quarter turns), without restarts
-    # (whose candidate plans, standing still among them, now steer this run clear of the failure)
-    settings = {"certify": False, "horizon": 30, "dt": 0.2, "restarts": 0}
+    # and the old horizon of 6 s (the proposal's now holds two quarter turns), without restarts and
+    # fallback plans (standing still among them, they now steer this run clear of the failure)
+    settings = {"certify": False, "horizon": 30, "dt": 0.2, "restarts": 0, "fallbacks": False}
     result = design(load_model(str(LONG_CAR)), settings).simulate(duration=12, progress=False)
     text = format_closed_loop(result)
     assert "DID NOT PARK within 8.6 s of 12 s (the plant failed)" in text
