@@ -292,11 +292,11 @@ def _design(model: Model, settings: DesignSettings, progress) -> "Design":
     control = analysis.control_model
     start = settings.closed_loop.start
     start = _start_pairs(control, default_start(control) if start is None else start)
-    _check_controller_bounds(control, settings)
+    _check_named_settings(control, settings)
     return Design(model=model, settings=settings, analysis=analysis, certificate=certificate, start=start, notes=tuple(notes))
 
 
-def _check_controller_bounds(control: Model, settings: DesignSettings) -> None:
+def _check_named_settings(control: Model, settings: DesignSettings) -> None:
     """Bounds and tolerances that name no variable of the controlled system are a mistake of
     the user's, said before any product is written."""
     from .model._parsing import did_you_mean

@@ -6,12 +6,19 @@ Scokaert, Mayne and Rawlings 1999)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 #: A measured state may cross a state bound by this much (relative) before solve() refuses it.
 _MEASURED_SLACK = 1e-6
+
+
+def bound_margin(bound: float, slack: float = _MEASURED_SLACK) -> float:
+    """How far past ``bound`` a measured state may lie: ``slack`` relative to ``max(1, |bound|)``
+    (0 for an infinite bound)."""
+    return slack * max(1.0, abs(bound)) if math.isfinite(bound) else 0.0
 #: The status of a step that applied the shifted plan because the solve ended above it.
 KEPT_SHIFT_STATUS = "shifted plan (below the solve's)"
 #: Appended to a failed solve's status when its last iterate, rolled out, was applied.

@@ -42,6 +42,7 @@ import sympy as sp
 
 from ._brake import brake_map
 from ._casadi import to_casadi_function
+from ._fallbacks import _MEASURED_SLACK, ITERATE_APPLIED, FallbackPlans, _Attempt, bound_margin
 from ._restarts import manoeuvre_guesses
 from ._scaling import axis_cost, dilation_sizes
 from ._sigint import _SigintWatch
@@ -52,8 +53,6 @@ from ..errors import DomainError, MissingActuation, ModelError, SettingsError
 from ..model._model import Model
 
 __all__ = ["ControllerSettings", "MPCController", "Solution", "build_controller", "INTEGRATORS", "SOLVERS"]
-
-from ._fallbacks import _MEASURED_SLACK, ITERATE_APPLIED, FallbackPlans, _Attempt
 
 _IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 
@@ -433,13 +432,10 @@ class MPCController(FallbackPlans):
                 f"the state {dict(zip(names, x.tolist()))} is not finite; pass a measured state of finite numbers."
             )
 
-        def margin(b: float) -> float:
-            return slack * max(1.0, abs(b)) if math.isfinite(b) else 0.0
-
         outside = [
             (nm, v, lo, hi)
             for nm, v, lo, hi in zip(names, x, self.x_lb, self.x_ub)
-            if not lo - margin(lo) <= v <= hi + margin(hi)
+            if not lo - bound_margin(lo, slack) <= v <= hi + bound_margin(hi, slack)
         ]
         if outside:
             nm, v, lo, hi = outside[0]

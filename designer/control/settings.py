@@ -33,14 +33,20 @@ def _positive_integer(value: object) -> bool:
     return _whole(value) and value >= 1
 
 
+def _items(value: object) -> list[tuple[object, object]] | None:
+    """A table ``{key: value}`` or a sequence of ``(key, value)`` pairs as a list of pairs, else ``None``."""
+    if isinstance(value, Mapping):
+        return list(value.items())
+    if isinstance(value, (tuple, list)) and all(isinstance(kv, (tuple, list)) and len(kv) == 2 for kv in value):
+        return [tuple(kv) for kv in value]
+    return None
+
+
 def _solver_option_pairs(options: object) -> tuple[tuple[str, object], ...]:
     """``{key: value}`` (or ``((key, value), ...)``) as sorted pairs; keys are names, values
     numbers, true/false or text."""
-    if isinstance(options, Mapping):
-        items = list(options.items())
-    elif isinstance(options, (tuple, list)) and all(isinstance(kv, (tuple, list)) and len(kv) == 2 for kv in options):
-        items = [tuple(kv) for kv in options]
-    else:
+    items = _items(options)
+    if items is None:
         raise SettingsError(f"solver_options must be a table of options, e.g. {{ max_iter = 100 }}, got {options!r}.")
     for key, value in items:
         if not isinstance(key, str) or not key:
@@ -64,11 +70,8 @@ def _bounds_pairs(bounds: object, what: str) -> tuple[tuple[str, tuple[float, fl
     """Normalise ``{name: (lo, hi)}`` or ``{name: b}`` (meaning ``|.| <= b``) to sorted pairs."""
     if bounds is None:
         return ()
-    if isinstance(bounds, Mapping):
-        items = list(bounds.items())
-    elif isinstance(bounds, (tuple, list)) and all(isinstance(kv, (tuple, list)) and len(kv) == 2 for kv in bounds):
-        items = list(bounds)
-    else:
+    items = _items(bounds)
+    if items is None:
         raise SettingsError(f"{what}s must be a table {{ name = b }} or {{ name = [lower, upper] }}, got {bounds!r}.")
     out = []
     for name, value in items:

@@ -33,7 +33,7 @@ import numpy as np
 
 from ._transcription import rk4
 from ._sigint import _SigintWatch
-from ._fallbacks import KEPT_SHIFT_STATUS, REST_STATUS
+from ._fallbacks import KEPT_SHIFT_STATUS, REST_STATUS, bound_margin
 from .controller import MPCController
 from ..errors import SettingsError
 
@@ -426,7 +426,8 @@ def bounds_left_between_samples(fine_x: np.ndarray, lower: np.ndarray, upper: np
     """Per state whose plant trajectory left its bounds, ``[lowest, highest, lower, upper]``:
     the controller enforces the bounds at the samples only, and between them the plant may
     overshoot (a bicycle steering ``delta`` in ``[-0.3, 0.6]`` reached -0.356 and 0.612).
-    Excursions within the measured-state slack (``1e-6`` relative) are not counted.
+    Excursions within a measured state's slack (``designer.control._fallbacks.bound_margin``)
+    are not counted.
 
     >>> import numpy as np
     >>> bounds_left_between_samples(np.array([[0.0, 0.5], [0.1, 0.7]]), np.array([-1, -0.6]), np.array([1, 0.6]), "ab")
@@ -438,8 +439,7 @@ def bounds_left_between_samples(fine_x: np.ndarray, lower: np.ndarray, upper: np
     low, high = np.min(fine_x, axis=0), np.max(fine_x, axis=0)
     for i, name in enumerate(names):
         lo, hi = float(lower[i]), float(upper[i])
-        slack = 1e-6 * max(1.0, abs(lo) if np.isfinite(lo) else 0.0, abs(hi) if np.isfinite(hi) else 0.0)
-        if low[i] < lo - slack or high[i] > hi + slack:
+        if low[i] < lo - bound_margin(lo) or high[i] > hi + bound_margin(hi):
             out[name] = [float(low[i]), float(high[i]), lo, hi]
     return out
 

@@ -270,8 +270,9 @@ class Model:
                     entry=_position(what, i, j),
                 )
             # the entry is fine elsewhere: it is the setpoint that has to move (or the entry is wrong)
-            params = sorted((p for p, _ in self.parameters if p in sp.sympify(part).free_symbols), key=str)
-            if kind == "undefined" and params and not set(self.states) & sp.sympify(part).free_symbols:
+            symbols = sp.sympify(part).free_symbols
+            params = sorted((p for p, _ in self.parameters if p in symbols), key=str)
+            if kind == "undefined" and params and not set(self.states) & symbols:
                 # no state in it: the parameters' values are at fault, wherever the setpoint
                 values = ", ".join(f"{p} = {v}" for p, v in self.parameters if p in params)
                 message = (
