@@ -136,6 +136,7 @@ class Design:
         if start is not None:
             start = dict(_start_pairs(self.control_model, start))
         options.setdefault("tolerances", self.settings.closed_loop.state_tolerances or None)
+        options.setdefault("plant_tolerance", self.settings.closed_loop.plant_tolerance)
         controller = self.controller
         controller.reset()
         return simulate(

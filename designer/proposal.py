@@ -59,6 +59,11 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
 * **Terminal rest.** From :data:`RESTING` on, every plan ends with the extension's velocities
   at 0 (``terminal_rest``), so that the shifted plan, held at rest over its new last
   interval, costs ``V - l_0 + dt l(x_N, 0)``.
+* **Plant tolerance.** From :data:`DEEP` on, the simulated plant integrates to the absolute
+  tolerance :data:`DEEP_PLANT_TOLERANCE` (``plant_tolerance``, 1e-13 below): after settling,
+  the deepest coordinates are far smaller than 1e-13, and at the default the plant's
+  integration error raised the value of the robot towing two trailers where the controller's
+  own prediction would not have.
 * **Tolerances.** From :data:`COARSE` on, "parked" means within :data:`COARSE_TOLERANCE`
   (1 cm) on lengths and velocities and 1 degree on angles; below, the defaults by kind
   (1 mm, 1 degree).
@@ -107,6 +112,7 @@ __all__ = [
     "COMPILED",
     "DEEP",
     "DEEP_ACCEPTABLE_ITER",
+    "DEEP_PLANT_TOLERANCE",
     "SIZED",
     "SPEED_BOUNDED",
     "HORIZON_TIME",
@@ -208,8 +214,18 @@ RESTARTED = 3
 #: From this degree of nonholonomy on, every plan ends at rest (``terminal_rest``): at degree 5
 #: the plans otherwise end in motion, the shifted plan costs 5 to 400 times the value, and
 #: the value of the car with two trailers rose at 42 of its 150 steps (measured 2026-12-17,
-#: docs/choosing-settings.md).
-RESTING = 5
+#: docs/choosing-settings.md); at degree 4 the value of the robot towing two trailers rose
+#: after settling at 25 steps, at 1 with its plans at rest (the other rise: the plant, see
+#: :data:`DEEP_PLANT_TOLERANCE`).  At degree 3 it helped one vehicle (the chained form) and
+#: harmed another (the off-axle trailer: 2 rises instead of 1, and stuck 0.4 m short when
+#: the plant follows the prediction exactly), so it starts at 4 (2026-12-24).
+RESTING = 4
+
+#: The simulated plant's absolute tolerance from :data:`DEEP` on (``plant_tolerance``).  With
+#: the default 1e-13 the one rise of the value after settling left for the robot towing two
+#: trailers was the plant's (with the controller's own interval map as the plant, none); with
+#: 1e-18, none either (2026-12-24).  CVODES' relative tolerance stays 1e-13.
+DEEP_PLANT_TOLERANCE = 1e-18
 
 #: From this degree of nonholonomy on, lengths and velocities are judged parked within
 #: :data:`COARSE_TOLERANCE` (angles within 1 degree, as always).
@@ -558,6 +574,12 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
         # horizon needed, and one it has is the user's to state
         changes["input_bounds"] = ((), "none: the designer invents no actuator limits (bounds lengthen the horizon "
                                        "a loop needs); state the real ones in [controller] input_bounds or --bounds")
+    if "plant_tolerance" not in stated and k >= DEEP:
+        changes["plant_tolerance"] = (
+            DEEP_PLANT_TOLERANCE,
+            f"after settling at a degree of nonholonomy of {k} the deepest coordinates are far below the default "
+            "1e-13, where the plant's integration error, not the controller, would move the value",
+        )
     if "duration" not in stated:
         top = max(RUN_TIME)
         duration = RUN_TIME[k] if k in RUN_TIME else RUN_TIME[top] * k / top

@@ -42,7 +42,7 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Mapping
 
-from .control.settings import ControllerSettings
+from .control.settings import PLANT_TOLERANCE, ControllerSettings
 from .errors import ParseError, SettingsError
 from .model import Model, parse_number
 from .symbolic.settings import AnalysisSettings
@@ -74,11 +74,16 @@ class ClosedLoopSettings:
     state_tolerances: ``((name, tolerance), ...)`` replacing the default tolerance of a
         state when the run is judged parked (1 mm for lengths, 1 degree for angles, 1 degree
         per second for their rates).
+    plant_tolerance: absolute tolerance of the simulated plant (CVODES, relative tolerance
+        1e-13): near the setpoint of a deep system the deepest coordinates fall far below
+        the default 1e-13, and the plant's integration error then moves the value more than
+        the controller does.
     """
 
     start: tuple[tuple[str, float], ...] | None = None
     duration: float = DEFAULT_DURATION
     state_tolerances: tuple[tuple[str, float], ...] = ()
+    plant_tolerance: float = PLANT_TOLERANCE
 
     def __post_init__(self) -> None:
         if self.start is not None:
@@ -88,6 +93,10 @@ class ClosedLoopSettings:
             raise SettingsError(f"the duration must be a positive number of seconds, got {self.duration!r}.")
         object.__setattr__(self, "duration", duration)
         object.__setattr__(self, "state_tolerances", _pairs(self.state_tolerances, "state tolerance", positive=True))
+        tol = _float(self.plant_tolerance, "plant_tolerance")
+        if not 0 < tol < 1:
+            raise SettingsError(f"plant_tolerance must be a number between 0 and 1 (e.g. 1e-18), got {self.plant_tolerance!r}.")
+        object.__setattr__(self, "plant_tolerance", tol)
 
 
 @dataclass(frozen=True)

@@ -104,12 +104,15 @@ def test_refused_where_no_velocity_is_driven_by_the_inputs_alone():
         ControllerSettings(terminal_rest="yes")
 
 
-def test_proposed_from_degree_five_only():
+def test_proposed_from_degree_four_only():
+    three = design(load_model("chained-4"), {"certify": False})  # degree of nonholonomy 3
+    assert three.settings.controller.terminal_rest is False
+    assert three.settings.origin("terminal_rest").origin == "default"
     four = design(load_model("chained-5"), {"certify": False})  # degree of nonholonomy 4
-    assert four.settings.controller.terminal_rest is False
-    assert four.settings.origin("terminal_rest").origin == "default"
-    stated = design(load_model("chained-5"), {"certify": False, "terminal_rest": True})
-    assert stated.settings.controller.terminal_rest and stated.settings.origin("terminal_rest").origin != "proposed"
+    assert four.settings.controller.terminal_rest is True
+    assert four.settings.origin("terminal_rest").origin == "proposed"
+    stated = design(load_model("chained-5"), {"certify": False, "terminal_rest": False})
+    assert not stated.settings.controller.terminal_rest and stated.settings.origin("terminal_rest").origin != "proposed"
 
 
 @pytest.mark.latex

@@ -104,6 +104,9 @@ def add_closed_loop_arguments(p: argparse.ArgumentParser) -> None:
                    help="simulated seconds (default: the file's, else proposed by the degree of nonholonomy)")
     g.add_argument("--state-tolerances", default=None,
                    help="tolerances for 'parked', e.g. 'x=0.01,phi=0.05' (default 1 mm for lengths, 1 degree for angles)")
+    g.add_argument("--plant-tolerance", default=None,
+                   help="absolute tolerance of the simulated plant (CVODES; default 1e-13, proposed 1e-18 from a "
+                        "degree of nonholonomy of 4 on)")
 
 
 def parse_assignments(text: str | None, what: str) -> dict[str, str]:
@@ -145,7 +148,8 @@ def changes_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
     changes: dict[str, Any] = {}
     for name in ("tau", "d", "d_rule", "rho", "eta", "subdivisions", "dt", "horizon", "solver", "integrator",
-                 "warm_start", "tolerance", "variable_scaling", "jit", "time_limit", "duration"):
+                 "warm_start", "tolerance", "variable_scaling", "jit", "time_limit", "duration",
+                 "plant_tolerance"):
         value = getattr(args, name, None)
         if value is not None:
             changes[name] = value

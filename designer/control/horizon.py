@@ -31,6 +31,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import SettingsError
+from .settings import PLANT_TOLERANCE
 
 __all__ = ["HorizonTrial", "HorizonSearch", "LoopTask", "horizon_search", "run_loop", "sphere_points"]
 
@@ -54,6 +55,7 @@ class LoopTask:
     start: absolute start state, one value per state.
     duration: simulated seconds.
     tolerances: settling tolerances (``"start"`` loops), ``((name, tol), ...)``.
+    plant_tolerance: the simulated plant's absolute tolerance (``"start"`` loops: the design's).
     """
 
     kind: str
@@ -63,6 +65,7 @@ class LoopTask:
     start: tuple[float, ...]
     duration: float
     tolerances: tuple[tuple[str, float], ...] = ()
+    plant_tolerance: float = PLANT_TOLERANCE
 
 
 @dataclass(frozen=True)
@@ -119,7 +122,7 @@ def run_loop(task: LoopTask) -> LoopResult:
     ctrl = build_controller(task.model, task.cost, task.settings)
     res = simulate(
         ctrl, np.asarray(task.start, float), task.duration, progress=False,
-        tolerances=task.tolerances or None, substeps=10,
+        tolerances=task.tolerances or None, substeps=10, plant_tolerance=task.plant_tolerance,
     )
     if res.interrupted:  # Ctrl-C: a part of a loop is no evidence; the search stops (horizon_search)
         raise KeyboardInterrupt
@@ -301,7 +304,8 @@ def loop_tasks(design, horizon: int, *, samples: int, radius: float, seed: int) 
     start = dict(design.start)
     x0 = tuple(float(start.get(nm, float(p))) for nm, p in zip(names, control.setpoint))
     tol = design.settings.closed_loop.state_tolerances
-    tasks.append(LoopTask("start", control, design.cost, settings, x0, design.duration, tol))
+    tasks.append(LoopTask("start", control, design.cost, settings, x0, design.duration, tol,
+                          design.settings.closed_loop.plant_tolerance))
     return tasks
 
 

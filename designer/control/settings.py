@@ -21,6 +21,8 @@ SOLVERS = ("ipopt", "fatrop", "sqpmethod")
 WARM_STARTS = ("none", "primal", "primal-dual")
 COST_RULES = ("integrated", "sampled", "sampled-end")
 VARIABLE_SCALINGS = ("none", "dilation")
+#: Absolute tolerance of the simulated plant (CVODES) unless a design states or proposes one.
+PLANT_TOLERANCE = 1e-13
 
 
 def _whole(value: object) -> bool:

@@ -35,6 +35,7 @@ from ._transcription import rk4
 from ._sigint import _SigintWatch
 from ._fallbacks import KEPT_SHIFT_STATUS, REST_STATUS, bound_margin
 from .controller import MPCController
+from .settings import PLANT_TOLERANCE
 from ..errors import SettingsError
 
 __all__ = [
@@ -511,8 +512,9 @@ def settling_time(
     return None if bad[-1] == len(t) - 1 else float(t[bad[-1] + 1])
 
 
-def _plant(controller: MPCController, plant: str, substeps: int) -> ca.Function:
-    """``P(x, u) -> states on the fine grid`` (``n x substeps``, excluding the start)."""
+def _plant(controller: MPCController, plant: str, substeps: int, abstol: float = PLANT_TOLERANCE) -> ca.Function:
+    """``P(x, u) -> states on the fine grid`` (``n x substeps``, excluding the start); ``abstol``:
+    CVODES' absolute tolerance (its relative one is 1e-13)."""
     n, m, dt = controller.n, controller.m, controller.settings.dt
     x = ca.SX.sym("x", n)
     u = ca.SX.sym("u", m)
@@ -523,7 +525,7 @@ def _plant(controller: MPCController, plant: str, substeps: int) -> ca.Function:
             "plant", "cvodes", {"x": x, "p": u, "ode": ode}, 0.0, grid,
             # SUNDIALS' own warnings (a step size underflowing as the plant leaves its domain) would go
             # to stderr unasked; the failure itself is reported with the run
-            {"abstol": 1e-13, "reltol": 1e-13, "max_num_steps": 1_000_000, "disable_internal_warnings": True},
+            {"abstol": abstol, "reltol": 1e-13, "max_num_steps": 1_000_000, "disable_internal_warnings": True},
         )
         xs, us = ca.MX.sym("x", n), ca.MX.sym("u", m)
         return ca.Function("P", [xs, us], [I(x0=xs, p=us)["xf"]])
@@ -578,6 +580,7 @@ def simulate(
     *,
     plant: str = "cvodes",
     substeps: int = 100,
+    plant_tolerance: float = PLANT_TOLERANCE,
     accuracy: Mapping[str, float] | Sequence[tuple[str, float]] | None = None,
     tolerances: Mapping[str, float] | Sequence[tuple[str, float]] | None = None,
     stop_at_accuracy: bool = False,
@@ -597,8 +600,12 @@ def simulate(
     duration:
         Simulated time; ``round(duration / dt)`` steps.
     plant:
-        ``"cvodes"`` (tolerances 1e-13, default) or ``"rk4"`` (10 RK4 steps per
-        fine-grid point).
+        ``"cvodes"`` (default) or ``"rk4"`` (10 RK4 steps per fine-grid point).
+    plant_tolerance:
+        CVODES' absolute tolerance (its relative tolerance is 1e-13): below the size of the
+        deepest coordinates near the setpoint (1e-18 is proposed from a degree of
+        nonholonomy of 4 on), else the plant's integration error, not the controller, moves
+        the value there.
     substeps:
         Points of the fine grid per interval (100 gives a resolution of ``dt / 100``).
     accuracy:
@@ -635,7 +642,7 @@ def simulate(
     watch = [names.index(nm) for nm, _ in acc]
     tols = [tol for _, tol in acc]
     sp_ = controller.setpoint
-    P = _plant(controller, plant, int(substeps))
+    P = _plant(controller, plant, int(substeps), float(plant_tolerance))
 
     K = max(1, int(round(duration / dt)))
     _check_memory(K, int(substeps), controller.n, duration, dt)
@@ -717,6 +724,7 @@ def simulate(
         "settings": _settings_json(controller),
         "plant": plant,
         "substeps": int(substeps),
+        **({"plant_tolerance": float(plant_tolerance)} if plant == "cvodes" else {}),
         "x0": X[0].tolist(),
         "planned_duration": K * dt,  # what was asked for; the run may end earlier (Ctrl-C, the plant)
     }

@@ -94,7 +94,7 @@ def format_report(doc: dict) -> str:
 _REPORTED = (
     "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "solver_options", "integrator",
     "tolerance", "max_iterations", "cold_max_iterations", "objective_scale", "variable_scaling", "warm_start", "restarts",
-    "fallbacks", "terminal_rest", "jit", "start", "duration", "state_tolerances",
+    "fallbacks", "terminal_rest", "jit", "start", "duration", "state_tolerances", "plant_tolerance",
 )
 
 
@@ -131,6 +131,8 @@ def format_design_report(d) -> str:
         "start": ", ".join(f"{k} = {v:g}" for k, v in d.start),
         "duration": f"{s.closed_loop.duration:g} s",
         "state_tolerances": ", ".join(f"{k} = {v:g}" for k, v in s.closed_loop.state_tolerances) or None,
+        "plant_tolerance": None if s.origin("plant_tolerance").origin == "default"
+        else f"{s.closed_loop.plant_tolerance:g} absolute (CVODES, relative 1e-13)",
         # "none" when someone cleared them (a change of solver), nothing when nobody stated any
         "solver_options": ", ".join(f"{k} = {v!r}" for k, v in s.controller.solver_options)
         or (None if s.origin("solver_options").origin == "default" else "none"),
