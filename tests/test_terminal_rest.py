@@ -104,7 +104,7 @@ def test_refused_where_no_velocity_is_driven_by_the_inputs_alone():
         ControllerSettings(terminal_rest="yes")
 
 
-def test_proposed_from_degree_four_only():
+def test_proposed_from_degree_four_on():
     three = design(load_model("chained-4"), {"certify": False})  # degree of nonholonomy 3
     assert three.settings.controller.terminal_rest is False
     assert three.settings.origin("terminal_rest").origin == "default"
