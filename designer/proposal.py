@@ -542,12 +542,15 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
             "held at rest over its new last interval, then costs V - l_0 + dt l(x_N, 0), where a plan ending in "
             "motion moves the deepest coordinates, whose weights are the largest",
         )
-    if "state_tolerances" not in stated and k >= COARSE:
+    coarse: dict[str, float] = {}
+    if k >= COARSE:
         from .control.simulation import LENGTH_TOLERANCE, default_tolerances
 
         # the defaults by kind, lengths and velocities coarsened
-        tolerances = {name: COARSE_TOLERANCE if tol == LENGTH_TOLERANCE else tol
-                      for name, tol in default_tolerances(analysis.control_model)}
+        coarse = {name: COARSE_TOLERANCE if tol == LENGTH_TOLERANCE else tol
+                  for name, tol in default_tolerances(analysis.control_model)}
+    if "state_tolerances" not in stated and coarse:
+        tolerances = coarse
         changes["state_tolerances"] = (
             tolerances,
             f"{COARSE_TOLERANCE:g} on lengths and velocities, 1 degree on angles (1 degree per second on their rates), "
@@ -591,4 +594,15 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
     out = settings
     for name, (value, why) in changes.items():
         out = out.with_changes({name: value}, origin="proposed", why=why)
+    if "state_tolerances" in stated and coarse:
+        # a stated tolerance replaces the proposed one of its state only (--state-tolerances
+        # 'x=0.001' on a car with two trailers leaves its speeds at the proposed 1 cm/s)
+        named = dict(settings.closed_loop.state_tolerances)
+        kept = {name: tol for name, tol in coarse.items() if name not in named}
+        if kept:
+            said = stated["state_tolerances"]
+            why = (f"{said.why}; " if said.why else "") + (
+                f"the states not named keep the proposed {COARSE_TOLERANCE:g} on lengths and velocities, "
+                f"1 degree on angles (degree of nonholonomy {k})")
+            out = out.with_changes({"state_tolerances": {**kept, **named}}, origin=said.origin, why=why)
     return out

@@ -59,6 +59,8 @@ __all__ = [
 
 DEFAULT_DURATION = 20.0
 """Simulated seconds of a closed loop that neither the model file nor the caller sets."""
+MAX_PLANT_TOLERANCE = 1e-6
+"""The coarsest plant tolerance accepted (:class:`ClosedLoopSettings`)."""
 
 
 @dataclass(frozen=True)
@@ -94,8 +96,11 @@ class ClosedLoopSettings:
         object.__setattr__(self, "duration", duration)
         object.__setattr__(self, "state_tolerances", _pairs(self.state_tolerances, "state tolerance", positive=True))
         tol = _float(self.plant_tolerance, "plant_tolerance")
-        if not 0 < tol < 1:
-            raise SettingsError(f"plant_tolerance must be a number between 0 and 1 (e.g. 1e-18), got {self.plant_tolerance!r}.")
+        if not 0 < tol <= MAX_PLANT_TOLERANCE:
+            raise SettingsError(
+                f"plant_tolerance must be a number above 0 and at most {MAX_PLANT_TOLERANCE:g} (e.g. 1e-18), got "
+                f"{self.plant_tolerance!r}: a plant integrated more coarsely no longer follows the model the "
+                "controller predicts with, and its run says little about the controller.")
         object.__setattr__(self, "plant_tolerance", tol)
 
 

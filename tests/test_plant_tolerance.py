@@ -51,7 +51,7 @@ def test_proposed_from_degree_four_on_and_recorded_in_the_run():
     assert run.metadata["plant_tolerance"] == 1e-15
 
 
-@pytest.mark.parametrize("bad", [0, -1e-9, 1.5, "abc", True])
+@pytest.mark.parametrize("bad", [0, -1e-9, 1e-3, 1.5, "abc", True])
 def test_a_tolerance_outside_zero_to_one_is_refused(bad):
     with pytest.raises((SettingsError, ParseError), match="plant_tolerance"):
         ClosedLoopSettings(plant_tolerance=bad)
@@ -60,7 +60,7 @@ def test_a_tolerance_outside_zero_to_one_is_refused(bad):
 def test_the_command_line_states_it_and_refuses_nonsense(tmp_path, capsys):
     code = main(["design", "unicycle", "--out", str(tmp_path / "bad"), "--plant-tolerance", "0", "--no-progress"])
     out, err = capsys.readouterr()
-    assert code == 2 and "plant_tolerance must be a number between 0 and 1" in err and "Traceback" not in err
+    assert code == 2 and "plant_tolerance must be a number above 0 and at most 1e-06" in err and "Traceback" not in err
     assert not (tmp_path / "bad").exists()
     code = main(["design", "unicycle", "--out", str(tmp_path / "ok"), "--plant-tolerance", "1e-15",
                  "--no-simulation", "--no-progress"])
@@ -68,3 +68,7 @@ def test_the_command_line_states_it_and_refuses_nonsense(tmp_path, capsys):
     assert code == 0
     report = (tmp_path / "ok" / "report.txt").read_text()
     assert "plant_tolerance" in report and "1e-15 absolute" in report and "command line" in report
+    code = main(["design", "unicycle", "--out", str(tmp_path / "default"), "--no-simulation", "--no-progress"])
+    capsys.readouterr()
+    report = (tmp_path / "default" / "report.txt").read_text()
+    assert code == 0 and "1e-13 absolute (CVODES, relative 1e-13)  [default]" in report

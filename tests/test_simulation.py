@@ -215,7 +215,10 @@ def test_deep_vehicles_are_judged_parked_at_one_centimetre():
     assert shallow.settings.closed_loop.state_tolerances == ()
     assert shallow.settings.origin("state_tolerances").origin == "default"
     stated = design(load_model("car-trailer-1"), {"certify": False, "state_tolerances": {"x": 1e-3}})
-    assert dict(stated.settings.closed_loop.state_tolerances) == {"x": 1e-3}
+    # the stated tolerance replaces the proposed one of x only: y and the speeds keep 1 cm
+    assert dict(stated.settings.closed_loop.state_tolerances) == {**tolerances, "x": 1e-3}
+    said = stated.settings.origin("state_tolerances")
+    assert said.origin != "proposed" and "the states not named keep the proposed 0.01" in said.why
     # a run 5 mm off in x at the end: parked at 1 cm, not at 1 mm
     from designer.control.simulation import settling_time
 

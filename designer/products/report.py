@@ -131,8 +131,7 @@ def format_design_report(d) -> str:
         "start": ", ".join(f"{k} = {v:g}" for k, v in d.start),
         "duration": f"{s.closed_loop.duration:g} s",
         "state_tolerances": ", ".join(f"{k} = {v:g}" for k, v in s.closed_loop.state_tolerances) or None,
-        "plant_tolerance": None if s.origin("plant_tolerance").origin == "default"
-        else f"{s.closed_loop.plant_tolerance:g} absolute (CVODES, relative 1e-13)",
+        "plant_tolerance": f"{s.closed_loop.plant_tolerance:g} absolute (CVODES, relative 1e-13)",
         # "none" when someone cleared them (a change of solver), nothing when nobody stated any
         "solver_options": ", ".join(f"{k} = {v!r}" for k, v in s.controller.solver_options)
         or (None if s.origin("solver_options").origin == "default" else "none"),
