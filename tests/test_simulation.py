@@ -312,3 +312,48 @@ heading = "theta"
         path.write_text(text + bad + "\n")
         with pytest.raises(ModelError, match=match):
             model_from_toml(path)
+
+
+def _synthetic(V, x_end=0.0):
+    from designer.control.simulation import SimulationResult
+
+    K = len(V)
+    x = np.zeros((K + 1, 1))
+    x[-1] = x_end
+    return SimulationResult(
+        t=np.arange(K + 1.0), x=x, u=np.zeros((K, 1)), V=np.asarray(V, float),
+        iterations=np.ones(K, int), solve_time=np.full(K, 0.01), success=np.ones(K, bool), status=("ok",) * K,
+        fine_t=np.arange(K + 1.0), fine_x=x.copy(), first_accuracy_time=None, accuracy=(), state_names=("x",),
+        input_names=("u",), setpoint=np.zeros(1), wall_time=1.0, tolerances=(("x", 1e-3),),
+        metadata={"settings": {"horizon": 30, "dt": 1.0}, "planned_duration": float(K)},
+    )
+
+
+def test_a_stalled_run_is_told_and_not_sent_to_run_longer():
+    """A trial's unicycle with an off-axle trailer held 0.17 m off, its value flat for 50 s of
+    60, and the report said only that it fell at every step and to run longer."""
+    from designer.products.report import format_closed_loop
+
+    falling = [10.0 ** -k for k in range(4)]
+    stalled = _synthetic(falling + [1e-3 * (1 - 1e-7 * k) for k in range(1, 13)], x_end=0.17)
+    assert not stalled.settled and stalled.summary()["value_stalled_since"] == 3.0
+    text = format_closed_loop(stalled)
+    assert "stalled: from t = 3.00 s to the end the value fell by less than 0.1 %" in text
+    assert "a longer run" not in text and "--horizon 60 --dt 1" in text
+    # still falling at the end: no stall, and a longer run is worth trying
+    slow = _synthetic([10.0 ** -k for k in range(16)], x_end=0.17)
+    assert slow.summary()["value_stalled_since"] is None
+    assert "stalled" not in format_closed_loop(slow) and "a longer run (--duration 32)" in format_closed_loop(slow)
+    # flat over less than a quarter of the run is not a stall
+    assert _synthetic(falling * 3 + [1e-3] * 2, x_end=0.17).summary()["value_stalled_since"] is None
+
+
+def test_a_run_at_the_setpoint_has_the_value_zero_throughout(recwarn):
+    from designer.products.report import format_closed_loop
+
+    from dataclasses import replace
+
+    still = replace(_synthetic([0.0] * 5), settling_time=0.0)
+    assert still.settled and still.value_increase() == (0.0, 0)
+    assert "value function: 0 throughout" in format_closed_loop(still)
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]

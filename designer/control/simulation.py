@@ -67,6 +67,24 @@ VALUE_RISE_TOLERANCE = 1e-9
 #: vehicles fall by 30 orders of magnitude and more, so a rise of 10^4 times the value in the
 #: end game is far below ``1e-9 V(0)``: "fell at every step" is judged step by step.
 VALUE_STEP_TOLERANCE = 1e-6
+#: A run that did not park has stalled where its value fell by less than this over its last
+#: quarter or more (an off-axle trailer held 0.17 m off for 50 s of 60): running longer won't help.
+STALL_FALL = 1e-3
+
+
+def stalled_since(t: np.ndarray, V: np.ndarray) -> float | None:
+    """The earliest sampling time from which the value fell by less than :data:`STALL_FALL`
+    to the end, when that is a quarter of the run or more (else ``None``).
+
+    >>> stalled_since(np.arange(9.0), np.array([9.0, 5, 2, 1, 1, 1, 1, 1]))
+    3.0
+    """
+    V = np.asarray(V, dtype=float)
+    if V.size < 4 or not V[-1] > 0:
+        return None
+    moved = np.nonzero(V[-1] < (1 - STALL_FALL) * V)[0]  # samples from which it still fell enough
+    k = int(moved[-1]) + 1 if moved.size else 0
+    return float(t[k]) if V.size - k >= max(4, V.size / 4) else None
 
 
 def default_tolerances(model) -> tuple[tuple[str, float], ...]:
@@ -253,6 +271,7 @@ class SimulationResult:
             "value_rise_time": None if rise_step is None else float(self.t[rise_step + 1]),
             "value_rise_steps_after_settling": self.value_rises(after_settling=True)[0],
             "value_climb_after_settling": self.value_climb_after_settling(),
+            "value_stalled_since": None if self.settled else stalled_since(self.t, self.V),
             "final_value": float(self.V[-1]) if self.V.size else None,
             "final_state": dict(zip(self.state_names, map(float, self.x[-1]))) if self.x.size else {},
             "wall_time": self.wall_time,
@@ -417,7 +436,7 @@ def value_increase(V: np.ndarray) -> tuple[float | None, int | None]:
     V = np.asarray(V, dtype=float)
     if V.size < 2:
         return None, None
-    rise = np.diff(V) / V[0]
+    rise = np.diff(V) / V[0] if V[0] > 0 else np.diff(V)  # a run that starts at the setpoint: V = 0
     k = int(np.argmax(rise))
     return float(rise[k]), k
 
@@ -602,10 +621,8 @@ def simulate(
     plant:
         ``"cvodes"`` (default) or ``"rk4"`` (10 RK4 steps per fine-grid point).
     plant_tolerance:
-        CVODES' absolute tolerance (its relative tolerance is 1e-13): below the size of the
-        deepest coordinates near the setpoint (1e-18 is proposed from a degree of
-        nonholonomy of 4 on), else the plant's integration error, not the controller, moves
-        the value there.
+        CVODES' absolute tolerance (relative: 1e-13), below the deepest coordinates near the
+        setpoint (else the plant's error, not the controller, moves the value there).
     substeps:
         Points of the fine grid per interval (100 gives a resolution of ``dt / 100``).
     accuracy:

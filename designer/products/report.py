@@ -195,12 +195,14 @@ def _remedies(result) -> str:
     N, dt = settings.get("horizon"), settings.get("dt") or result.dt
     run = result.metadata.get("planned_duration") or (float(result.t[-1] - result.t[0]) if result.t.size > 1 else 0.0)
     longer = f" (--duration {2 * run:g})" if run > 0 else " (--duration SECONDS)"
+    # a stalled run stays where it is: more of it shows nothing new
+    longer = "" if result.summary().get("value_stalled_since") is not None else f", a longer run{longer}"
     if N:
         horizon = (f"a longer horizon time T = N dt, now {N * dt:g} s (--horizon {2 * N} --dt {dt:g} for "
                    f"{2 * N * dt:g} s; --horizon alone keeps T where dt is proposed)")
     else:
         horizon = "a longer horizon time T = N dt (--horizon N --dt DT)"
-    return (f"{horizon}, a longer run{longer}, or `designer horizon MODEL` to search for a horizon; where "
+    return (f"{horizon}{longer}, or `designer horizon MODEL` to search for a horizon; where "
             "moving costs more than being away, larger sizes of the velocities and inputs ([cost] sizes)")
 
 
@@ -236,6 +238,8 @@ def format_closed_loop(result) -> str:
     rise = s["value_increase_max"]
     if rise is None:
         lines.append("  value function: fewer than two steps")
+    elif not result.V.any():
+        lines.append("  value function: 0 throughout (the run starts at the setpoint and stays there)")
     elif s["value_falls"]:
         line = "  value function fell at every step"
         later = s.get("value_rise_steps_after_settling") or 0
@@ -260,6 +264,13 @@ def format_closed_loop(result) -> str:
         if rise <= VALUE_RISE_TOLERANCE:
             line += f"; each rise below {VALUE_RISE_TOLERANCE:g} V(0)"
         lines.append(line)
+    stall = s.get("value_stalled_since")
+    if stall is not None:
+        from ..control.simulation import STALL_FALL
+
+        lines.append(f"  stalled: from t = {stall:.2f} s to the end the value fell by less than "
+                     f"{100 * STALL_FALL:g} % (at {result.V[-1] / result.V[0]:.1e} V(0)): the loop is held short of the "
+                     "setpoint, in a local optimum of the horizon's problem, and running longer will not move it")
     later = s.get("failed_steps_after_settling") or 0
     lines.append(f"  failed solves: {s['failed_steps']} of {s['steps']}"
                  + (f" ({later} of them after the run settled)" if later else "")
