@@ -357,3 +357,20 @@ def test_a_run_at_the_setpoint_has_the_value_zero_throughout(recwarn):
     assert still.settled and still.value_increase() == (0.0, 0)
     assert "value function: 0 throughout" in format_closed_loop(still)
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
+def test_a_start_on_a_pole_of_the_model_is_refused_as_bad_input():
+    """A car without [bounds] started at phi = pi/2: tan(phi) is 1.6e16 there in double
+    precision, finite, and at rest f = G(q) v = 0; the plant then failed in the first interval
+    and the report blamed the sampling time (found by a new-user trial)."""
+    import math
+
+    from designer import DomainError, design
+    from designer.model import model_from_toml
+
+    car = model_from_toml('name = "car"\nstates = ["x", "y", "theta", "phi"]\ninputs = ["v", "w"]\n'
+                          '[kinematics]\nG = [["cos(theta)", 0], ["sin(theta)", 0], ["tan(phi)", 0], [0, 1]]\n')
+    d = design(car, {"certify": False, "horizon": 5})
+    with pytest.raises(DomainError, match=r"singular at the start .* 1\.63e\+16 per unit"):
+        d.simulate(start={"phi": math.pi / 2}, duration=0.2, progress=False)
+    assert d.simulate(start={"phi": 1.5}, duration=1.0, progress=False).u.shape[0] >= 1  # steep, not singular

@@ -55,6 +55,9 @@ from ..model._model import Model
 __all__ = ["ControllerSettings", "MPCController", "Solution", "build_controller", "INTEGRATORS", "SOLVERS"]
 
 _IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
+#: A start where the dynamics' derivatives exceed this is on a pole of the model (tan(pi/2)
+#: is 1.6e16 in double precision): the plant would fail in the first interval.
+SINGULAR_SLOPE = 1e12
 
 
 @dataclass(frozen=True)
@@ -166,6 +169,7 @@ class MPCController(FallbackPlans):
         self._last_applied: tuple[float, float] | None = None  # (V, cost of the first interval)
         self._rollout: ca.Function | None = None
         self._axis_cost: ca.Function | None = None  # the stage cost along each axis (sizes)
+        self._jac_f: ca.Function | None = None  # df/d(x, u), for check_state's test of a start
         self._restart_wait = self._restart_backoff = 0  # steps until restarts are tried again, and the next wait
 
     # -- construction ---------------------------------------------------------
@@ -451,6 +455,17 @@ class MPCController(FallbackPlans):
                 f"the dynamics are not defined at the start {dict(zip(names, x.tolist()))}; "
                 "start inside the model's domain."
             )
+        if slack == 0.0:  # a start: at rest, f is finite even on a pole of G(q) (tan(phi) at pi/2)
+            if self._jac_f is None:
+                xs, us = ca.SX.sym("x", self.n), ca.SX.sym("u", self.m)
+                self._jac_f = ca.Function("jac_f", [xs, us], [ca.jacobian(self.f(xs, us), ca.vertcat(xs, us))])
+            steepest = float(np.max(np.abs(np.array(self._jac_f(x, zero))), initial=0.0))
+            if not steepest <= SINGULAR_SLOPE:
+                raise DomainError(
+                    f"the model is singular at the start {dict(zip(names, x.tolist()))}: its vector fields change by "
+                    f"{steepest:.3g} per unit of state or speed there (a pole of a tan or a division within rounding); "
+                    "start away from it, or bound the state in [bounds]."
+                )
         if not np.all(np.isfinite(np.array(self.l(x, zero)))):
             raise DomainError(
                 f"the stage cost (7) is not finite at the state {dict(zip(names, x.tolist()))}: the state is too "
