@@ -374,3 +374,19 @@ def test_a_start_on_a_pole_of_the_model_is_refused_as_bad_input():
     with pytest.raises(DomainError, match=r"singular at the start .* 1\.63e\+16 per unit"):
         d.simulate(start={"phi": math.pi / 2}, duration=0.2, progress=False)
     assert d.simulate(start={"phi": 1.5}, duration=1.0, progress=False).u.shape[0] >= 1  # steep, not singular
+
+
+def test_inside_for_less_than_one_sampling_interval_is_not_parked():
+    """A trial's run settled at 149.85 s of 150 s with dt = 1 s, and exit 0: the controller
+    had not acted once on the state inside."""
+    from dataclasses import replace
+
+    from designer.products.report import format_closed_loop
+
+    run = _synthetic([1.0, 0.5, 0.2, 0.1, 0.05])  # dt = 1 s, 5 s
+    assert replace(run, settling_time=4.0).settled  # one whole interval inside
+    late = replace(run, settling_time=4.85)
+    assert not late.settled and not late.summary()["settled"]
+    text = format_closed_loop(late)
+    assert "DID NOT PARK within 5 s" in text
+    assert "inside its tolerance from t = 4.85 s, less than one sampling interval (1 s) before the end" in text

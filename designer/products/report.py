@@ -227,6 +227,9 @@ def format_closed_loop(result) -> str:
                          "tighter bounds on the speeds that move a bounded state (--state-bounds)")
         for name, dev in s["out_of_tolerance"].items():
             lines.append(f"    {name}: |deviation| = {dev['deviation']:.3g} at the end (tolerance {dev['tolerance']:.3g})")
+        if s["settling_time"] is not None and not s["interrupted"]:
+            lines.append(f"    every state inside its tolerance from t = {s['settling_time']:.2f} s, less than one "
+                         f"sampling interval ({result.dt:g} s) before the end: too short to call it parked")
         inside = result.metadata.get("inside_until_interrupted")
         if s["interrupted"] and inside is not None:
             lines.append(f"    every state inside its tolerance from t = {inside:.2f} s until the interruption "
