@@ -72,3 +72,14 @@ def test_the_command_line_states_it_and_refuses_nonsense(tmp_path, capsys):
     capsys.readouterr()
     report = (tmp_path / "default" / "report.txt").read_text()
     assert code == 0 and "1e-13 absolute (CVODES, relative 1e-13)  [default]" in report
+
+
+def test_a_negative_number_in_exponent_form_reaches_the_settings_check(tmp_path, capsys):
+    """argparse took ``-1e-9`` for an option and printed its whole usage; now the setting's own
+    one line says what is wrong (found by a new-user trial)."""
+    code = main(["design", "unicycle", "--out", str(tmp_path / "neg"), "--plant-tolerance", "-1e-9", "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.strip().splitlines() == [
+        "designer: error: plant_tolerance must be a number above 0 and at most 1e-06 (e.g. 1e-18), got '-1e-9'."]
+    code = main(["design", "unicycle", "--out", str(tmp_path / "neg"), "--tolerance", "-1e-9", "--no-progress"])
+    assert code == 2 and "solver tolerance must be a positive finite number" in capsys.readouterr().err

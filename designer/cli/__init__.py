@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import signal
 import sys
 import threading
@@ -126,9 +127,25 @@ def _interrupt_message(exc: BaseException, interrupts: _Interrupts) -> str | Non
     return None
 
 
+#: A negative number that argparse takes for an option (it knows only ``-5`` and ``-.5``).
+_NEGATIVE_EXPONENT = re.compile(r"^-\d*\.?\d+[eE][-+]?\d+$")
+
+
+def _joined_negatives(argv: list[str]) -> list[str]:
+    """``--opt -1e-9`` as ``--opt=-1e-9``: argparse would refuse the value with its whole usage,
+    where the setting's own check says in one line what is wrong with it."""
+    out: list[str] = []
+    for arg in argv:
+        if out and _NEGATIVE_EXPONENT.match(arg) and out[-1].startswith("--") and "=" not in out[-1]:
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
+    args, extra = parser.parse_known_args(_joined_negatives(sys.argv[1:] if argv is None else list(argv)))
     if extra:
         _refuse_unknown(args, extra)
     # `designer ...` passes no argv; a caller in Python gets its own SIGINT handler back
