@@ -151,7 +151,8 @@ class Design:
         """The standalone controller module (needs only casadi and numpy)."""
         from .products.codegen import render_controller_module
 
-        return render_controller_module(self.controller, demo_duration=demo_duration, start=dict(self.start))
+        return render_controller_module(self.controller, demo_duration=demo_duration, start=dict(self.start),
+                                        plant_tolerance=self.settings.closed_loop.plant_tolerance)
 
     def proof_tex(self, result: "SimulationResult | None" = None) -> str:
         """The LaTeX proof sketch of Proposition 3.1 and Theorem 3.5 for this design
@@ -399,7 +400,9 @@ def write_design(
 
     controller = d.controller
     files["controller"] = folder.write(
-        ["controller.py"], lambda stage: write_controller_module(controller, stage / "controller.py", start=dict(d.start))
+        ["controller.py"], lambda stage: write_controller_module(
+            controller, stage / "controller.py", start=dict(d.start),
+            plant_tolerance=d.settings.closed_loop.plant_tolerance)
     )[0]
     if simulate:
         result = d.simulate(progress=progress)

@@ -83,3 +83,11 @@ def test_a_negative_number_in_exponent_form_reaches_the_settings_check(tmp_path,
         "designer: error: plant_tolerance must be a number above 0 and at most 1e-06 (e.g. 1e-18), got '-1e-9'."]
     code = main(["design", "unicycle", "--out", str(tmp_path / "neg"), "--tolerance", "-1e-9", "--no-progress"])
     assert code == 2 and "solver tolerance must be a positive finite number" in capsys.readouterr().err
+
+
+def test_the_generated_module_simulates_with_the_designs_plant_tolerance():
+    deep = design(load_model("chained-5"), {"certify": False})
+    assert "\nPLANT_TOLERANCE = 1e-18\n" in deep.controller_source()
+    assert '"abstol": PLANT_TOLERANCE' in deep.controller_source()
+    shallow = design(load_model("unicycle"), {"certify": False})
+    assert "\nPLANT_TOLERANCE = 1e-13\n" in shallow.controller_source()

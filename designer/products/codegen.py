@@ -46,7 +46,7 @@ import sympy as sp
 
 from ..control import _restarts, _scaling
 from ..control.controller import MPCController
-from ..control.settings import ControllerSettings
+from ..control.settings import PLANT_TOLERANCE, ControllerSettings
 from ..errors import ModelError, SettingsError
 from ._templating import load_template
 
@@ -427,6 +427,7 @@ def render_controller_module(
     *,
     demo_duration: float = 5.0,
     start: Mapping[str, float] | None = None,
+    plant_tolerance: float = PLANT_TOLERANCE,
 ) -> str:
     """The source of the standalone controller module (see :func:`write_controller_module`)."""
     import jinja2
@@ -482,6 +483,7 @@ def render_controller_module(
         bounded=[nm for nm, lo, hi in zip(names, ctrl.x_lb, ctrl.x_ub) if np.isfinite(lo) or np.isfinite(hi)],
         demo_duration=float(demo_duration),
         start=start,
+        plant_tolerance=float(plant_tolerance),
         restart_code=_library_code(_restarts, "# Peak speeds"),
         scaling_code=_library_code(_scaling, "# Sizes of the dilation"),
         brake_states=_pylit(None if ctrl.brake is None else list(ctrl.brake.states)),
@@ -494,6 +496,7 @@ def write_controller_module(
     *,
     demo_duration: float = 5.0,
     start: Mapping[str, float] | None = None,
+    plant_tolerance: float = PLANT_TOLERANCE,
     force: bool = False,
 ) -> Path:
     """Write a standalone Python module with the MPC controller ``controller``.
@@ -515,6 +518,9 @@ def write_controller_module(
     start:
         Start state of that demonstration, ``{state name: value}`` in absolute values;
         states not named start at the setpoint.
+    plant_tolerance:
+        The absolute tolerance of that demonstration's plant (CVODES), the design's
+        ``plant_tolerance``.
 
     Returns
     -------
@@ -527,6 +533,7 @@ def write_controller_module(
     from ._files import OutputFile, marker_line
 
     target = path if isinstance(path, OutputFile) else OutputFile(path, force=force, option="path")
-    text = render_controller_module(controller, demo_duration=demo_duration, start=start)
+    text = render_controller_module(controller, demo_duration=demo_duration, start=start,
+                                    plant_tolerance=plant_tolerance)
     # the marker comment first: it tells a later run that this file may be replaced
     return target.write_text(marker_line() + "\n" + text)
