@@ -342,16 +342,24 @@ def _speed_sizes(analysis) -> tuple[sp.Expr, ...] | None:
     at = _fields_at_setpoint(analysis.model)
     if getattr(analysis, "extension", None) is None or at is None:
         return None
-    sizes = _unit_speeds(at)
+    sizes = _unit_speeds(at, analysis.model)
     return sizes if any(size != 1 for size in sizes) else None
 
 
-def _unit_speeds(at: sp.Matrix) -> tuple[sp.Expr, ...]:
+def _unit_speeds(at: sp.Matrix, model) -> tuple[sp.Expr, ...]:
     """Per column of ``G(p)``, the speed ``1 / min_i |G_ij(p)|`` at which it moves every
-    coordinate it moves at unit rate or faster (1 for a column that is zero at ``p``)."""
+    coordinate it moves at unit rate or faster (1 for a column that is zero at ``p``).  The
+    declared position (``[pose]``) counts as one coordinate moved at the rate
+    ``|(G_xj, G_yj)|``: the same vehicle parked facing south-west (``cos = sin = -0.707``)
+    otherwise got other sizes, and another horizon, than facing east (a new-user trial)."""
+    names = [s.name for s in model.states]
+    pose = getattr(model, "pose", None)
+    plane = [names.index(nm) for nm in (pose.position or ())] if pose is not None else []
     sizes = []
     for j in range(at.shape[1]):
-        rates = [sp.nsimplify(sp.Abs(at[i, j])) for i in range(at.shape[0]) if at[i, j] != 0]
+        rates = [sp.nsimplify(sp.Abs(at[i, j])) for i in range(at.shape[0]) if at[i, j] != 0 and i not in plane]
+        if plane and any(at[i, j] != 0 for i in plane):
+            rates.append(sp.nsimplify(sp.sqrt(sum(at[i, j] ** 2 for i in plane))))
         sizes.append(1 / min(rates) if rates else sp.Integer(1))
     return tuple(sizes)
 
@@ -387,7 +395,7 @@ def _turning_time(model) -> _Turn | None:
         return None
     bounded = {sym: interval for sym, interval in model.state_bounds}
     setpoint = dict(zip(model.states, model.setpoint))
-    speeds = _unit_speeds(at)
+    speeds = _unit_speeds(at, model)
     slowest = None
     for i, j in ((i, j) for i in range(G.rows) for j in range(G.cols)):
         entry = model.numeric(G[i, j])

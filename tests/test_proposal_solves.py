@@ -62,3 +62,26 @@ def test_inputs_that_move_the_vehicle_slowly_get_their_speed_as_size():
     assert design(load_model("unicycle"), {"certify": False}).settings.origin("sizes").origin == "default"
     stated = design(skid, {"certify": False, "sizes": [1, 1, 1, 5, 5, 5, 5]}).settings
     assert stated.analysis.sizes == (1, 1, 1, 5, 5, 5, 5) and stated.origin("sizes").origin == "argument"
+
+
+
+def test_the_speed_sizes_and_the_horizon_do_not_depend_on_where_the_vehicle_faces():
+    """A long forklift parked facing south-west (a new-user trial) got velocity sizes sqrt(2)
+    and a 98-interval horizon, facing east 1 and 138: cos and sin of -3 pi/4 are 0.707 each,
+    while the vehicle moves its position at unit speed either way."""
+    from designer.model import model_from_toml
+
+    def forklift(heading):
+        return model_from_toml(
+            'name = "forklift"\nstates = ["x", "y", "theta", "phi"]\ninputs = ["v", "w"]\n[parameters]\nL = 3.2\n'
+            '[kinematics]\nG = [["cos(theta)", 0], ["sin(theta)", 0], ["tan(phi)/L", 0], [0, 1]]\n'
+            f'[setpoint]\ntheta = "{heading}"\n[bounds]\nphi = [-0.35, 0.35]\n'
+            '[pose]\nposition = ["x", "y"]\nheading = "theta"\n')
+
+    east, south_west = (design(forklift(h), {"certify": False}).settings for h in ("0", "-3*pi/4"))
+    for name in ("horizon", "dt", "duration"):
+        assert east.origin(name).origin == south_west.origin(name).origin == "proposed"
+    assert (east.controller.horizon, east.controller.dt, east.closed_loop.duration) == (
+        south_west.controller.horizon, south_west.controller.dt, south_west.closed_loop.duration)
+    assert east.controller.horizon == 138  # two quarter turns at tan(0.35) / 3.2 = 0.114 rad/s
+    assert east.analysis.sizes[-4:] == south_west.analysis.sizes[-4:] == (1, 1, 1, 1)  # v, w; u1, u2
