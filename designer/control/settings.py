@@ -14,7 +14,8 @@ import sympy as sp
 
 from ..errors import SettingsError
 
-__all__ = ["ControllerSettings", "COST_RULES", "INTEGRATORS", "SOLVERS", "VARIABLE_SCALINGS", "WARM_STARTS"]
+__all__ = ["ControllerSettings", "COST_RULES", "INTEGRATORS", "PLANT_TOLERANCE", "SOLVERS", "VARIABLE_SCALINGS",
+           "WARM_STARTS"]
 
 INTEGRATORS = ("rk4", "cvodes", "collocation")
 SOLVERS = ("ipopt", "fatrop", "sqpmethod")

@@ -41,14 +41,14 @@ from ..errors import SettingsError
 __all__ = [
     "LENGTH_TOLERANCE",
     "VALUE_RISE_TOLERANCE",
-    "VALUE_STEP_TOLERANCE",
+    "VALUE_STEP_TOLERANCE", "STALL_FALL",
     "ANGLE_TOLERANCE",
     "SimulationResult",
     "default_accuracy",
     "default_tolerances",
     "first_accuracy_time",
     "settling_time",
-    "simulate",
+    "simulate", "stalled_since",
     "value_increase",
     "value_rises",
 ]
