@@ -384,9 +384,9 @@ def test_inside_for_less_than_one_sampling_interval_is_not_parked():
     from designer.products.report import format_closed_loop
 
     run = _synthetic([1.0, 0.5, 0.2, 0.1, 0.05])  # dt = 1 s, 5 s
-    assert replace(run, settling_time=4.0).settled  # one whole interval inside
+    assert replace(run, settling_time=4.0).summary()["settled"] is True  # one whole interval inside (a bool for JSON)
     late = replace(run, settling_time=4.85)
-    assert not late.settled and not late.summary()["settled"]
+    assert late.settled is False and late.summary()["settled"] is False
     text = format_closed_loop(late)
     assert "DID NOT PARK within 5 s" in text
     assert "inside its tolerance from t = 4.85 s, less than one sampling interval (1 s) before the end" in text

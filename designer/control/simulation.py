@@ -194,7 +194,7 @@ class SimulationResult:
     def settled(self) -> bool:
         """Whether every state stayed within its tolerance from :attr:`settling_time` on, for one
         sampling interval at least (inside only for the last 0.15 s of a 1 s step is not parked)."""
-        return self.settling_time is not None and self.t[-1] - self.settling_time >= (self.dt or 0.0) * (1 - 1e-9)
+        return self.settling_time is not None and bool(self.t[-1] - self.settling_time >= (self.dt or 0) * (1 - 1e-9))
 
     def out_of_tolerance(self) -> dict[str, tuple[float, float]]:
         """The states outside their tolerance at the end: ``{name: (|deviation|, tolerance)}``."""

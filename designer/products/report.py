@@ -271,9 +271,10 @@ def format_closed_loop(result) -> str:
     if stall is not None:
         from ..control.simulation import STALL_FALL
 
+        level = f" (at {result.V[-1] / result.V[0]:.1e} V(0))" if result.V[0] > 0 else ""
         lines.append(f"  stalled: from t = {stall:.2f} s to the end the value fell by less than "
-                     f"{100 * STALL_FALL:g} % (at {result.V[-1] / result.V[0]:.1e} V(0)): the loop is held short of the "
-                     "setpoint, in a local optimum of the horizon's problem, and running longer will not move it")
+                     f"{100 * STALL_FALL:g} %{level}: the loop is held short of the setpoint, in a local optimum of the "
+                     "horizon's problem, and running longer will not move it")
     later = s.get("failed_steps_after_settling") or 0
     lines.append(f"  failed solves: {s['failed_steps']} of {s['steps']}"
                  + (f" ({later} of them after the run settled)" if later else "")
