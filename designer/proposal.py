@@ -104,6 +104,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import sympy as sp
 
+from .control.settings import PLANT_TOLERANCE
 from .settings import DesignSettings
 from .symbolic.stage_cost import cost_degree
 
@@ -558,9 +559,8 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
         coarse = {name: COARSE_TOLERANCE if tol == LENGTH_TOLERANCE else tol
                   for name, tol in default_tolerances(analysis.control_model)}
     if "state_tolerances" not in stated and coarse:
-        tolerances = coarse
         changes["state_tolerances"] = (
-            tolerances,
+            coarse,
             f"{COARSE_TOLERANCE:g} on lengths and velocities, 1 degree on angles (1 degree per second on their rates), "
             f"at a degree of nonholonomy of {k}: "
             "the position converges like a high root of the value, and 1 mm would take runs many times longer "
@@ -589,7 +589,7 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
         changes["plant_tolerance"] = (
             DEEP_PLANT_TOLERANCE,
             f"after settling at a degree of nonholonomy of {k} the deepest coordinates are far below the default "
-            "1e-13, where the plant's integration error, not the controller, would move the value",
+            f"{PLANT_TOLERANCE:g}, where the plant's integration error, not the controller, would move the value",
         )
     if "duration" not in stated:
         top = max(RUN_TIME)

@@ -97,8 +97,8 @@ class ClosedLoopSettings:
         object.__setattr__(self, "state_tolerances", _pairs(self.state_tolerances, "state tolerance", positive=True))
         tol = _float(self.plant_tolerance, "plant_tolerance")
         if not 0 < tol <= MAX_PLANT_TOLERANCE:
-            why = ("" if not tol > MAX_PLANT_TOLERANCE else ": a plant integrated more coarsely no longer follows "
-                   "the model the controller predicts with, and its run says little about the controller")
+            why = (": a plant integrated more coarsely no longer follows the model the controller predicts with, "
+                   "and its run says little about the controller") if tol > MAX_PLANT_TOLERANCE else ""
             raise SettingsError(f"plant_tolerance must be a number above 0 and at most {MAX_PLANT_TOLERANCE:g} "
                                 f"(e.g. 1e-18), got {self.plant_tolerance!r}{why}.")
         object.__setattr__(self, "plant_tolerance", tol)

@@ -415,7 +415,8 @@ class MPCController(FallbackPlans):
         DomainError
             ``x`` is not finite, lies outside a state bound, or the dynamics or the stage
             cost are not finite there (a state such as ``1e150`` overflows the cost, and the
-            solver could only return its initial guess).
+            solver could only return its initial guess); for a start (``slack = 0``) also
+            where the dynamics' derivatives exceed ``SINGULAR_SLOPE`` (a pole of the model).
         """
         names = [s.name for s in self.model.states]
         expected = f"{self.n} numbers, one per state {names} of the model {self.model.name!r}"

@@ -14,7 +14,7 @@ import sympy as sp
 
 from ..errors import SettingsError
 
-__all__ = ["ControllerSettings", "COST_RULES", "INTEGRATORS", "PLANT_TOLERANCE", "SOLVERS", "VARIABLE_SCALINGS",
+__all__ = ["ControllerSettings", "COST_RULES", "INTEGRATORS", "PLANT_RELATIVE_TOLERANCE", "PLANT_TOLERANCE", "SOLVERS", "VARIABLE_SCALINGS",
            "WARM_STARTS"]
 
 INTEGRATORS = ("rk4", "cvodes", "collocation")
@@ -24,6 +24,8 @@ COST_RULES = ("integrated", "sampled", "sampled-end")
 VARIABLE_SCALINGS = ("none", "dilation")
 #: Absolute tolerance of the simulated plant (CVODES) unless a design states or proposes one.
 PLANT_TOLERANCE = 1e-13
+#: Relative tolerance of the simulated plant (CVODES), whatever its absolute one.
+PLANT_RELATIVE_TOLERANCE = 1e-13
 
 
 def _whole(value: object) -> bool:

@@ -35,7 +35,7 @@ from ._transcription import rk4
 from ._sigint import _SigintWatch
 from ._fallbacks import KEPT_SHIFT_STATUS, REST_STATUS, bound_margin
 from .controller import MPCController
-from .settings import PLANT_TOLERANCE
+from .settings import PLANT_RELATIVE_TOLERANCE, PLANT_TOLERANCE
 from ..errors import SettingsError
 
 __all__ = [
@@ -534,7 +534,7 @@ def settling_time(
 
 def _plant(controller: MPCController, plant: str, substeps: int, abstol: float = PLANT_TOLERANCE) -> ca.Function:
     """``P(x, u) -> states on the fine grid`` (``n x substeps``, excluding the start); ``abstol``:
-    CVODES' absolute tolerance (its relative one is 1e-13)."""
+    CVODES' absolute tolerance (its relative one is ``PLANT_RELATIVE_TOLERANCE``)."""
     n, m, dt = controller.n, controller.m, controller.settings.dt
     x = ca.SX.sym("x", n)
     u = ca.SX.sym("u", m)
@@ -545,7 +545,7 @@ def _plant(controller: MPCController, plant: str, substeps: int, abstol: float =
             "plant", "cvodes", {"x": x, "p": u, "ode": ode}, 0.0, grid,
             # SUNDIALS' own warnings (a step size underflowing as the plant leaves its domain) would go
             # to stderr unasked; the failure itself is reported with the run
-            {"abstol": abstol, "reltol": 1e-13, "max_num_steps": 1_000_000, "disable_internal_warnings": True},
+            {"abstol": abstol, "reltol": PLANT_RELATIVE_TOLERANCE, "max_num_steps": 1_000_000, "disable_internal_warnings": True},
         )
         xs, us = ca.MX.sym("x", n), ca.MX.sym("u", m)
         return ca.Function("P", [xs, us], [I(x0=xs, p=us)["xf"]])

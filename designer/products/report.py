@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import re
 
+from ..control.settings import PLANT_RELATIVE_TOLERANCE
+
 __all__ = ["format_closed_loop", "format_design_report", "format_report"]
 
 # a power of ten of 7 digits or more, as sympy prints it (1000000000000 in 1000000000000*z1**12)
@@ -131,7 +133,7 @@ def format_design_report(d) -> str:
         "start": ", ".join(f"{k} = {v:g}" for k, v in d.start),
         "duration": f"{s.closed_loop.duration:g} s",
         "state_tolerances": ", ".join(f"{k} = {v:g}" for k, v in s.closed_loop.state_tolerances) or None,
-        "plant_tolerance": f"{s.closed_loop.plant_tolerance:g} absolute (CVODES, relative 1e-13)",
+        "plant_tolerance": f"{s.closed_loop.plant_tolerance:g} absolute (CVODES, relative {PLANT_RELATIVE_TOLERANCE:g})",
         # "none" when someone cleared them (a change of solver), nothing when nobody stated any
         "solver_options": ", ".join(f"{k} = {v!r}" for k, v in s.controller.solver_options)
         or (None if s.origin("solver_options").origin == "default" else "none"),
@@ -189,14 +191,15 @@ def rise_text(factor: float) -> str:
     return f"{100 * (factor - 1):.2g} %" if factor < 2 else f"a factor {factor:.3g}"
 
 
-def _remedies(result) -> str:
-    """What to try after a run that did not park, with this run's numbers."""
+def _remedies(result, stalled: bool) -> str:
+    """What to try after a run that did not park, with this run's numbers (``stalled``: its value
+    stopped falling, and a longer run is not among them)."""
     settings = result.metadata.get("settings") or {}
     N, dt = settings.get("horizon"), settings.get("dt") or result.dt
     run = result.metadata.get("planned_duration") or (float(result.t[-1] - result.t[0]) if result.t.size > 1 else 0.0)
     longer = f" (--duration {2 * run:g})" if run > 0 else " (--duration SECONDS)"
     # a stalled run stays where it is: more of it shows nothing new
-    longer = "" if result.summary().get("value_stalled_since") is not None else f", a longer run{longer}"
+    longer = "" if stalled else f", a longer run{longer}"
     if N:
         horizon = (f"a longer horizon time T = N dt, now {N * dt:g} s (--horizon {2 * N} --dt {dt:g} for "
                    f"{2 * N * dt:g} s; --horizon alone keeps T where dt is proposed)")
@@ -307,5 +310,5 @@ def format_closed_loop(result) -> str:
         lines.append(f"  real time: first solve {1e3 * s['first_solve_time']:.1f} ms (from rest), then at most "
                      f"{1e3 * s['step_time_max']:.1f} ms per step against dt = {1e3 * result.dt:.0f} ms: {verdict}")
     if not s["settled"] and not s["interrupted"] and not result.metadata.get("plant_failure"):
-        lines.append("  try: " + _remedies(result))
+        lines.append("  try: " + _remedies(result, stalled=stall is not None))
     return "\n".join(lines)
