@@ -173,3 +173,14 @@ def test_a_model_file_named_without_its_suffix_is_pointed_to(tmp_path, monkeypat
     with pytest.raises(ModelError, match=r"'mycar' is neither a library model nor a model file; did you mean the "
                                          r"file 'mycar.toml'\?"):
         load_model("mycar")
+
+
+def test_python_m_designer_is_the_command_line(tmp_path):
+    ok = subprocess.run([sys.executable, "-m", "designer", "models"], capture_output=True, text=True, timeout=120)
+    assert ok.returncode == 0, ok.stderr
+    assert "diffdrive" in ok.stdout
+    # a user's mistake keeps its meaning: one line, exit 2
+    bad = subprocess.run([sys.executable, "-m", "designer", "analyze", str(tmp_path / "none.toml")],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2
+    assert "Traceback" not in bad.stderr and "none.toml" in bad.stderr

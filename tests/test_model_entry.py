@@ -571,6 +571,9 @@ def test_models_command_json(capsys: pytest.CaptureFixture[str]) -> None:
     car = json.loads(capsys.readouterr().out)
     assert car["G"][2] == ["tan(phi)/l", "0"] and car["bounds"] == {"phi": ["-pi/3", "pi/3"]}
     assert car["actuation"] == {"D": ["c_v", "c_theta"], "inputs": ["u1", "u2"]}
+    assert car["pose"] == {"position": ["x", "y"], "heading": "theta", "angles": []}
+    assert main(["models", "brockett", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["pose"] is None
     assert main(["models", "boat", "--json"]) == 0
     boat = json.loads(capsys.readouterr().out)
     assert boat["kind"] == "drift" and boat["f"][3] == "u1*cos(x3)/m" and "G" not in boat
@@ -580,6 +583,7 @@ def test_models_command_shows_one_model(capsys: pytest.CaptureFixture[str], tmp_
     assert main(["models", "car"]) == 0
     out = capsys.readouterr().out
     assert "kinematic car  (library:car)" in out and "tan(phi)/l" in out and "phi in [-pi/3, pi/3]" in out
+    assert "pose:        position (x, y), heading theta" in out
     path = tmp_path / "boat.toml"
     path.write_text(BOAT_TOML, encoding="utf-8")
     assert main(["models", str(path)]) == 0

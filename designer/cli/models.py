@@ -81,7 +81,8 @@ def model_summary(model: Model) -> dict[str, Any]:
     -------
     dict
         Keys ``name``, ``source``, ``description``, ``kind``, ``states``, ``inputs``,
-        ``parameters``, ``setpoint``, ``G`` or ``f``, ``actuation``, ``bounds``.
+        ``parameters``, ``setpoint``, ``G`` or ``f``, ``actuation``, ``bounds``, ``pose``
+        (``position``, ``heading``, ``angles`` of the file's ``[pose]``, or ``None``).
     """
     summary: dict[str, Any] = {**model.header(), "source": model.source, "description": model.description}
     if model.G is not None:
@@ -94,6 +95,12 @@ def model_summary(model: Model) -> dict[str, Any]:
             "inputs": [u.name for u in model.actuation.inputs],
         }
     summary["bounds"] = {s.name: [str(i.start), str(i.end)] for s, i in model.state_bounds}
+    pose = model.pose
+    summary["pose"] = None if pose is None else {
+        "position": list(pose.position) if pose.position else None,
+        "heading": pose.heading,
+        "angles": list(pose.angles),
+    }
     return summary
 
 
@@ -119,7 +126,22 @@ def _format(summary: dict[str, Any]) -> str:
         lines.append(f"actuation:   vdot = diag({', '.join(act['D'])}) ({', '.join(act['inputs'])})")
     if summary["bounds"]:
         lines.append("bounds:      " + ", ".join(f"{k} in [{lo}, {hi}]" for k, (lo, hi) in summary["bounds"].items()))
+    lines.append("pose:        " + _pose(summary["pose"]))
     return "\n".join(lines)
+
+
+def _pose(pose: dict[str, Any] | None) -> str:
+    """The ``[pose]`` in words; without one the start and the accuracy fall back (docs/model-format.md)."""
+    if pose is None:
+        return "none declared (the start displaces the first state; no paper-style pose accuracy)"
+    parts = []
+    if pose["position"]:
+        parts.append(f"position ({', '.join(pose['position'])})")
+    if pose["heading"]:
+        parts.append(f"heading {pose['heading']}")
+    if pose["angles"]:
+        parts.append(f"angles {', '.join(pose['angles'])}")
+    return ", ".join(parts)
 
 
 def _table(labels: list[str], rows: list[list[str]]) -> list[str]:
