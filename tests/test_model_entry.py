@@ -451,7 +451,11 @@ BAD_FILES = [
     (BASE.replace('["tan(phi)/l", 0]', '["tan(phi)/l"]'), ModelError,
      r"G: row 3 has 1 entries but row 1 has 2; every row needs one entry per input"),
     (BASE.replace(', [0, 1]]', ']'), ModelError, r"G must have one row per state .* shape 4 x 2; got 3 x 2"),
-    (BASE.replace('inputs = ["v1", "v2"]', 'inputs = ["v1"]'), ModelError, r"shape 4 x 1; got 4 x 2"),
+    (BASE.replace('inputs = ["v1", "v2"]', 'inputs = ["v1"]'), ModelError,
+     r"shape 4 x 1; got 4 x 2. It has more columns than `inputs` \(v1\) has names: is an input missing"),
+    # a state missing from `states` whose name G uses: the shape is the mistake, not the name
+    (BASE.replace('"phi"]', ']', 1).replace(', "phi"]', ']'), ModelError,
+     r"shape 3 x 2; got 4 x 2. It has more rows than `states` \(x, y, theta\) has names: is a state missing"),
     (HEADER + '[dynamics]\nf = ["v1", "v2"]\n', ModelError, r"f must have one entry per state \(4\); got 2"),
     (HEADER + '[dynamics]\nf = "v1"\n', ModelError, r"f must be a list with one entry per state"),
     # duplicate names (the model's own check)

@@ -213,7 +213,7 @@ def model_from_strings(
         name,
         q,
         u,
-        G=_parse_matrix(G, names, "G"),
+        G=_parse_matrix(_G_shaped(name, G, q, u), names, "G"),
         f=_parse_vector(f, names, "f"),
         parameters=params,
         setpoint=_parse_numbers(setpoint, "setpoint"),
@@ -467,6 +467,28 @@ def _parse_numbers(values: Mapping[str, Any] | None, what: str) -> dict[str, sp.
         str(key): parse_number(value, where=f"{what} {key!r}", field=what, entry=str(key))
         for key, value in _items(values, what)
     }
+
+
+def _G_shaped(name: str, G: object, q: tuple[sp.Symbol, ...], u: tuple[sp.Symbol, ...]) -> object:
+    """``G`` once its shape matches the declared states and inputs (checked before its entries:
+    a row too many names a state that ``states`` lacks, and that is the mistake to report, not
+    the row's unknown name).  Names declared twice are left to the model's own check."""
+    if G is None or len(set(q + u)) < len(q + u):
+        return G
+    rows = _rows(G, "G")
+    shape = (len(rows), len(rows[0]) if rows else 0)
+    if shape == (len(q), len(u)):
+        return G
+    hint = ""
+    if shape[0] > len(q):
+        hint = f" It has more rows than `states` ({', '.join(map(str, q))}) has names: is a state missing there?"
+    elif shape[1] > len(u):
+        hint = f" It has more columns than `inputs` ({', '.join(map(str, u))}) has names: is an input missing there?"
+    raise ModelError(
+        f"model {name!r}: G must have one row per state and one column per input, i.e. shape "
+        f"{len(q)} x {len(u)}; got {shape[0]} x {shape[1]}.{hint}",
+        field="G",
+    )
 
 
 def _parse_matrix(rows: object, names: Mapping[str, sp.Symbol], field: str) -> list[list[sp.Expr]] | None:
