@@ -242,3 +242,35 @@ def test_a_sum_times_a_power_of_alpha_keeps_its_parentheses():
             sums += 1
             assert factor.startswith(r"\left(") and factor.endswith(r"\right)"), row
     assert sums >= 2  # the heading's and a position's rows are sums here
+
+
+ALPHA_TRAILER = """
+name = "unicycle with trailer, Greek names"
+states = ["x", "y", "alpha", "eta"]
+inputs = ["v", "w"]
+[parameters]
+d = 1
+[kinematics]
+G = [["cos(alpha)", 0], ["sin(alpha)", 0], [0, 1], ["sin(alpha - eta)/d", 0]]
+"""
+
+
+def test_a_model_s_names_that_are_the_sketch_s_letters_are_set_apart():
+    """A heading named alpha is not the dilation's alpha, nor a length d the cost's degree,
+    nor the boat's mass m its number of inputs (found by a new-user trial)."""
+    from designer.model import model_from_toml
+
+    tex = proof_sketch(analyze(model_from_toml(ALPHA_TRAILER)))
+    assert ("The model's names $\\mathsf{alpha}$, $\\mathsf{eta}$, $\\mathsf{d}$ are set in sans serif, "
+            "apart from this sketch's own $\\alpha$, $\\eta$, $d$.") in tex
+    assert r"\cos{\left(\mathsf{alpha} \right)}" in tex and r"\frac{\sin{\left(\mathsf{alpha} - \mathsf{eta} \right)}}{\mathsf{d}}" in tex
+    # the residual, in privileged coordinates: the model's d beside the dilation's alpha
+    residual = tex[tex.index(r"\section{The residual"):]
+    assert r"\mathsf{d}" in residual and r"\sin{\left(\alpha z_{2} \right)}" in residual
+    cost = tex[tex.index(r"\section{The stage cost"):]
+    assert "homogeneous of degree $d$" in cost
+    boat = proof_sketch(analyze(load_model("boat")))
+    assert r"($m = 2$), parameters" in boat and r"$\mathsf{m} = 10$" in boat
+    assert "The model's name $\\mathsf{m}$ is set in sans serif, apart from this sketch's own $m$." in boat
+    car = proof_sketch(analyze(load_model("car")))
+    assert "sans serif" not in car  # l, c_v, c_theta are none of the sketch's letters

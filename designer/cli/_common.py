@@ -60,7 +60,7 @@ def add_controller_arguments(p: argparse.ArgumentParser) -> None:
 
     g = p.add_argument_group("controller (defaults: the model file's [controller], else ControllerSettings)")
     g.add_argument("--dt", default=None, help="sampling time in s")
-    g.add_argument("--horizon", default=None, help="number of intervals N")
+    g.add_argument("--horizon", default=None, help="number of intervals N (with a proposed dt: T kept, dt = T / N)")
     g.add_argument("--bounds", default=None, help="input bounds, e.g. 'u1=0.2,u2=pi/5' (|u| <= b) or 'u1=-1:2'")
     g.add_argument("--state-bounds", default=None, help="state bounds, e.g. 'phi=pi/3'")
     g.add_argument("--solver", choices=SOLVERS, default=None, help="NLP solver (default ipopt)")

@@ -243,13 +243,39 @@ def symbol_tex(name: str) -> str | None:
     return r"\mathrm{" + _math_text(name[:12]) + r"\ldots " + _math_text(name[-8:]) + "}"
 
 
+#: The letters the sketch uses for its own quantities, as sympy typesets them: the dimensions
+#: ``n, m``, the weights ``r, s`` and ``tau``, the cost's degree ``d`` and ``ell``, the dilation
+#: ``alpha, Lambda, Delta``, the bound (4) ``varrho, eta, M, K, R`` (and ``f, beta`` of its
+#: argument), the controller's ``N, T, V`` and decrease ratio ``a``, the approximation ``h`` and
+#: the model's ``G, D, X``.  A model's name typeset as one of them is set in sans serif
+#: (:func:`sketch_letter`): the boat's mass ``m`` is not its number of inputs.
+SKETCH_LETTERS = frozenset(
+    r"n m r s d a f h M K R N T V G D X \alpha \beta \tau \eta \rho \varrho \ell \Lambda \Delta".split()
+)
+
+
+def sketch_letter(name: str) -> str | None:
+    r"""Math-mode LaTeX of a model's name that would read as one of :data:`SKETCH_LETTERS`
+    (with its subscript), in sans serif; ``None`` for every other name.
+
+    >>> print(sketch_letter("m"), sketch_letter("alpha1"), sketch_letter("theta"))
+    \mathsf{m} \mathsf{alpha}_{1} None
+    """
+    tex = symbol_tex(name) or sp.latex(sp.Symbol(name))
+    found = re.fullmatch(r"(\\[A-Za-z]+|[A-Za-z])(_\{.*\})?", tex)
+    if found is None or found.group(1) not in SKETCH_LETTERS:
+        return None
+    return r"\mathsf{" + found.group(1).lstrip("\\") + "}" + (found.group(2) or "")
+
+
 def _symbol_names(expr: object) -> dict[sp.Symbol, str]:
     """``symbol_names`` for ``sp.latex``: the symbols of ``expr`` (an expression or a matrix,
-    mutable ones included) that need :func:`symbol_tex`."""
+    mutable ones included) that need :func:`symbol_tex` or :func:`sketch_letter`.  The
+    sketch's own symbols are ``Dummy`` ones (the dilation's ``alpha``) and keep their letter."""
     atoms = getattr(expr, "atoms", None)
     names = {}
     for sym in atoms(sp.Symbol) if atoms is not None else ():
-        tex = symbol_tex(sym.name)
+        tex = None if isinstance(sym, sp.Dummy) else sketch_letter(sym.name) or symbol_tex(sym.name)
         if tex is not None:
             names[sym] = tex
     return names

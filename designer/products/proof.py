@@ -47,6 +47,7 @@ from ._latex import (
     _tuple,
     _vector,
     _visible_length,
+    sketch_letter,
     tex_escape,
     tex_listing,
     tex_name,
@@ -90,6 +91,20 @@ class ProofFiles:
     warnings: tuple[str, ...] = ()
 
 
+def _sketch_letters(model) -> str | None:
+    """The sentence that says which names of the model :func:`sketch_letter` sets apart, or ``None``."""
+    act = model.actuation
+    names = [*model.states, *model.inputs, *(p for p, _ in model.parameters), *(act.inputs if act else ())]
+    pairs = [(sketch_letter(n), sp.latex(sp.Symbol(n))) for n in dict.fromkeys(str(n) for n in names)]
+    pairs = [(sans, plain) for sans, plain in pairs if sans is not None]
+    if not pairs:
+        return None
+    listed = ", ".join(f"${sans}$" for sans, _ in pairs)
+    own = ", ".join(f"${plain}$" for _, plain in pairs)
+    noun, be = ("name", "is") if len(pairs) == 1 else ("names", "are")
+    return f"The model's {noun} {listed} {be} set in sans serif, apart from this sketch's own {own}."
+
+
 def _model_context(model) -> dict:
     states = list(model.states)
     ctx: dict[str, Any] = {
@@ -107,6 +122,7 @@ def _model_context(model) -> dict:
         "n": model.n,
         "m": model.m,
         "actuation": None,
+        "sketch_letters": _sketch_letters(model),
     }
     if model.G is not None:
         ctx["G"] = _tex(model.G)
@@ -163,7 +179,7 @@ def _domain_reason(adm) -> str:
 
 def _residual_context(residual, cert: ResidualCertificate) -> dict:
     states, inputs = tuple(residual.states), tuple(residual.inputs)
-    alpha = sp.Symbol("alpha", positive=True)
+    alpha = sp.Dummy("alpha", positive=True)  # the sketch's own, apart from a model's alpha
     dil = {v: alpha ** sp.sympify(w) * v for v, w in zip(states, residual.r)}
     dil |= {v: alpha ** sp.sympify(w) * v for v, w in zip(inputs, residual.s)}
     tau_term = "" if sp.sympify(residual.tau) == 0 else r"+ \tau "
