@@ -185,8 +185,10 @@ class Design:
         return format_design_report(self)
 
 
-def _start_pairs(model: Model, start: Mapping[str, float] | tuple) -> tuple[tuple[str, float], ...]:
-    """A start checked against the controlled system: known names, finite, inside the bounds."""
+def _start_pairs(model: Model, start: Mapping[str, float] | tuple, *, default: bool = False
+                 ) -> tuple[tuple[str, float], ...]:
+    """A start checked against the controlled system: known names, finite, inside the bounds
+    (``default``: the start nobody stated, :func:`default_start`, which the message says)."""
     import math
 
     items = start.items() if isinstance(start, Mapping) else start
@@ -208,6 +210,17 @@ def _start_pairs(model: Model, start: Mapping[str, float] | tuple) -> tuple[tupl
         if name in bounds:
             lo, hi = (float(sp.sympify(b).subs(params)) for b in (bounds[name].start, bounds[name].end))
             if not lo <= value <= hi:
+                if default:  # nobody stated it: say where it came from, and where a start is stated
+                    where = f"{model.source}: " if model.source else ""
+                    offset = ("the paper's parking offset from the setpoint" if model.pose and model.pose.position
+                              else f"the first state {FIRST_STATE_OFFSET:g} from the setpoint")
+                    raise DomainError(
+                        f"{where}the default start {name} = {value:g} ({offset}) "
+                        f"lies outside the bounds [{lo:g}, {hi:g}] of the model; state a start inside them: "
+                        f"[closed_loop] start = {{ {name} = ... }} in the model file, or --start '{name}=...'.",
+                        field="start",
+                        entry=name,
+                    )
                 raise DomainError(
                     f"start: {name} = {value:g} lies outside the bounds [{lo:g}, {hi:g}] of the model; "
                     "start inside them.",
@@ -215,6 +228,26 @@ def _start_pairs(model: Model, start: Mapping[str, float] | tuple) -> tuple[tupl
                     entry=name,
                 )
     return tuple(out)
+
+
+def _unwrapped_angles(model: Model, start: tuple[tuple[str, float], ...]) -> list[str]:
+    """A note for each angle that starts more than half a turn from its setpoint: the controller
+    works on the real line, so it turns back the whole way (a trial's theta = 6.2 turned 355
+    degrees back to 0, and nothing said why)."""
+    import math
+
+    angles = {s.name for s in model.angle_states}
+    setpoint = dict(zip((s.name for s in model.states), model.setpoint))
+    notes = []
+    for name, value in start:
+        goal = float(sp.sympify(setpoint[name]).subs(model.parameter_values))
+        off = value - goal
+        if name in angles and abs(off) > math.pi:
+            short = goal + math.remainder(off, 2 * math.pi)
+            notes.append(f"{name} starts at {value:g}, {math.degrees(abs(off)):.0f} degrees from its setpoint {goal:g}: "
+                         f"angles are not wrapped, so the vehicle turns back the whole way; start at {name} = "
+                         f"{short:.4g} for the short way.")
+    return notes
 
 
 def design(
@@ -293,7 +326,8 @@ def _design(model: Model, settings: DesignSettings, progress) -> "Design":
                                            **settings.certificate.options())
     control = analysis.control_model
     start = settings.closed_loop.start
-    start = _start_pairs(control, default_start(control) if start is None else start)
+    start = _start_pairs(control, default_start(control) if start is None else start, default=start is None)
+    notes += _unwrapped_angles(control, start)
     _check_named_settings(control, settings)
     return Design(model=model, settings=settings, analysis=analysis, certificate=certificate, start=start, notes=tuple(notes))
 

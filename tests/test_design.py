@@ -184,3 +184,50 @@ def test_python_m_designer_is_the_command_line(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2
     assert "Traceback" not in bad.stderr and "none.toml" in bad.stderr
+    from designer import __version__
+
+    version = subprocess.run([sys.executable, "-m", "designer", "--version"], capture_output=True, text=True, timeout=120)
+    assert version.returncode == 0 and version.stdout.strip() == f"designer {__version__}"
+
+
+def test_a_default_start_outside_the_bounds_says_it_is_the_default(tmp_path, capsys):
+    """A trial bounded x to [-1, 1] and stated no start: the error blamed "start: x = -1.5",
+    which the user never wrote, and named neither the file nor how to state a start."""
+    path = tmp_path / "corridor.toml"
+    path.write_text('name = "unicycle in a corridor"\nstates = ["x", "y", "theta"]\ninputs = ["v", "w"]\n'
+                    '[kinematics]\nG = [["cos(theta)", 0], ["sin(theta)", 0], [0, 1]]\n[bounds]\nx = [-1, 1]\n'
+                    '[pose]\nposition = ["x", "y"]\nheading = "theta"\n')
+    assert main(["design", str(path), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert (f"{path}: the default start x = -1.5 (the paper's parking offset from the setpoint) lies outside "
+            "the bounds [-1, 1] of the model; state a start inside them: [closed_loop] start = { x = ... } in the "
+            "model file, or --start 'x=...'.") in err
+    assert main(["design", str(path), "--out", str(tmp_path / "out"), "--no-progress", "--start", "x=-0.5",
+                 "--no-simulation", "--no-pdf"]) == 0
+
+
+def test_the_report_says_which_model_names_are_its_own_symbols_and_aligns_the_coordinates():
+    """A trial's parameter tau printed as "tau = 3/10" above "homogeneity ... tau = 0"."""
+    from designer import analyze
+    from designer.model import model_from_toml
+    from designer.products.report import format_report
+
+    model = model_from_toml('name = "lagging unicycle"\nstates = ["x", "y", "theta"]\ninputs = ["v", "w"]\n'
+                            '[parameters]\ntau = 0.3\nM = 2\n[kinematics]\n'
+                            'G = [["cos(theta)", 0], ["sin(theta)", 0], [0, "1/(M*tau)"]]\n')
+    text = format_report(analyze(model).to_dict())
+    assert ("  note: tau (the homogeneity degree), M (the constant of (4)) are also this report's own; in the "
+            "model's expressions they are the model's") in text
+    rows = [line for line in text.splitlines() if "ord_p =" in line]
+    assert len(rows) == 3 and len({line.index("w = ") for line in rows}) == 1
+    assert "note:" not in format_report(analyze(load_model("unicycle")).to_dict())
+
+
+def test_an_angle_started_more_than_half_a_turn_away_is_noted():
+    """A trial's robot started at theta = 6.2 turned back 355 degrees and reported parked; the
+    angles are not wrapped, and the design now says so with the start of the short way."""
+    d = design(load_model("unicycle"), {"certify": False, "start": {"x": 0.0, "y": 0.0, "theta": 6.2}})
+    assert any("theta starts at 6.2, 355 degrees from its setpoint 0: angles are not wrapped" in n
+               and "theta = -0.08319 for the short way" in n for n in d.notes)
+    near = design(load_model("unicycle"), {"certify": False, "start": {"theta": 3.0}})
+    assert not any("not wrapped" in n for n in near.notes)

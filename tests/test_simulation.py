@@ -390,3 +390,47 @@ def test_inside_for_less_than_one_sampling_interval_is_not_parked():
     text = format_closed_loop(late)
     assert "DID NOT PARK within 5 s" in text
     assert "inside its tolerance from t = 4.85 s, less than one sampling interval (1 s) before the end" in text
+
+
+def test_a_first_pose_time_at_speed_is_said_to_pass_through():
+    """A trial's rolling coin crossed x = 0 at 1 m/s at 8.81 s and settled at 19.05 s; the report
+    gave the paper's figure as 8.81 s with no word that the pose left its tolerance again."""
+    from dataclasses import replace
+
+    from designer.products.report import format_closed_loop
+
+    run = _synthetic([1.0, 0.5, 0.2, 0.1, 0.05, 0.02])
+    fine = np.array([[1.0], [0.0], [-0.5], [0.0005], [0.0], [0.0], [0.0]])  # through x = 0 at t = 1, back at 3
+    run = replace(run, fine_x=fine, x=fine.copy(), accuracy=(("x", 1e-3),), first_accuracy_time=1.0, settling_time=3.0)
+    assert run.settled
+    assert "t = 1.00 s (passing through: the pose left its tolerance again; it stays inside from t = 3.00 s)" \
+        in format_closed_loop(run)
+    # reached and kept: the figure alone
+    kept = replace(run, first_accuracy_time=3.0)
+    assert "(the paper's figure): t = 3.00 s\n" in format_closed_loop(kept) + "\n"
+
+
+def test_the_path_plot_spaces_poses_along_the_path_and_sizes_arrows_by_it():
+    """A trial's robot turned on the spot (10 um of travel) under arrows of a 1 mm floor's size,
+    and in other runs the poses spaced in time piled up on the setpoint."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from dataclasses import replace
+
+    from designer.products.plots import _poses_along, plot_path
+
+    x = np.concatenate([np.linspace(-1.0, 0.0, 10), np.zeros(90)])
+    idx = _poses_along(x, np.zeros_like(x), 12)
+    assert len(idx) >= 10 and sum(k >= 10 for k in idx) <= 1  # one pose after arriving, not 11
+    assert _poses_along(np.zeros(5), np.zeros(5), 3) == [0, 2, 4]  # no travel: spaced in time
+    K = 20
+    tiny = np.zeros((K + 1, 3))
+    tiny[:, 0] = np.linspace(-1e-5, 0.0, K + 1)
+    tiny[:, 2] = np.linspace(3.0, 0.0, K + 1)
+    run = replace(_synthetic([1.0] * K), x=tiny, fine_x=tiny, fine_t=np.arange(K + 1.0), state_names=("x", "y", "theta"),
+                  setpoint=np.zeros(3), pose=("x", "y", "theta"))
+    ax = plot_path(run).axes[0]
+    extents = [max(p.get_extents().width, p.get_extents().height) for p in ax.patches]
+    display = ax.transData.transform([[1e-5, 0.0]])[0, 0] - ax.transData.transform([[0.0, 0.0]])[0, 0]
+    assert ax.patches and max(extents) < 0.5 * abs(display)  # each arrow far shorter than the 10 um path

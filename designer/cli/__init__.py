@@ -29,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="designer",
         description="From a kinematic model to a provably stabilizing MPC (Ebel, Rosenfelder, Eberhard 2023).",
     )
+    from .. import __version__
+
+    parser.add_argument("--version", action="version", version=f"designer {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMANDS:

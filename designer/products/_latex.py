@@ -9,6 +9,8 @@ from typing import Iterable, Mapping
 
 import sympy as sp
 
+from ._text import latex_powers_of_ten
+
 #: Width of a line of mathematics, in visible characters, before it is broken.
 LINE_WIDTH = 60
 
@@ -283,7 +285,7 @@ def _symbol_names(expr: object) -> dict[sp.Symbol, str]:
 
 def _tex(expr: object) -> str:
     expr = sp.sympify(expr)
-    return sp.latex(expr, symbol_names=_symbol_names(expr))
+    return latex_powers_of_ten(sp.latex(expr, symbol_names=_symbol_names(expr)))
 
 
 def _signed_terms(expr: sp.Expr) -> list[tuple[str, sp.Expr]]:

@@ -46,6 +46,7 @@ import sympy as sp
 
 from ..control import _restarts, _scaling
 from ..control.controller import MPCController
+from ._text import powers_of_ten
 from ..control.settings import PLANT_TOLERANCE, ControllerSettings
 from ..errors import ModelError, SettingsError
 from ._templating import load_template
@@ -473,7 +474,7 @@ def render_controller_module(
         nq=nq,
         dynamics=[(_Emitted(c), sp.sstr(e)) for c, e in zip(_aligned([python_casadi(e, code) for e in model.f]), model.f)],
         cost=[replace(t, code=c) for t, c in zip(cost, _aligned([t.code for t in cost]))],
-        cost_text=sp.sstr(ctrl.cost),
+        cost_text=powers_of_ten(sp.sstr(ctrl.cost)),
         parameters=[(_Emitted(repr(p.name)), _Emitted(_number(float(sp.N(sp.sympify(v).xreplace(params), 20)))))
                     for p, v in model.parameters],
         settings={k: _Emitted(v) for k, v in _module_settings(ctrl.settings).items()},

@@ -75,8 +75,19 @@ def _pose_indices(res) -> tuple[int, int, int | None] | None:
     return names.index(x), names.index(y), names.index(heading) if heading else None
 
 
+def _poses_along(x: np.ndarray, y: np.ndarray, count: int) -> list[int]:
+    """``count`` sample indices evenly spaced along the distance travelled (in time where the
+    vehicle does not travel): spaced in time, the poses after arriving piled up on the setpoint."""
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    if not travelled.size or travelled[-1] <= 0:
+        return sorted(set(np.linspace(0, x.size - 1, count).astype(int).tolist()))
+    marks = np.linspace(0.0, travelled[-1], count)
+    return sorted(set(np.searchsorted(travelled, marks).clip(0, x.size - 1).tolist()))
+
+
 def plot_path(res: "SimulationResult", *, poses: int = 12, length: float | None = None) -> "Figure":
-    """The path in the plane; the pose (position and heading) is drawn ``poses`` times."""
+    """The path in the plane; the pose (position and heading) is drawn ``poses`` times, evenly
+    along the distance travelled."""
     plt = _pyplot()
     pose = _pose_indices(res)
     if pose is None:
@@ -86,11 +97,12 @@ def plot_path(res: "SimulationResult", *, poses: int = 12, length: float | None 
     x, y = res.fine_x[:, ix], res.fine_x[:, iy]
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
     ax.plot(x, y, lw=1.2, label="path")
-    span = max(float(np.ptp(x)), float(np.ptp(y)), 1e-3)
+    # arrows sized by the path itself: a manoeuvre of 10 um (turning on the spot) under arrows
+    # of a floor's size showed only the arrows
+    span = max(float(np.ptp(x)), float(np.ptp(y))) or 1e-3
     length = length if length is not None else 0.08 * span
     if ith is not None:
-        idx = np.linspace(0, res.x.shape[0] - 1, poses).astype(int)
-        for k in idx:
+        for k in _poses_along(res.x[:, ix], res.x[:, iy], poses):
             px, py, th = res.x[k, ix], res.x[k, iy], res.x[k, ith]
             ax.arrow(px, py, length * math.cos(th), length * math.sin(th), width=0.12 * length,
                      length_includes_head=True, color="C1", alpha=0.8)
@@ -153,7 +165,7 @@ def plot_horizon_search(search) -> "Figure":
 
     handles = [
         Line2D([], [], marker="o", ls="", color="C2", label="stabilizing: a > 0 everywhere, the start parked"),
-        Line2D([], [], marker="o", ls="", color="C3", label="not shown: a <= 0, a failed solve, or no parking"),
+        Line2D([], [], marker="o", ls="", color="C3", label="not shown to stabilize: a <= 0, a failed solve, or no parking"),
         Line2D([], [], marker="o", ls="", color="0.4", markerfacecolor="none", label="open: the start did not park"),
     ]
     if search.shortest is not None:

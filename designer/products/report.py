@@ -6,24 +6,22 @@ driftless and drift analyses share one printer.
 
 from __future__ import annotations
 
-import re
-
 from ..control.settings import PLANT_RELATIVE_TOLERANCE
+from ..control.simulation import settling_time
+from ._text import powers_of_ten
 
 __all__ = ["format_closed_loop", "format_design_report", "format_report"]
 
-# a power of ten of 7 digits or more, as sympy prints it (1000000000000 in 1000000000000*z1**12)
-_POWER_OF_TEN = re.compile(r"(?<![\d.eE])10{6,}(?![\d.])")
-
-
-def _readable(text: str) -> str:
-    """``text`` with every long power of ten written ``10**k``: the same expression, which a
-    reader counts at a glance (the cost weights of a deep system are ``10**36`` and more)."""
-    return _POWER_OF_TEN.sub(lambda m: f"10**{len(m.group()) - 1}", text)
-
-
 def _vec(xs) -> str:
     return "(" + ", ".join(str(x) for x in xs) + ")"
+
+
+#: The report's own symbols, with what they are there: a model's parameter ``tau`` printed
+#: beside "homogeneity ... tau = 0" reads as the same thing (a new-user trial).
+REPORT_SYMBOLS = {
+    "tau": "the homogeneity degree", "R": "the residual", "alpha": "the dilation", "eta": "the exponent of (4)",
+    "rho": "the box of (4)", "M": "the constant of (4)", "d": "the cost's degree", "l": "the stage cost",
+}
 
 
 def format_report(doc: dict) -> str:
@@ -36,6 +34,11 @@ def format_report(doc: dict) -> str:
     if doc.get("parameters"):
         add("  parameters: " + ", ".join(f"{k} = {v}" for k, v in doc["parameters"].items()))
     add("  setpoint p: " + ", ".join(f"{k} = {v}" for k, v in doc["setpoint"].items()))
+    shared = [name for name in (*doc["states"], *doc["inputs"], *doc.get("parameters", {})) if name in REPORT_SYMBOLS]
+    if shared:
+        add("  note: " + ", ".join(f"{name} ({REPORT_SYMBOLS[name]})" for name in dict.fromkeys(shared))
+            + (" is also this report's own; in the model's expressions it is the model's" if len(set(shared)) == 1
+               else " are also this report's own; in the model's expressions they are the model's"))
     if "growth_vector" in doc:
         add("")
         add("Lie algebra at p")
@@ -45,8 +48,10 @@ def format_report(doc: dict) -> str:
         add(f"  adapted frame          {', '.join(doc['frame'])}")
         add("")
         add("Privileged coordinates (order verified = weight)")
-        for z, e, w, o in zip(doc["privileged_symbols"], doc["privileged_coordinates"], doc["weights"], doc["orders"]):
-            add(f"  {z} = {e}    w = {w}, ord_p = {o}")
+        defined = [f"{z} = {e}" for z, e in zip(doc["privileged_symbols"], doc["privileged_coordinates"])]
+        width = max(map(len, defined), default=0)
+        for text, w, o in zip(defined, doc["weights"], doc["orders"]):
+            add(f"  {text:<{width}}    w = {w}, ord_p = {o}")
     add("")
     add("Homogeneous approximation h")
     names = doc.get("privileged_symbols", doc["states"])
@@ -75,9 +80,9 @@ def format_report(doc: dict) -> str:
     cost = doc["stage_cost"]
     add("")
     add(f"Stage cost (7), d = {cost['d']}")
-    add("  l = " + _readable(cost['expression']))
+    add("  l = " + powers_of_ten(cost['expression']))
     if cost["in_states"] != cost["expression"]:
-        add("    = " + _readable(cost['in_states']) + "   (in the model's states)")
+        add("    = " + powers_of_ten(cost['in_states']) + "   (in the model's states)")
     ext = doc.get("extension")
     if ext:
         add("")
@@ -86,9 +91,9 @@ def format_report(doc: dict) -> str:
         add(f"  hbar = {_vec(ext['approximation'])}")
         add(f"  rbar = {_vec(ext['r'])}, sbar = {_vec(ext['s'])}, tau = {ext['tau']}")
         add(f"  stage cost, d = {ext['stage_cost']['d']}:")
-        add("  l = " + _readable(ext['stage_cost']['expression']))
+        add("  l = " + powers_of_ten(ext['stage_cost']['expression']))
         if ext["stage_cost"]["in_states"] != ext["stage_cost"]["expression"]:
-            add("    = " + _readable(ext['stage_cost']['in_states']) + "   (in the model's states)")
+            add("    = " + powers_of_ten(ext['stage_cost']['in_states']) + "   (in the model's states)")
     return "\n".join(out)
 
 
@@ -158,7 +163,7 @@ def format_design_report(d) -> str:
         if value is None or (value == "" and o.origin == "default"):
             continue
         if isinstance(value, tuple):
-            value = _readable("(" + ", ".join(str(v) for v in value) + ")")
+            value = powers_of_ten("(" + ", ".join(str(v) for v in value) + ")")
         tag = o.origin
         if o.why and o.origin not in ("default",):
             if (o.origin, o.why) not in reasons:
@@ -209,6 +214,19 @@ def _remedies(result, stalled: bool) -> str:
             "moving costs more than being away, larger sizes of the velocities and inputs ([cost] sizes)")
 
 
+def _passing(result, s, t: float) -> str:
+    """What the paper's first time means in this run: the pose may reach its tolerance at speed
+    and leave it again (a rolling coin crossed x = 0 at 1 m/s), long before the run settles."""
+    names = [name for name, _ in result.accuracy]
+    idx = [result.state_names.index(name) for name in names]
+    stays = settling_time(result.fine_t, result.fine_x, idx, [tol for _, tol in result.accuracy], result.setpoint)
+    if stays is not None and stays <= t:
+        return "" if s["settled"] or result.metadata.get("inside_until_interrupted") is not None else (
+            " (the pose alone, not every state)")
+    later = "" if stays is None else f"; it stays inside from t = {stays:.2f} s"
+    return f" (passing through: the pose left its tolerance again{later})"
+
+
 def format_closed_loop(result) -> str:
     """What the closed loop showed, in plain words: parked or not, and what to try."""
     s = result.summary()
@@ -238,9 +256,7 @@ def format_closed_loop(result) -> str:
             lines.append(f"    every state inside its tolerance from t = {inside:.2f} s until the interruption "
                          "(parked means until the end of the run)")
     lines.append("  first sub-mm, sub-degree pose (the paper's figure): "
-                 + ("not reached" if t is None else f"t = {t:.2f} s"
-                    + ("" if s["settled"] or result.metadata.get("inside_until_interrupted") is not None
-                       else " (passing through: the pose alone, not every state, and not to stay)")))
+                 + ("not reached" if t is None else f"t = {t:.2f} s" + _passing(result, s, t)))
     rise = s["value_increase_max"]
     if rise is None:
         lines.append("  value function: fewer than two steps")
