@@ -152,6 +152,7 @@ class Design:
         from .products.codegen import render_controller_module
 
         return render_controller_module(self.controller, demo_duration=demo_duration, start=dict(self.start),
+                                        design_duration=self.duration,
                                         plant_tolerance=self.settings.closed_loop.plant_tolerance)
 
     def proof_tex(self, result: "SimulationResult | None" = None) -> str:
@@ -436,7 +437,7 @@ def write_design(
     files["controller"] = folder.write(
         ["controller.py"], lambda stage: write_controller_module(
             controller, stage / "controller.py", start=dict(d.start),
-            plant_tolerance=d.settings.closed_loop.plant_tolerance)
+            plant_tolerance=d.settings.closed_loop.plant_tolerance, design_duration=d.duration)
     )[0]
     if simulate:
         result = d.simulate(progress=progress)

@@ -64,6 +64,9 @@ def test_generated_controller_of_the_design_runs(diffdrive_design, tmp_path):
     )
     assert run.returncode == 0, run.stderr
     assert "x" in run.stdout
+    # a part of the design's run, and said so (a trial's coin looked broken after 5 s of 60 s)
+    whole = f"{diffdrive_design.duration:g}"
+    assert f"(the first 0.3 s of the design's {whole} s closed loop: --duration {whole} runs all of it)" in run.stdout
 
 
 def test_kinematics_without_actuation_get_the_unit_gain_extension(tmp_path):

@@ -429,6 +429,7 @@ def render_controller_module(
     demo_duration: float = 5.0,
     start: Mapping[str, float] | None = None,
     plant_tolerance: float = PLANT_TOLERANCE,
+    design_duration: float | None = None,
 ) -> str:
     """The source of the standalone controller module (see :func:`write_controller_module`)."""
     import jinja2
@@ -483,6 +484,7 @@ def render_controller_module(
         bounds_text=bounds_text,
         bounded=[nm for nm, lo, hi in zip(names, ctrl.x_lb, ctrl.x_ub) if np.isfinite(lo) or np.isfinite(hi)],
         demo_duration=float(demo_duration),
+        design_duration=None if design_duration is None else float(design_duration),
         start=start,
         plant_tolerance=float(plant_tolerance),
         restart_code=_library_code(_restarts, "# Peak speeds"),
@@ -498,6 +500,7 @@ def write_controller_module(
     demo_duration: float = 5.0,
     start: Mapping[str, float] | None = None,
     plant_tolerance: float = PLANT_TOLERANCE,
+    design_duration: float | None = None,
     force: bool = False,
 ) -> Path:
     """Write a standalone Python module with the MPC controller ``controller``.
@@ -522,6 +525,10 @@ def write_controller_module(
     plant_tolerance:
         The absolute tolerance of that demonstration's plant (CVODES), the design's
         ``plant_tolerance``.
+    design_duration:
+        Seconds of the design's own closed loop: a shorter demonstration says that it ran a
+        part of it and how to run all of it (5 s of a rolling coin's 60 s ended mid-manoeuvre,
+        its value at 3e32, and looked broken to a new user).
 
     Returns
     -------
@@ -535,6 +542,6 @@ def write_controller_module(
 
     target = path if isinstance(path, OutputFile) else OutputFile(path, force=force, option="path")
     text = render_controller_module(controller, demo_duration=demo_duration, start=start,
-                                    plant_tolerance=plant_tolerance)
+                                    plant_tolerance=plant_tolerance, design_duration=design_duration)
     # the marker comment first: it tells a later run that this file may be replaced
     return target.write_text(marker_line() + "\n" + text)
