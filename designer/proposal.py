@@ -524,8 +524,9 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
         if bounds:
             changes["state_bounds"] = (
                 bounds,
-                f"speeds of at most one unit (a metre, a radian) per sampling interval, and a quarter of a bounded "
-                f"state's range ({_speed_text(bounds)}): "
+                "speeds of at most one unit (a metre, a radian) per sampling interval"
+                + (", and a quarter of a bounded state's range" if analysis.control_model.state_bounds else "")
+                + f" ({_speed_text(bounds)}): "
                 + ("the plant then follows the RK4 prediction between samples, where the bounds are not enforced"
                    if k >= BALANCED else
                    "unbounded, a first plan can race into a point where the vehicle then stands still for good "

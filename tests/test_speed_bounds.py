@@ -146,3 +146,12 @@ def test_the_long_car_parks_with_the_proposed_settings():
     summary = result.summary()
     assert summary["settled"], summary["out_of_tolerance"]
     assert summary["value_falls"]
+
+
+def test_the_reason_names_a_state_s_range_only_where_a_state_is_bounded():
+    """A trial's rolling coin, no state bounded, read "... and a quarter of a bounded state's range"."""
+    from designer import design, load_model
+
+    free = design(load_model("chained-4"), {"certify": False}).settings.origin("state_bounds").why
+    assert free.startswith("speeds of at most one unit (a metre, a radian) per sampling interval (|v1| <= ")
+    assert "quarter" not in free
