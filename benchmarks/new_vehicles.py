@@ -39,8 +39,9 @@ LIBRARY = ("unicycle", "brockett", "hovercraft", "diffdrive-dynamic", "chained-4
 OWN = tuple(str(ROOT / "benchmarks" / "models" / f"{name}.toml")
             for name in ("front-wheel-car", "offset-point-robot", "unicycle-trailer", "off-axle-trailer",
                          "robot-two-trailers", "skid-steer-wheels")) + (
-    # found by a new-user trial: a turning radius of 4.6 m (tests/models/, a test parks it too)
-    str(ROOT / "tests" / "models" / "long-car.toml"),)
+    # found by new-user trials: a turning radius of 4.6 m, and a 1.5 m car with a 2 m trailer
+    # (tests/models/, a test parks each too)
+    str(ROOT / "tests" / "models" / "long-car.toml"), str(ROOT / "tests" / "models" / "car-long-trailer.toml"))
 #: The paper's vehicles, whose files state the paper's settings (nothing is proposed for them).
 PAPER = ("diffdrive", "boat", "car")
 

@@ -15,7 +15,15 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   ``eps_i = a^(r_i)`` with ``a =`` :data:`SIZE_SCALE` and the velocities and inputs 1: the
   cost keeps its homogeneity (all state terms scale alike) while moving becomes cheap
   against being away.  On the chained form of degree 3 this is what decided parking
-  (``a = 1, 0.3, 0.1, 0.03`` left it 0.54 to 0.006 m away; ``1e-3`` parked it).  From
+  (``a = 1, 0.3, 0.1, 0.03`` left it 0.54 to 0.006 m away; ``1e-3`` parked it).  A vehicle
+  whose approximation is a chained form's with coefficients (a car of wheelbase ``l`` with a
+  trailer of length ``d``: ``zdot_5 = -v z_4 / d^2``) gets, from :data:`DEEP` on,
+  ``eps_i = c_i a^(r_i)``, ``c_i`` its pure displacements over the chained form's (``1 / (l d^2)``
+  for ``z_5``), where they are below 1 (:func:`_vehicle_scale`): a 1.5 m car with a 2 m trailer
+  stood still 0.5 m short under ``a^(r_i)`` and parks with ``c_i a^(r_i)``.  At degree 3 the long
+  car of wheelbase 2.5 m parks under either, at 132 s with none and at 66 s with 25 rises of the
+  value at the floor of its cost after settling, in three times the wall time, so it keeps
+  ``a^(r_i)`` there.  From
   :data:`BALANCED` on, ``eps_i = kappa_i a^(r_i)``, ``kappa_i`` the pure displacement of ``z_i``
   by a manoeuvre of unit speed and duration
   (:func:`~designer.control._displacements.bracket_displacements`): undoing an offset of
@@ -267,13 +275,43 @@ def _displacement_scale(analysis, d: int) -> tuple[list[sp.Expr], tuple[bool, ..
 
     model = analysis.model
     found = bracket_displacements(analysis.approximation, dict(model.parameters))
-    # rounded to kappa_i = 10^(r_i k_i / d), k_i an integer: the cost weights
-    # (kappa_i a^(r_i))^(-d / r_i) = 10^(-k_i) a^(-d) stay powers of ten whatever d / r_i
+    return _rounded(found.coefficients, found.weights, d), found.estimated
+
+
+def _rounded(coefficients, weights, d: int) -> list[sp.Expr]:
+    """Each ``c_i`` rounded to ``10^(r_i k_i / d)``, ``k_i`` an integer (1 for ``c_i >= 1`` or
+    ``None``): the cost weights ``(c_i a^(r_i))^(-d / r_i) = 10^(-k_i) a^(-d)`` stay powers of
+    ten whatever ``d / r_i``."""
     scale = []
-    for c, r in zip(found.coefficients, found.weights):
+    for c, r in zip(coefficients, weights):
         k = 0 if c is None or c >= 1 else round(d * math.log10(c) / r)
         scale.append(sp.Integer(10) ** sp.Rational(r * k, d))
-    return scale, found.estimated
+    return scale
+
+
+def _vehicle_scale(analysis, d: int) -> list[sp.Expr] | None:
+    """``c_i = kappa_i / kappa_i^1`` (rounded by :func:`_rounded`, at most 1), ``kappa^1`` the pure
+    displacements of the same approximation with unit coefficients
+    (:func:`~designer.control._displacements.unit_coefficients`: a car with trailers' chained
+    form); ``None`` where the coefficients are unit already or every ``c_i`` rounds to 1.
+
+    Proposed from :data:`DEEP` on (the module docstring says why not at degree 3).  The sizes
+    ``a^(r_i)`` were found on the chained forms; a vehicle whose manoeuvres move its
+    deep coordinates less (a car of wheelbase 1.5 m with a 2 m trailer: ``c_5 = 1 / (l d^2) =
+    0.17``) stood still 0.5 m short under them, undoing its trailer angle costing more than
+    keeping it; with ``c_i a^(r_i)`` it parks and its value falls at every step.  Above 1 (a
+    vehicle of short lengths) the sizes stay ``a^(r_i)``, which park those already."""
+    from .control._displacements import bracket_displacements, unit_coefficients
+
+    params = dict(analysis.model.parameters)
+    unit = unit_coefficients(analysis.approximation, params)
+    if unit is None:
+        return None
+    own = bracket_displacements(analysis.approximation, params)
+    ref = bracket_displacements(unit, params)
+    ratio = [None if a is None or b is None or b <= 0 else a / b for a, b in zip(own.coefficients, ref.coefficients)]
+    scale = _rounded(ratio, own.weights, d)
+    return scale if any(c != 1 for c in scale) else None
 
 
 def _kappa_text(scale, estimated=()) -> str:
@@ -454,8 +492,15 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
             "field moves every coordinate it moves at the setpoint at unit rate or faster")
         states = f"states of weight r_i get the size {a}^r_i" if k >= SIZED else "states 1"
         why = f"{states}, {moving}: moving is cheap against being away (degree of nonholonomy {k})"
+        d = changes["d"][0] if "d" in changes else (settings.analysis.d or cost_degree(weights, settings.analysis.d_rule))
+        vehicle = _vehicle_scale(analysis, int(d)) if DEEP <= k < BALANCED and ext is not None else None
+        if vehicle is not None:
+            scale = vehicle
+            why = (f"states of weight r_i get the size c_i {a}^r_i, c_i the pure displacement of z_i over that of the "
+                   f"same approximation with unit coefficients (c = {', '.join(f'{float(c):.2g}' for c in scale)}): "
+                   f"this vehicle's manoeuvres move its deep coordinates less than a chained form's, and undoing an "
+                   f"offset then costs what keeping it costs; {moving} (degree of nonholonomy {k})")
         if k >= BALANCED and ext is not None:
-            d = changes["d"][0] if "d" in changes else (settings.analysis.d or cost_degree(weights, settings.analysis.d_rule))
             scale, estimated = _displacement_scale(analysis, int(d))
             why = (f"states of weight r_i get the size kappa_i {SIZE_SCALE}^r_i, kappa_i the pure displacement of z_i "
                    f"by a manoeuvre of unit speed and duration ({_kappa_text(scale, estimated)}): undoing an offset then costs "

@@ -10,6 +10,7 @@ path encloses; with ``|v1|, |v2| <= 1`` for unit time the largest area is the sq
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -144,3 +145,46 @@ def test_past_the_solve_budget_the_deepest_are_extrapolated():
     estimated = [False] * 4 + [True, True]
     for w, ref in ((4, full.coefficients[4]), (5, full.coefficients[5])):
         assert 0.5 < _extrapolated(r, kappa, estimated, w) / ref < 2
+
+
+LONG_TRAILER = Path(__file__).resolve().parent / "models" / "car-long-trailer.toml"
+
+
+def test_a_longer_vehicle_gets_smaller_sizes_by_its_displacements_over_its_chained_form_s():
+    """A trial's car (wheelbase l = 1.5 m) with a 2 m trailer stood still 0.5 m short under the
+    chained forms' sizes 1/1000^r_i.  Its approximation is the chained form's with the
+    coefficients 1/l and 1/d^2 (zdot_3 = v z_2 / l, zdot_5 = -v z_4 / d^2), so its pure
+    displacements are the chained form's times the products of them along each bracket."""
+    from designer.control._displacements import unit_coefficients
+    from designer.proposal import _vehicle_scale
+
+    model = load_model(str(LONG_TRAILER))
+    analysis = analyze(model)
+    params = dict(model.parameters)
+    unit = unit_coefficients(analysis.approximation, params)
+    z = analysis.approximation.states
+    v, w = analysis.approximation.inputs
+    assert unit.h == (v, w, v * z[1], v * z[2], -v * z[3])
+    own = bracket_displacements(analysis.approximation, params).coefficients
+    ref = bracket_displacements(unit, params).coefficients
+    l, d = 1.5, 2.0
+    for got, want in zip([a / b for a, b in zip(own, ref)], [1, 1, 1 / l, 1 / l, 1 / (l * d**2)]):
+        assert got == pytest.approx(want, rel=1e-3)
+    # rounded to powers 10^(r_i k_i / d) for the cost degree 8: the weights stay powers of ten
+    assert [float(c) for c in _vehicle_scale(analysis, 8)] == pytest.approx([1, 1, 10 ** -0.25, 1, 0.1])
+    sizes = design(model, {"certify": False}).settings.analysis.sizes
+    assert [float(s) for s in sizes[:5]] == pytest.approx([1e-3, 1e-3, 10 ** -0.25 * 1e-6, 1e-9, 1e-13])
+    # the unit lengths of the library's car with a trailer are its chained form: nothing changes
+    ct1 = analyze(load_model("car-trailer-1"))
+    assert unit_coefficients(ct1.approximation, dict(ct1.model.parameters)) is None
+
+
+def test_the_car_with_a_long_trailer_parks_with_the_proposed_settings():
+    """As `designer design tests/models/car-long-trailer.toml` with no flags: exit 0, parked at
+    323 s of 400 s, the value falling at every step (measured 2026-12-25; under the chained
+    forms' sizes it stood still 0.5 m short from 15 s on)."""
+    d = design(load_model(str(LONG_TRAILER)), {"certify": False})
+    result = d.simulate(progress=False)
+    summary = result.summary()
+    assert summary["settled"], summary["out_of_tolerance"]
+    assert summary["value_falls"] and summary["value_stalled_since"] is None

@@ -27,15 +27,16 @@ manoeuvre pays back within the horizon.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
+import sympy as sp
 
 from ._casadi import to_casadi_function
 from ._transcription import rk4
 
-__all__ = ["Displacements", "bracket_displacements"]
+__all__ = ["Displacements", "bracket_displacements", "unit_coefficients"]
 
 #: Intervals of the unit manoeuvre (piecewise-constant speeds, RK4 per interval).
 INTERVALS = 32
@@ -117,6 +118,25 @@ def bracket_displacements(approximation, parameter_values=None, solve_budget: in
                 best = max(best, -float(res["f"]))
         out[i] = best if best > 0 else None
     return Displacements(weights=tuple(r), coefficients=tuple(out), estimated=tuple(estimated))
+
+
+def unit_coefficients(approximation, parameter_values=None):
+    """The approximation with the coefficient of every monomial of ``h`` replaced by its sign,
+    or ``None`` where they all are ``+-1`` already: for a car with trailers its chained form
+    (``zdot_3 = v z_2 / l`` becomes ``v z_2``), the same brackets without the vehicle's lengths."""
+    gens = [*approximation.states, *approximation.inputs]
+    values = dict(parameter_values or {})
+    h, changed = [], False
+    for entry in approximation.h:
+        entry = sp.expand(sp.sympify(entry).xreplace({sp.Symbol(str(k)) if isinstance(k, str) else k: v
+                                                     for k, v in values.items()}))
+        if entry == 0:
+            h.append(entry)
+            continue
+        terms = sp.Poly(entry, *gens).terms()
+        changed |= any(abs(c) != 1 for _, c in terms)
+        h.append(sp.Add(*(sp.sign(c) * sp.Mul(*(g**k for g, k in zip(gens, powers))) for powers, c in terms)))
+    return replace(approximation, h=tuple(h)) if changed else None
 
 
 def _problem(approximation, r: list[int], weight: int, parameter_values) -> tuple[ca.Function, list[int]]:
