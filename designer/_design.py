@@ -363,8 +363,8 @@ class DesignFiles:
     ----------
     folder: the output folder.
     files: ``{role: path}``; roles ``report``, ``analysis``, ``controller``, ``result``,
-        ``csv``, ``value_plot``, ``path_plot``, ``states_plot``, ``tex``, ``pdf``
-        (those produced).
+        ``csv``, ``value_plot``, ``path_plot``, ``states_plot``, ``horizon_plot``, ``tex``,
+        ``pdf``, ``latex_log`` (those produced).
     notes: what was skipped and why (no LaTeX, ...).
     result: the closed loop, or ``None`` when none was run.
     """
@@ -486,6 +486,8 @@ def write_design(
         files["tex"] = proof.tex
         if proof.pdf is not None:
             files["pdf"] = proof.pdf
+        if proof.log is not None and proof.log.is_file():  # pdflatex's log, kept beside the PDF
+            files["latex_log"] = proof.log
     removed = folder.remove_stale_matching(DESIGN_FILES)
     if removed:
         notes.append(f"removed what an earlier run wrote here and this one did not: {', '.join(removed)}.")

@@ -398,6 +398,17 @@ def test_load_model_names_the_library_when_spec_is_unknown() -> None:
         load_model("carr")
 
 
+def test_a_path_that_is_not_there_is_said_to_be_missing(tmp_path: Path) -> None:
+    """A trial's `models/nonexistent.toml` got "neither a library model nor a model file"."""
+    with pytest.raises(ModelError, match=r"no such model file: 'models/nonexistent.toml' \(there is no folder "
+                       r"'models'\); check the path, or give a library model \(boat, brockett, car"):
+        load_model("models/nonexistent.toml")
+    with pytest.raises(ModelError, match=r"no such model file: '[^']*car.toml'; check the path"):
+        load_model(str(tmp_path / "car.toml"))
+    with pytest.raises(ModelError, match=r"is a folder, not a model file"):
+        load_model(str(tmp_path))
+
+
 # -- bad input, as a model file -----------------------------------------------------------------------
 BASE = """
 name = "car"

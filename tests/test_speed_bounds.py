@@ -76,7 +76,7 @@ def test_a_run_that_stopped_says_how_far_it_got_and_the_proof_does_not_claim_it(
     tex = proof_sketch(d.analysis, controller_settings=d.settings.controller, controller=d.controller, result=result)
     assert r"\title{Proof sketch: an MPC for the long car (its closed loop did not park)}" in tex
     assert r"|\theta - \frac{\pi}{2}| = " in tex  # the deviation from the setpoint, not the angle itself
-    # a Ctrl-C after every state was inside: said as such, and not as "passing through"
+    # a Ctrl-C after every state was inside: said as such, and not as "the pose alone"
     unicycle = design(load_model("unicycle"), {"certify": False})
 
     def stop(step, t, x, value):
@@ -87,7 +87,9 @@ def test_a_run_that_stopped_says_how_far_it_got_and_the_proof_does_not_claim_it(
     text = format_closed_loop(stopped)
     assert "DID NOT PARK within 45.2 s of 100 s (interrupted)" in text
     assert "every state inside its tolerance from t = 35.05 s until the interruption" in text
-    assert "passing through" not in text and "try:" not in text
+    assert "the pose alone" not in text and "try:" not in text
+    # its pose reached 1 mm at 23.02 s and left it again: the paper's figure says so
+    assert "t = 23.02 s (passing through: the pose left its tolerance again; it stays inside from t = 34.23 s)" in text
 
 
 def test_a_plant_that_left_its_domain_is_said_with_what_to_try(monkeypatch):

@@ -374,6 +374,14 @@ def load_model(spec: str | os.PathLike[str]) -> Model:
         return model_from_toml(Path(key))
     if not key.endswith(".toml") and Path(key + ".toml").is_file():
         raise ModelError(f"{key!r} is neither a library model nor a model file; did you mean the file {key + '.toml'!r}?")
+    path = Path(key)
+    if key.endswith(".toml") or len(path.parts) > 1:  # meant as a path: say what is wrong with it
+        if path.is_dir():
+            raise ModelError(f"{key!r} is a folder, not a model file; give the path of a .toml model file in it.")
+        missing = next((p for p in reversed(path.parents) if str(p) not in ("", ".") and not p.exists()), None)
+        where = f" (there is no folder {str(missing)!r})" if missing is not None else ""
+        raise ModelError(f"no such model file: {key!r}{where}; check the path, or give a library model "
+                         f"({', '.join(files)}).")
     raise ModelError(
         f"{key!r} is neither a library model nor a model file{did_you_mean(key, files)}; library models are "
         f"{', '.join(files)}; or give the path of a .toml model file ({_FORMAT_HELP})."
