@@ -408,6 +408,16 @@ def test_a_first_pose_time_at_speed_is_said_to_pass_through():
     # reached and kept: the figure alone
     kept = replace(run, first_accuracy_time=3.0)
     assert "(the paper's figure): t = 3.00 s\n" in format_closed_loop(kept) + "\n"
+    # the value plot's legend says the same
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from designer.products.plots import plot_values
+
+    labels = [h.get_label() for h in plot_values({"run": run}).axes[0].get_legend().legend_handles]
+    assert "first sub-mm, sub-degree pose, t = 1.00 s (passing through)" in labels
+    labels = [h.get_label() for h in plot_values({"run": kept}).axes[0].get_legend().legend_handles]
+    assert "first sub-mm, sub-degree pose, t = 3.00 s" in labels
 
 
 def test_the_path_plot_spaces_poses_along_the_path_and_sizes_arrows_by_it():

@@ -217,8 +217,7 @@ def _remedies(result, stalled: bool) -> str:
 def _passing(result, s, t: float) -> str:
     """What the paper's first time means in this run: the pose may reach its tolerance at speed
     and leave it again (a rolling coin crossed x = 0 at 1 m/s), long before the run settles."""
-    names = [name for name, _ in result.accuracy]
-    idx = [result.state_names.index(name) for name in names]
+    idx = [result.state_names.index(name) for name, _ in result.accuracy]
     stays = settling_time(result.fine_t, result.fine_x, idx, [tol for _, tol in result.accuracy], result.setpoint)
     if stays is not None and stays <= t:
         return "" if s["settled"] or result.metadata.get("inside_until_interrupted") is not None else (
