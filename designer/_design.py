@@ -151,9 +151,14 @@ class Design:
         """The standalone controller module (needs only casadi and numpy)."""
         from .products.codegen import render_controller_module
 
-        return render_controller_module(self.controller, demo_duration=demo_duration, start=dict(self.start),
-                                        design_duration=self.duration,
-                                        plant_tolerance=self.settings.closed_loop.plant_tolerance)
+        return render_controller_module(self.controller, demo_duration=demo_duration, **self.module_options())
+
+    def module_options(self) -> dict:
+        """What the generated controller module takes from the design beside its controller
+        (:func:`~designer.products.codegen.write_controller_module`): the demo's start, its
+        plant's tolerance and the design's own duration."""
+        return {"start": dict(self.start), "plant_tolerance": self.settings.closed_loop.plant_tolerance,
+                "design_duration": self.duration}
 
     def proof_tex(self, result: "SimulationResult | None" = None) -> str:
         """The LaTeX proof sketch of Proposition 3.1 and Theorem 3.5 for this design
@@ -211,23 +216,17 @@ def _start_pairs(model: Model, start: Mapping[str, float] | tuple, *, default: b
         if name in bounds:
             lo, hi = (float(sp.sympify(b).subs(params)) for b in (bounds[name].start, bounds[name].end))
             if not lo <= value <= hi:
+                outside = f"lies outside the bounds [{lo:g}, {hi:g}] of the model"
                 if default:  # nobody stated it: say where it came from, and where a start is stated
                     where = f"{model.source}: " if model.source else ""
                     offset = ("the paper's parking offset from the setpoint" if model.pose and model.pose.position
                               else f"the first state {FIRST_STATE_OFFSET:g} from the setpoint")
-                    raise DomainError(
-                        f"{where}the default start {name} = {value:g} ({offset}) "
-                        f"lies outside the bounds [{lo:g}, {hi:g}] of the model; state a start inside them: "
-                        f"[closed_loop] start = {{ {name} = ... }} in the model file, or --start '{name}=...'.",
-                        field="start",
-                        entry=name,
-                    )
-                raise DomainError(
-                    f"start: {name} = {value:g} lies outside the bounds [{lo:g}, {hi:g}] of the model; "
-                    "start inside them.",
-                    field="start",
-                    entry=name,
-                )
+                    message = (f"{where}the default start {name} = {value:g} ({offset}) {outside}; state a start "
+                               f"inside them: [closed_loop] start = {{ {name} = ... }} in the model file, or "
+                               f"--start '{name}=...'.")
+                else:
+                    message = f"start: {name} = {value:g} {outside}; start inside them."
+                raise DomainError(message, field="start", entry=name)
     return tuple(out)
 
 
@@ -241,9 +240,11 @@ def _unwrapped_angles(model: Model, start: tuple[tuple[str, float], ...]) -> lis
     setpoint = dict(zip((s.name for s in model.states), model.setpoint))
     notes = []
     for name, value in start:
-        goal = float(sp.sympify(setpoint[name]).subs(model.parameter_values))
+        if name not in angles:
+            continue
+        goal = float(model.numeric(setpoint[name]))
         off = value - goal
-        if name in angles and abs(off) > math.pi:
+        if abs(off) > math.pi:
             short = goal + math.remainder(off, 2 * math.pi)
             notes.append(f"{name} starts at {value:g}, {math.degrees(abs(off)):.0f} degrees from its setpoint {goal:g}: "
                          f"angles are not wrapped, so the vehicle turns back the whole way; start at {name} = "
@@ -435,9 +436,7 @@ def write_design(
 
     controller = d.controller
     files["controller"] = folder.write(
-        ["controller.py"], lambda stage: write_controller_module(
-            controller, stage / "controller.py", start=dict(d.start),
-            plant_tolerance=d.settings.closed_loop.plant_tolerance, design_duration=d.duration)
+        ["controller.py"], lambda stage: write_controller_module(controller, stage / "controller.py", **d.module_options())
     )[0]
     if simulate:
         result = d.simulate(progress=progress)

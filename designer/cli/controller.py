@@ -50,8 +50,7 @@ def run(args: argparse.Namespace) -> int:
     target = OutputFile(args.out, force=args.force)
     duration = PYTHON_DEMO_DURATION if args.demo_duration is None else parse_seconds(args.demo_duration, "--demo-duration")
     d = make_design(args, certify=False)
-    path = write_controller_module(d.controller, target, demo_duration=duration, start=dict(d.start),
-                                   plant_tolerance=d.settings.closed_loop.plant_tolerance, design_duration=d.duration)
+    path = write_controller_module(d.controller, target, demo_duration=duration, **d.module_options())
     s = d.settings.controller
     print(f"wrote {path} (N = {s.horizon}, dt = {s.dt} s, {s.solver}); run it with: python {path}")
     for note in d.notes:

@@ -128,8 +128,7 @@ def unit_coefficients(approximation, parameter_values=None):
     values = dict(parameter_values or {})
     h, changed = [], False
     for entry in approximation.h:
-        entry = sp.expand(sp.sympify(entry).xreplace({sp.Symbol(str(k)) if isinstance(k, str) else k: v
-                                                     for k, v in values.items()}))
+        entry = sp.expand(sp.sympify(entry).xreplace(values))
         if entry == 0:
             h.append(entry)
             continue

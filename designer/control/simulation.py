@@ -39,18 +39,9 @@ from .settings import PLANT_RELATIVE_TOLERANCE, PLANT_TOLERANCE
 from ..errors import SettingsError
 
 __all__ = [
-    "LENGTH_TOLERANCE",
-    "VALUE_RISE_TOLERANCE",
-    "VALUE_STEP_TOLERANCE", "STALL_FALL",
-    "ANGLE_TOLERANCE",
-    "SimulationResult",
-    "default_accuracy",
-    "default_tolerances",
-    "first_accuracy_time",
-    "settling_time",
-    "simulate", "stalled_since",
-    "value_increase",
-    "value_rises",
+    "ANGLE_TOLERANCE", "LENGTH_TOLERANCE", "STALL_FALL", "VALUE_RISE_TOLERANCE", "VALUE_STEP_TOLERANCE",
+    "SimulationResult", "default_accuracy", "default_tolerances", "first_accuracy_time", "settling_time",
+    "simulate", "stalled_since", "value_increase", "value_rises",
 ]
 
 #: Default tolerance of a length (and of a velocity of the extension), metres: 1 mm.
@@ -195,6 +186,12 @@ class SimulationResult:
         """Whether every state stayed within its tolerance from :attr:`settling_time` on, for one
         sampling interval at least (inside only for the last 0.15 s of a 1 s step is not parked)."""
         return self.settling_time is not None and bool(self.t[-1] - self.settling_time >= (self.dt or 0) * (1 - 1e-9))
+
+    def pose_settling_time(self) -> float | None:
+        """From when on the watched pose (:attr:`accuracy`) stays inside its tolerance to the end:
+        where that is after :attr:`first_accuracy_time`, the pose first passed through."""
+        idx = [self.state_names.index(name) for name, _ in self.accuracy]
+        return settling_time(self.fine_t, self.fine_x, idx, [tol for _, tol in self.accuracy], self.setpoint)
 
     def out_of_tolerance(self) -> dict[str, tuple[float, float]]:
         """The states outside their tolerance at the end: ``{name: (|deviation|, tolerance)}``."""

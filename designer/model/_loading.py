@@ -66,7 +66,7 @@ from ._checks import (
     _sympy_vector,
     _velocities,
 )
-from ._model import Actuation, Model, Pose
+from ._model import Actuation, Model, Pose, g_shape_error
 from ._parsing import did_you_mean, parse_number, parse_value
 
 __all__ = ["library_models", "load_model", "model_from_strings", "model_from_sympy", "model_from_toml"]
@@ -485,18 +485,9 @@ def _G_shaped(name: str, G: object, q: tuple[sp.Symbol, ...], u: tuple[sp.Symbol
         return G
     rows = _rows(G, "G")
     shape = (len(rows), len(rows[0]) if rows else 0)
-    if shape == (len(q), len(u)):
-        return G
-    hint = ""
-    if shape[0] > len(q):
-        hint = f" It has more rows than `states` ({', '.join(map(str, q))}) has names: is a state missing there?"
-    elif shape[1] > len(u):
-        hint = f" It has more columns than `inputs` ({', '.join(map(str, u))}) has names: is an input missing there?"
-    raise ModelError(
-        f"model {name!r}: G must have one row per state and one column per input, i.e. shape "
-        f"{len(q)} x {len(u)}; got {shape[0]} x {shape[1]}.{hint}",
-        field="G",
-    )
+    if shape != (len(q), len(u)):
+        raise g_shape_error(name, q, u, shape)
+    return G
 
 
 def _parse_matrix(rows: object, names: Mapping[str, sp.Symbol], field: str) -> list[list[sp.Expr]] | None:

@@ -70,6 +70,19 @@ class Pose:
         return (*(self.position or ()), *((self.heading,) if self.heading else ()))
 
 
+def g_shape_error(name: str, states, inputs, shape: tuple[int, int]) -> ModelError:
+    """The error of a ``G`` whose shape is not one row per state and one column per input,
+    with the likely mistake where it has more rows or columns than names."""
+    n, m = len(states), len(inputs)
+    hint = ""
+    if shape[0] > n:
+        hint = f" It has more rows than `states` ({', '.join(map(str, states))}) has names: is a state missing there?"
+    elif shape[1] > m:
+        hint = f" It has more columns than `inputs` ({', '.join(map(str, inputs))}) has names: is an input missing there?"
+    return ModelError(f"model {name!r}: G must have one row per state and one column per input, i.e. shape "
+                      f"{n} x {m}; got {shape[0]} x {shape[1]}.{hint}", field="G")
+
+
 @dataclass(frozen=True)
 class Model:
     """A validated control model.
@@ -152,11 +165,7 @@ class Model:
         if self.G is not None:
             G = sp.ImmutableMatrix(self.G)
             if G.shape != (n, m):
-                raise ModelError(
-                    f"model {self.name!r}: G must have one row per state and one column per "
-                    f"input, i.e. shape {n} x {m}; got {G.shape[0]} x {G.shape[1]}.",
-                    field="G",
-                )
+                raise g_shape_error(self.name, self.states, self.inputs, G.shape)
             object.__setattr__(self, "G", G)
             allowed = set(self.states) | {p for p, _ in self.parameters}
             self._check_symbols(G, allowed, "G")

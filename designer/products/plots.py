@@ -53,7 +53,8 @@ def plot_values(results: Mapping[str, "SimulationResult"], *, floor: float = 1e-
         V = np.maximum(np.asarray(res.V, float), floor)
         ax.semilogy(res.t[: V.size], V, label=str(label))
         if res.first_accuracy_time is not None:
-            passing = "" if _pose_stays(res) else " (passing through)"
+            stays = res.pose_settling_time()  # the report's "passing through" where it is later
+            passing = "" if stays is not None and stays <= res.first_accuracy_time else " (passing through)"
             ax.axvline(res.first_accuracy_time, ls=":", lw=0.8, color=ax.lines[-1].get_color(),
                        label=f"first sub-mm, sub-degree pose, t = {res.first_accuracy_time:.2f} s{passing}")
         if res.settling_time is not None:
@@ -65,16 +66,6 @@ def plot_values(results: Mapping[str, "SimulationResult"], *, floor: float = 1e-
     ax.legend(fontsize="small")
     fig.tight_layout()
     return fig
-
-
-def _pose_stays(res) -> bool:
-    """Whether the pose stays inside its tolerance from its first time on (the report's
-    "passing through" where it does not)."""
-    from ..control.simulation import settling_time
-
-    idx = [res.state_names.index(name) for name, _ in res.accuracy]
-    stays = settling_time(res.fine_t, res.fine_x, idx, [tol for _, tol in res.accuracy], res.setpoint)
-    return stays is not None and stays <= res.first_accuracy_time
 
 
 def _pose_indices(res) -> tuple[int, int, int | None] | None:

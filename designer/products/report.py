@@ -7,7 +7,6 @@ driftless and drift analyses share one printer.
 from __future__ import annotations
 
 from ..control.settings import PLANT_RELATIVE_TOLERANCE
-from ..control.simulation import settling_time
 from ._text import powers_of_ten
 
 __all__ = ["format_closed_loop", "format_design_report", "format_report"]
@@ -217,8 +216,7 @@ def _remedies(result, stalled: bool) -> str:
 def _passing(result, s, t: float) -> str:
     """What the paper's first time means in this run: the pose may reach its tolerance at speed
     and leave it again (a rolling coin crossed x = 0 at 1 m/s), long before the run settles."""
-    idx = [result.state_names.index(name) for name, _ in result.accuracy]
-    stays = settling_time(result.fine_t, result.fine_x, idx, [tol for _, tol in result.accuracy], result.setpoint)
+    stays = result.pose_settling_time()
     if stays is not None and stays <= t:
         return "" if s["settled"] or result.metadata.get("inside_until_interrupted") is not None else (
             " (the pose alone, not every state)")
