@@ -314,10 +314,12 @@ def _design(model: Model, settings: DesignSettings, progress) -> "Design":
     if settings.proposal.propose:
         from .analysis import with_cost_settings
         from .control._transcription import has_compiler
-        from .proposal import propose_settings
+        from .proposal import propose_settings, speed_bounds_replaced
 
         settings = propose_settings(analysis, settings, compiler=has_compiler())
         analysis = with_cost_settings(analysis, settings.analysis)
+        replaced = speed_bounds_replaced(analysis, settings)
+        notes += [replaced] if replaced else []
     certificate = None
     if settings.certificate.certify:
         from .certificate import analysis_certificate

@@ -140,6 +140,7 @@ __all__ = [
     "COARSE_TOLERANCE",
     "depth",
     "propose_settings",
+    "speed_bounds_replaced",
 ]
 
 #: From this degree of nonholonomy on, the cost degree ``2 max(r, s)`` is proposed.
@@ -349,6 +350,35 @@ def _speed_bounds(analysis, dt: float) -> dict[str, tuple[float, float]]:
                 if rate > 0 and math.isfinite(width):
                     limits[j] = min(limits[j], RANGE_PER_INTERVAL * width / (rate * float(dt)))
     return {name: (-lim, lim) for name, lim in zip(names, limits) if name not in bounded}
+
+
+def _speeds_bounded(analysis) -> bool:
+    """Whether the proposal bounds the extension's speeds (:data:`SPEED_BOUNDED`, :data:`BALANCED`)."""
+    k = depth(analysis)
+    return (k == SPEED_BOUNDED or k >= BALANCED) and getattr(analysis, "extension", None) is not None
+
+
+def speed_bounds_replaced(analysis, settings: DesignSettings) -> str | None:
+    """A note where state bounds stated by a user (not a model file) leave out speed bounds
+    the proposal would have set: a stated ``state_bounds`` is the whole set (the paper's car
+    states ``{}`` on purpose), so ``--state-bounds 'phi=0.5'`` alone drops them, and what
+    they were for (a first plan racing off, :func:`_speed_bounds`) with them."""
+    origin = settings.stated().get("state_bounds")
+    if origin is None or origin.from_file or not _speeds_bounded(analysis):
+        return None
+    stated = settings.controller.state_bounds_dict
+    left = {name: b for name, b in _speed_bounds(analysis, settings.controller.dt).items() if name not in stated}
+    if not left:
+        return None
+    every = {**{name: (float(lo), float(hi)) for name, (lo, hi) in stated.items()}, **left}
+    if origin.origin == "command line":
+        keep = "--state-bounds '" + ", ".join(
+            f"{name}={hi:g}" if lo == -hi else f"{name}={lo:g}:{hi:g}" for name, (lo, hi) in every.items()) + "'"
+    else:
+        keep = "state_bounds = {" + ", ".join(f"{name!r}: ({lo:g}, {hi:g})" for name, (lo, hi) in every.items()) + "}"
+    return (f"the state bounds given ({origin.origin}) replace the ones the designer proposes, so the speeds "
+            f"{_speed_text(left)} are not bounded (unbounded, a first plan can race off and stand still short of "
+            f"the setpoint); to keep them, state them too: {keep}.")
 
 
 def _speed_text(bounds) -> str:
@@ -563,8 +593,7 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
         if dt < T / N:
             why = f"{MAX_SAMPLING_TIME:g} s at most (T / N = {T / N:g} s would step over the manoeuvres)"
         changes["dt"] = (dt, why)
-    bounded = k == SPEED_BOUNDED or k >= BALANCED
-    if "state_bounds" not in stated and bounded and getattr(analysis, "extension", None) is not None:
+    if "state_bounds" not in stated and _speeds_bounded(analysis):
         bounds = _speed_bounds(analysis, changes["dt"][0] if "dt" in changes else settings.controller.dt)
         if bounds:
             changes["state_bounds"] = (

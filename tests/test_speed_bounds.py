@@ -157,3 +157,22 @@ def test_the_reason_names_a_state_s_range_only_where_a_state_is_bounded():
     free = design(load_model("chained-4"), {"certify": False}).settings.origin("state_bounds").why
     assert free.startswith("speeds of at most one unit (a metre, a radian) per sampling interval (|v1| <= ")
     assert "quarter" not in free
+
+
+def test_stated_state_bounds_say_which_proposed_speed_bounds_they_drop():
+    """A stated ``state_bounds`` is the whole set: bounding the trailer's angle alone leaves the
+    speeds free, and the design says so with the setting that keeps them, which then works."""
+    d = design(load_model(str(OFF_AXLE)), {"certify": False, "state_bounds": {"theta1": 1.0}})
+    assert dict(d.settings.controller.state_bounds) == {"theta1": (-1.0, 1.0)}
+    speed = 1 / d.settings.controller.dt
+    [note] = [n for n in d.notes if "replace" in n]
+    assert f"|v| <= {speed:g}, |w| <= {speed:g} are not bounded" in note
+    keep = note.split("state them too: state_bounds = ")[1].rstrip(".")
+    import ast
+
+    kept = design(load_model(str(OFF_AXLE)), {"certify": False, "state_bounds": ast.literal_eval(keep)})
+    assert dict(kept.settings.controller.state_bounds) == {
+        "theta1": (-1.0, 1.0), "v": (-speed, speed), "w": (-speed, speed)}
+    assert not [n for n in kept.notes if "replace" in n]
+    # a model file's own set is deliberate (the paper's car bounds no speed): no note
+    assert not [n for n in design(load_model("car"), {"certify": False}).notes if "replace" in n]
