@@ -50,7 +50,8 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   (:func:`_turning_time`), with more intervals of the same ``dt``, and the duration grows with
   it: a car of wheelbase 2.5 m with ``abs(phi) <= 0.5`` gets 14.4 s instead of 6 s and parks at
   132 s of its 144 s, where it stood still 1.06 m off.
-* **Duration.** :data:`RUN_TIME` per degree of nonholonomy, long enough to settle (the car
+* **Duration.** :data:`RUN_TIME` per degree of nonholonomy, long enough to settle (degree 2
+  settled at up to 38.6 s, a unicycle parked facing north: 40 s left it 1.4 s inside; the car
   with a trailer, degree 4, settles to 1 cm and 1 degree at 347 s; its value falls about
   an order of magnitude every 17 s near the setpoint, its position like the 8th root of it).
   At degree 5 the balanced cost settles the car with two trailers to 1 cm and 1 degree at
@@ -248,7 +249,7 @@ COARSE_TOLERANCE = 1e-2
 
 #: Proposed closed-loop duration by degree of nonholonomy, seconds; past the table's deepest
 #: row it grows in proportion to the degree.
-RUN_TIME = {1: 20.0, 2: 40.0, 3: 60.0, 4: 400.0, 5: 150.0}
+RUN_TIME = {1: 20.0, 2: 60.0, 3: 60.0, 4: 400.0, 5: 150.0}
 
 
 def depth(analysis) -> int:
@@ -400,19 +401,39 @@ def _fields_at_setpoint(model) -> sp.Matrix | None:
     return G.subs(dict(zip(model.states, model.setpoint))).subs(dict(model.parameters))
 
 
-def _speed_sizes(analysis) -> tuple[sp.Expr, ...] | None:
+class _SpeedSizes(NamedTuple):
+    """The sizes of the extension's velocities ``v_j`` and of its inputs ``u_j`` (:func:`_speed_sizes`)."""
+
+    velocities: tuple[sp.Expr, ...]
+    inputs: tuple[sp.Expr, ...]
+
+    def text(self) -> str:
+        if self.inputs == self.velocities:
+            return f"velocities and inputs {', '.join(map(str, self.velocities))}"
+        return f"velocities {', '.join(map(str, self.velocities))} and inputs {', '.join(map(str, self.inputs))}"
+
+
+def _speed_sizes(analysis) -> _SpeedSizes | None:
     """Per input ``v_j`` of the kinematics ``qdot = G(q) v``, ``1 / min_i |G_ij(p)|`` over the
     coordinates its vector field moves at the setpoint ``p``: the speed at which it moves each
-    of them at unit rate or faster.  ``None`` where all are 1 (every library vehicle: a unit
-    speed is a metre or a radian a second) or for a model with drift.  A robot driven by its
-    wheel speeds (``r/2 = 0.05`` m per radian) otherwise pays for the 20 rad/s that a metre a
-    second takes as much as for 20 m of offset, and creeps: 1.6 cm short after its 40 s with
-    sizes 5 (the fastest coordinate's), parked at 27 s with 20."""
+    of them at unit rate or faster; the input ``u_j`` of the actuation ``vdot_j = D_j u_j``
+    that gives it in a second, that over ``|D_j|``.  ``None`` where all are 1 (every library
+    vehicle but the paper's: a unit speed is a metre or a radian a second, a unit input a unit
+    acceleration) or for a model with drift.  A robot driven by its wheel speeds (``r/2 = 0.05``
+    m per radian) otherwise pays for the 20 rad/s that a metre a second takes as much as for
+    20 m of offset, and creeps: 1.6 cm short after its 40 s with sizes 5 (the fastest
+    coordinate's), parked at 27 s with 20.  A unicycle pushed by a force on a mass of 4 (``D =
+    1/4``, a new-user trial) stood 1.2 cm short after its 40 s with unit inputs."""
     at = _fields_at_setpoint(analysis.model)
-    if getattr(analysis, "extension", None) is None or at is None:
+    ext = getattr(analysis, "extension", None)
+    if ext is None or at is None:
         return None
-    sizes = _unit_speeds(at, analysis.model)
-    return sizes if any(size != 1 for size in sizes) else None
+    model = analysis.model
+    speeds = _unit_speeds(at, model)
+    gains = [sp.nsimplify(sp.Abs(model.numeric(d))) for d in model.actuation.D] \
+        if model.actuation is not None else [sp.Integer(1)] * len(speeds)
+    inputs = tuple(v / g for v, g in zip(speeds, gains))
+    return _SpeedSizes(speeds, inputs) if any(size != 1 for size in (*speeds, *inputs)) else None
 
 
 def _unit_speeds(at: sp.Matrix, model) -> tuple[sp.Expr, ...]:
@@ -494,7 +515,9 @@ def _weights(analysis) -> tuple[sp.Rational, ...]:
 def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = False) -> DesignSettings:
     """``settings`` with a proposal for every setting still at its default (origin
     ``proposed``, with the reason); stated settings are kept as they are.  ``compiler``: a
-    C compiler is available (``jit`` is proposed from :data:`COMPILED` on only then)."""
+    C compiler is available (``jit`` is proposed from :data:`COMPILED` on only then).
+    Values an earlier proposal made are proposed again (:meth:`DesignSettings.without_proposals`)."""
+    settings = settings.without_proposals()
     stated = settings.stated()
     changes: dict[str, tuple[Any, str]] = {}
     k = depth(analysis)
@@ -518,8 +541,10 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
         scale = [sp.Integer(1)] * n_kin
         a = SIZE_SCALE if k >= SIZED else sp.Integer(1)
         moving = "velocities and inputs 1" if speeds is None else (
-            f"velocities and inputs {', '.join(map(str, speeds))}: the speed of each input at which its vector "
-            "field moves every coordinate it moves at the setpoint at unit rate or faster")
+            f"{speeds.text()}: the speed of each input at which its vector field moves every coordinate it moves "
+            "at the setpoint at unit rate or faster"
+            + (", and the input that reaches it in a second (over the gain D_j)" if speeds.inputs != speeds.velocities
+               else ""))
         states = f"states of weight r_i get the size {a}^r_i" if k >= SIZED else "states 1"
         why = f"{states}, {moving}: moving is cheap against being away (degree of nonholonomy {k})"
         d = changes["d"][0] if "d" in changes else (settings.analysis.d or cost_degree(weights, settings.analysis.d_rule))
@@ -537,7 +562,7 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
                    f"what keeping it costs; {moving} (degree of nonholonomy {k})")
         sizes = [c * a ** sp.Rational(r) for c, r in zip(scale, r_states)]
         extra = len(hp.r) - n_kin + len(hp.s)
-        sizes += [1] * extra if speeds is None else list(speeds) * (extra // len(speeds))
+        sizes += [1] * extra if speeds is None else list(speeds.velocities) + list(speeds.inputs)
         changes["sizes"] = (tuple(sizes), why)
     if "objective_scale" not in stated:
         changes["objective_scale"] = ("value", "the value falls by many orders of magnitude along a run: each solve "

@@ -266,6 +266,19 @@ class DesignSettings:
         """The settings that someone stated (not left at their default), by name."""
         return {o.name: o for o in self.origins}
 
+    def without_proposals(self) -> "DesignSettings":
+        """A copy with every proposed value back at its default: a design's settings changed
+        with :meth:`with_changes` and designed again are proposed again around the change (a
+        ``dt`` changed alone keeps the proposed horizon time, not the proposed ``N``)."""
+        proposed = [o.name for o in self.origins if o.origin == "proposed"]
+        out = self
+        for name in proposed:
+            group = getattr(out, _group(name))
+            default = next(f for f in fields(group) if f.name == name)
+            value = default.default_factory() if callable(default.default_factory) else default.default
+            out = replace(out, **{_group(name): replace(group, **{name: value})})
+        return replace(out, origins=tuple(o for o in self.origins if o.origin != "proposed"))
+
     def to_dict(self) -> dict:
         """JSON-able: the four groups and the origins (``analysis.json``, ``settings``)."""
         import json

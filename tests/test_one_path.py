@@ -86,6 +86,20 @@ def test_a_design_is_repeatable():
     np.testing.assert_array_equal(a.u, b.u)
 
 
+def test_a_design_changed_and_designed_again_is_proposed_again():
+    """A design's settings with ``dt`` changed: the proposed horizon time stays (N follows), as
+    when ``dt`` is given to design() directly, and the reasons recorded are the new ones."""
+    m = load_model("unicycle")
+    d = design(m, {"certify": False})
+    again = design(m, d.settings.with_changes({"dt": d.settings.controller.dt / 2}))
+    direct = design(m, {"certify": False, "dt": d.settings.controller.dt / 2})
+    assert again.settings.controller == direct.settings.controller
+    assert again.settings.controller.horizon == 2 * d.settings.controller.horizon
+    assert again.settings.origin("horizon") == direct.settings.origin("horizon")
+    assert again.settings.origin("dt").origin == "argument"
+    assert design(m, d.settings).settings == d.settings  # nothing changed: the same proposal
+
+
 def test_no_module_outside_paper_names_a_paper_vehicle():
     """The paper's vehicles are data (the library files) and ``designer.paper``; nothing else
     looks them up by name."""

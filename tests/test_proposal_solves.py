@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+import sympy as sp
+
 from designer import design, load_model
 from designer.control import _transcription
 from designer.proposal import COLD_MAX_ITERATIONS, COMPILED, MAX_ITERATIONS, depth
@@ -63,6 +65,26 @@ def test_inputs_that_move_the_vehicle_slowly_get_their_speed_as_size():
     stated = design(skid, {"certify": False, "sizes": [1, 1, 1, 5, 5, 5, 5]}).settings
     assert stated.analysis.sizes == (1, 1, 1, 5, 5, 5, 5) and stated.origin("sizes").origin == "argument"
 
+
+
+def test_an_input_behind_a_gain_gets_the_size_that_reaches_its_speed_in_a_second():
+    """vdot = D u with D = (1/4, 2) (a force on a mass of 4, a torque on an inertia of 0.5; a
+    new-user trial's unicycle, 1.2 cm short after its run with unit input sizes): the inputs'
+    sizes are 4 and 1/2, and the closed loop is the one of unit gains, state for state."""
+    import numpy as np
+
+    from designer.model import model_from_toml
+
+    text = (Path(__file__).parent / "models" / "north-unicycle.toml").read_text()
+    d = design(model_from_toml(text), {"certify": False, "duration": 3})
+    assert d.settings.analysis.sizes == (1, 1, 1, 1, 1, 4, sp.Rational(1, 2))
+    assert "inputs 4, 1/2" in d.settings.origin("sizes").why and "over the gain D_j" in d.settings.origin("sizes").why
+    unit = model_from_toml(text.replace("m = 4", "m = 1").replace("J = 0.5", "J = 1"))
+    u = design(unit, {"certify": False, "duration": 3})
+    assert u.settings.analysis.sizes is None  # unit gains, unit speeds: nothing proposed
+    a, b = d.simulate(progress=False), u.simulate(progress=False)
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(a.u * [0.25, 2.0], b.u, rtol=1e-6, atol=1e-9)  # the same accelerations
 
 
 def test_the_speed_sizes_and_the_horizon_do_not_depend_on_where_the_vehicle_faces():
