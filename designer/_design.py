@@ -29,6 +29,7 @@ import sympy as sp
 from .analysis import analyze
 from .errors import DomainError, SettingsError
 from .model import Model
+from .model._model import require_model
 from .settings import DesignSettings, design_settings
 
 if TYPE_CHECKING:  # heavy imports (casadi, flint) only where used
@@ -197,8 +198,8 @@ def _start_pairs(model: Model, start: Mapping[str, float] | tuple, *, default: b
     (``default``: the start nobody stated, :func:`default_start`, which the message says)."""
     import math
 
-    items = start.items() if isinstance(start, Mapping) else start
     names = [s.name for s in model.states]
+    items = start.items() if isinstance(start, Mapping) else _start_items(start, names)
     out = []
     for name, value in items:
         if name not in names:
@@ -206,7 +207,10 @@ def _start_pairs(model: Model, start: Mapping[str, float] | tuple, *, default: b
 
             raise SettingsError(f"start: {name!r} is not a state{did_you_mean(name, names)}; the states are "
                                 f"{', '.join(names)}.", field="start")
-        value = float(value)
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise SettingsError(f"start: {name} = {value!r} is not a number.", field="start", entry=name) from None
         if not math.isfinite(value):
             raise SettingsError(f"start: {name} = {value} is not a finite number.", field="start", entry=name)
         out.append((name, value))
@@ -228,6 +232,22 @@ def _start_pairs(model: Model, start: Mapping[str, float] | tuple, *, default: b
                     message = f"start: {name} = {value:g} {outside}; start inside them."
                 raise DomainError(message, field="start", entry=name)
     return tuple(out)
+
+
+def _start_items(start, names: list[str]) -> list:
+    """``(name, value)`` pairs from a start given as pairs or as a whole state vector (in the
+    order of the controlled system's states, as :func:`designer.simulate` takes it)."""
+    try:
+        items = list(start)
+    except TypeError:
+        raise SettingsError(f"start: give a mapping {{state: value}} or a vector of {len(names)} values "
+                            f"({', '.join(names)}), got {type(start).__name__}.", field="start") from None
+    if all(isinstance(item, (tuple, list)) and len(item) == 2 and isinstance(item[0], str) for item in items):
+        return items
+    if len(items) != len(names):
+        raise SettingsError(f"start: a vector needs {len(names)} values, one per state ({', '.join(names)}), "
+                            f"got {len(items)}; or give {{state: value}} for some of them.", field="start")
+    return list(zip(names, items))
 
 
 def _unwrapped_angles(model: Model, start: tuple[tuple[str, float], ...]) -> list[str]:
@@ -277,8 +297,7 @@ def design(
         Optional ``progress(stage_name)`` callback, called before each stage (the
         certificate included).
     """
-    if not isinstance(model, Model):
-        raise SettingsError(f"design() needs a designer Model (see designer.load_model), got {type(model).__name__}.")
+    model = require_model(model, "design()")
     if not isinstance(settings, DesignSettings):
         settings = design_settings(model, settings)
     try:

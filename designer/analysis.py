@@ -16,7 +16,7 @@ from .symbolic.approximation import HomogeneousApproximation, homogeneous_approx
 from .errors import MissingActuation
 from .symbolic.homogeneity import HomogeneityParameters, homogeneity_parameters, second_order_extension
 from .symbolic.lie_algebra import LieAlgebra, lie_algebra
-from .model._model import Model
+from .model._model import Model, require_model
 from .symbolic.privileged import PrivilegedCoordinates, privileged_coordinates
 from .symbolic.residual import Residual, residual
 from .symbolic.settings import AnalysisSettings
@@ -137,6 +137,7 @@ def analyze(model: Model, settings: AnalysisSettings | None = None, *, progress=
     >>> a.homogeneity.r
     (1, 2, 1)
     """
+    model = require_model(model, "analyze()")
     settings = settings or AnalysisSettings()
     if model.kind == "drift":
         from .drift import analyze_drift

@@ -354,8 +354,11 @@ def _group(name: str, where: str = "") -> str:
     from .model._parsing import did_you_mean
 
     place = f" in {where}" if where else ""
+    # the command line's --bounds are input bounds, a model file's [bounds] state bounds
+    hint = (" (input bounds are 'input_bounds', the command line's --bounds; state bounds 'state_bounds', "
+            "--state-bounds, added to a model file's [bounds])") if name == "bounds" else did_you_mean(name, _GROUP_OF)
     raise SettingsError(
-        f"unknown setting {name!r}{place}{did_you_mean(name, _GROUP_OF)}; the settings are "
+        f"unknown setting {name!r}{place}{hint}; the settings are "
         + "; ".join(f"{g}: {', '.join(n)}" for g, n in SETTING_GROUPS.items())
         + "."
     )

@@ -117,7 +117,9 @@ def test_a_bad_state_is_refused_and_said(diffdrive):
     done = _demo(folder, "--solve", stdin="1 2 3\nnan 0 0 0 0\n")
     assert done.returncode == 2
     assert "expected 5 numbers" in done.stderr and "theta" in done.stderr
-    assert done.stdout.split()[0] == "bad-state" and "not finite" in done.stderr
+    # one output line per input line, so that a program pairing them stays in step
+    assert [line.split()[0] for line in done.stdout.splitlines()] == ["bad-input", "bad-state"]
+    assert "not finite" in done.stderr and 'got "1 2 3"\n' in done.stderr  # the line end is not quoted
     bad = _demo(folder, "--duration", "-1")
     assert bad.returncode == 2 and "positive number" in bad.stderr
     assert _demo(folder, "--bogus").returncode == 2

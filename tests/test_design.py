@@ -98,6 +98,9 @@ def test_bad_design_settings():
         design(load_model("diffdrive"), {"start": {"q": 1.0}, "certify": False})
     with pytest.raises(SettingsError, match="unknown setting 'horizn'.*did you mean 'horizon'"):
         design(load_model("diffdrive"), {"horizn": 10})
+    # 'bounds' means input bounds on the command line and state bounds in a model file: both named
+    with pytest.raises(SettingsError, match="input bounds are 'input_bounds'.*state bounds 'state_bounds'"):
+        design(load_model("diffdrive"), {"bounds": {"u1": 1}})
 
 
 def test_start_leaves_unlisted_states_at_the_setpoint():
@@ -108,6 +111,23 @@ def test_start_leaves_unlisted_states_at_the_setpoint():
     assert res.x[0] == pytest.approx([1.0, 0.5, np.pi / 2, 0.0, 0.0])
     # the default start: the parking offsets from the setpoint, on the declared position
     assert dict(design(model, {"certify": False}).start) == {"x": -0.5, "y": 0.75}
+
+
+def test_a_start_is_a_mapping_or_a_whole_state_vector_and_anything_else_is_a_clear_error():
+    """A new-user trial: a vector start gave a TypeError, a string value a ValueError."""
+    from designer import analyze
+    from designer.errors import SettingsError
+
+    d = design(load_model("unicycle"), {"certify": False})
+    by_vector = d.simulate(start=[-1, 0.5, 0, 0, 0], duration=0.2, progress=False)
+    by_name = d.simulate(start={"x": -1, "y": 0.5}, duration=0.2, progress=False)
+    np.testing.assert_array_equal(by_vector.x, by_name.x)
+    for start, match in (([-1, 0], "a vector needs 5 values, one per state"), ({"x": "abc"}, "x = 'abc' is not a number"),
+                         (5, "give a mapping")):
+        with pytest.raises(SettingsError, match=match):
+            d.simulate(start=start, duration=0.2, progress=False)
+    with pytest.raises(SettingsError, match=r"load_model\('unicycle.toml'\) reads it"):
+        analyze("unicycle.toml")
 
 
 def test_a_start_outside_the_bounds_is_refused():

@@ -69,6 +69,9 @@ def test_a_short_horizon_is_not_shown_to_work(tmp_path, capsys):
     doc = json.loads((tmp_path / "horizon.json").read_text())
     assert doc["shortest"] is None and doc["trials"][0]["horizon"] == 5
     assert len(doc["trials"][0]["loops"]) == 3  # every closed loop is kept
+    assert (doc["trials"][0]["samples"], doc["trials"][0]["loops_run"]) == (1, 3)  # --samples is per kind
+    assert [lp["start_in"] for lp in doc["trials"][0]["loops"]] == [
+        "the approximation's privileged coordinates", "states", "states"]
     assert (tmp_path / "horizon.png").stat().st_size > 1000
 
 

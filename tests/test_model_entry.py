@@ -632,3 +632,15 @@ def test_models_command_reports_bad_models_on_one_line(
     lines = captured.err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("designer: error: ")
     assert match in lines[0] and "Traceback" not in captured.err
+
+
+def test_a_file_and_its_text_give_equal_models() -> None:
+    """model-format.md: for equal input the entry points give equal models; only where the
+    model came from differs, and == leaves that out (a new-user trial found them unequal)."""
+    from designer.model import load_model, model_from_toml
+
+    path = Path(__file__).parent / "models" / "north-unicycle.toml"
+    from_file, from_text = load_model(str(path)), model_from_toml(path.read_text())
+    assert from_file.source != from_text.source
+    assert from_file == from_text
+    assert from_file != model_from_toml(path.read_text().replace("m = 4", "m = 5"))

@@ -274,3 +274,15 @@ def test_a_model_s_names_that_are_the_sketch_s_letters_are_set_apart():
     assert "The model's name $\\mathsf{m}$ is set in sans serif, apart from this sketch's own $m$." in boat
     car = proof_sketch(analyze(load_model("car")))
     assert "sans serif" not in car  # l, c_v, c_theta are none of the sketch's letters
+
+
+def test_a_negative_setpoint_reads_as_a_sum_in_the_deviation():
+    """A trial's unicycle parked at y = -1 read |y - -1| in its proof sketch."""
+    from types import SimpleNamespace
+
+    from designer.products.proof import _deviation
+
+    import math
+
+    run = SimpleNamespace(setpoint=[2.0, -1.0, -math.pi / 2, 0.0], state_names=("x", "y", "theta", "v"))
+    assert [_deviation(n, run) for n in run.state_names] == ["x - 2", "y + 1", r"\theta + \frac{\pi}{2}", "v"]

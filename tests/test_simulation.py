@@ -405,6 +405,7 @@ def test_a_first_pose_time_at_speed_is_said_to_pass_through():
     assert run.settled
     assert "t = 1.00 s (passing through: the pose left its tolerance again; it stays inside from t = 3.00 s)" \
         in format_closed_loop(run)
+    assert run.summary()["pose_settling_time"] == 3.0  # machine-readable as well (analysis.json, --json)
     # reached and kept: the figure alone
     kept = replace(run, first_accuracy_time=3.0)
     assert "(the paper's figure): t = 3.00 s\n" in format_closed_loop(kept) + "\n"

@@ -96,7 +96,10 @@ class LoopResult:
     failed_read_steps: int = 0
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        # the approximation's loops start in its own coordinates, the others in the model's states
+        out["start_in"] = "the approximation's privileged coordinates" if self.kind == "approximation" else "states"
+        return out
 
 
 def decrease_ratios(V: np.ndarray, stage: np.ndarray) -> np.ndarray:
@@ -213,7 +216,8 @@ class HorizonTrial:
             "parked": self.parked,
             "stabilizing": self.stabilizing,
             "failed_read_steps": self.failed_read_steps,
-            "samples": len(self.loops),
+            "samples": sum(1 for lp in self.loops if lp.kind == "approximation"),  # per kind, as --samples
+            "loops_run": len(self.loops),
             "loops": [lp.to_dict() for lp in self.loops],
         }
 

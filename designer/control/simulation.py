@@ -259,6 +259,7 @@ class SimulationResult:
             "steps": int(self.u.shape[0]),
             "duration": float(self.t[-1] - self.t[0]) if self.t.size else 0.0,
             "first_accuracy_time": self.first_accuracy_time,
+            "pose_settling_time": self.pose_settling_time(),  # from when on the pose alone stays inside
             "settled": self.settled,
             "settling_time": self.settling_time,
             "out_of_tolerance": {k: {"deviation": d, "tolerance": tol} for k, (d, tol) in self.out_of_tolerance().items()},

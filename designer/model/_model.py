@@ -19,7 +19,7 @@ from typing import Mapping
 
 import sympy as sp
 
-from ..errors import DomainError, MissingActuation, ModelError
+from ..errors import DomainError, MissingActuation, ModelError, SettingsError
 from ._parsing import did_you_mean, normalized
 
 __all__ = ["Actuation", "Model", "PARAMETER_RANGE", "Pose"]
@@ -118,7 +118,7 @@ class Model:
     f: sp.ImmutableMatrix | None = None
     actuation: Actuation | None = None
     description: str = ""
-    source: str = ""
+    source: str = field(default="", compare=False)  # where it came from, not what it is
     state_bounds: tuple[tuple[sp.Symbol, sp.Interval], ...] = field(default=())
     pose: Pose | None = None
     settings: tuple = field(default=(), compare=False)
@@ -538,3 +538,12 @@ def _short_text(value: object, limit: int = 60) -> str:
 def _position(what: str, i: int, j: int) -> str:
     """An entry of ``G`` (``"row 2, column 1"``) or of the vector ``f`` (``"entry 2"``), from 0-based indices."""
     return f"entry {i + 1}" if what == "f" else f"row {i + 1}, column {j + 1}"
+
+
+def require_model(model: object, caller: str) -> "Model":
+    """``model`` if it is a :class:`Model`, else the one clear error an entry point gives for,
+    say, a file name passed where the loaded model belongs."""
+    if isinstance(model, Model):
+        return model
+    hint = f" (load_model({model!r}) reads it)" if isinstance(model, str) else ""
+    raise SettingsError(f"{caller} needs a designer Model (see designer.load_model){hint}, got {type(model).__name__}.")

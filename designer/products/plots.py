@@ -91,11 +91,9 @@ def plot_path(res: "SimulationResult", *, poses: int = 12, length: float | None 
     """The path in the plane; the pose (position and heading) is drawn ``poses`` times, evenly
     along the distance travelled."""
     plt = _pyplot()
-    pose = _pose_indices(res)
-    if pose is None:
-        # no declared position: the first two states, so that a plot is still there to look at
-        pose = (0, 1, None) if len(res.state_names) > 1 else (0, 0, None)
-    ix, iy, ith = pose
+    declared = _pose_indices(res)
+    # no declared position: the first two states, so that a plot is still there to look at
+    ix, iy, ith = declared or ((0, 1, None) if len(res.state_names) > 1 else (0, 0, None))
     x, y = res.fine_x[:, ix], res.fine_x[:, iy]
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
     ax.plot(x, y, lw=1.2, label="path")
@@ -108,9 +106,12 @@ def plot_path(res: "SimulationResult", *, poses: int = 12, length: float | None 
             px, py, th = res.x[k, ix], res.x[k, iy], res.x[k, ith]
             ax.arrow(px, py, length * math.cos(th), length * math.sin(th), width=0.12 * length,
                      length_includes_head=True, color="C1", alpha=0.8)
+    ax.plot([x[0]], [y[0]], "o", color="C0", ms=6, label="start")
     ax.plot([res.setpoint[ix]], [res.setpoint[iy]], "k+", ms=12, label="setpoint")
-    ax.set_xlabel(f"{res.state_names[ix]}")
-    ax.set_ylabel(f"{res.state_names[iy]}")
+    # a declared position is a length, judged in metres (the 1 mm tolerance); other states are not
+    unit = " in m" if declared is not None else ""
+    ax.set_xlabel(f"{res.state_names[ix]}{unit}")
+    ax.set_ylabel(f"{res.state_names[iy]}{unit}")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     ax.legend()

@@ -386,6 +386,8 @@ def _deviation(name: str, result) -> str:
     if value == 0:
         return _tex(sp.Symbol(name))
     p = sp.nsimplify(value, [sp.pi], tolerance=1e-12, rational=False)
+    if value < 0:  # y + 1, not y - -1
+        return _tex(sp.Symbol(name) + sp.UnevaluatedExpr(-p))
     return _tex(sp.Symbol(name) - sp.UnevaluatedExpr(p))
 
 
@@ -400,6 +402,7 @@ def _closed_loop_context(result) -> dict | None:
         settling_time=None if s["settling_time"] is None else f"{s['settling_time']:.2f}",
         first_time=None if s["first_accuracy_time"] is None else f"{s['first_accuracy_time']:.2f}",
         value_falls=bool(s["value_falls"]),
+        converging=bool(s["value_falls"]) and s.get("value_stalled_since") is None,
         rise_steps=int(s.get("value_rise_steps") or 0),
         rises_after=int(s.get("value_rise_steps_after_settling") or 0),
         rise=None if s.get("value_rise_factor_max") is None else tex_escape(rise_text(s["value_rise_factor_max"])),

@@ -202,15 +202,18 @@ def _remedies(result, stalled: bool) -> str:
     N, dt = settings.get("horizon"), settings.get("dt") or result.dt
     run = result.metadata.get("planned_duration") or (float(result.t[-1] - result.t[0]) if result.t.size > 1 else 0.0)
     longer = f" (--duration {2 * run:g})" if run > 0 else " (--duration SECONDS)"
-    # a stalled run stays where it is: more of it shows nothing new
-    longer = "" if stalled else f", a longer run{longer}"
     if N:
         horizon = (f"a longer horizon time T = N dt, now {N * dt:g} s (--horizon {2 * N} --dt {dt:g} for "
                    f"{2 * N * dt:g} s; --horizon alone keeps T where dt is proposed)")
     else:
         horizon = "a longer horizon time T = N dt (--horizon N --dt DT)"
-    return (f"{horizon}{longer}, or `designer horizon MODEL` to search for a horizon; where "
-            "moving costs more than being away, larger sizes of the velocities and inputs ([cost] sizes)")
+    rest = ("`designer horizon MODEL` to search for a horizon; where moving costs more than being away, larger "
+            "sizes of the velocities and inputs ([cost] sizes)")
+    if not stalled and result.value_falls:  # still on its way: a longer horizon changes nothing the run lacked
+        return f"a longer run{longer} first: the value fell at every step, and it was still falling; else {horizon}, or {rest}"
+    # a stalled run stays where it is: more of it shows nothing new
+    longer = "" if stalled else f", a longer run{longer}"
+    return f"{horizon}{longer}, or {rest}"
 
 
 def _passing(result, s, t: float) -> str:
