@@ -51,8 +51,9 @@ that it was ``proposed`` and why.  The rules, measured on the library's vehicles
   it: a car of wheelbase 2.5 m with ``abs(phi) <= 0.5`` gets 14.4 s instead of 6 s and parks at
   132 s of its 144 s, where it stood still 1.06 m off.
 * **Duration.** :data:`RUN_TIME` per degree of nonholonomy, long enough to settle (degree 2
-  settled at up to 38.6 s, a unicycle parked facing north: 40 s left it 1.4 s inside; the car
-  with a trailer, degree 4, settles to 1 cm and 1 degree at 347 s; its value falls about
+  settled at up to 38.6 s, a unicycle parked facing north; 60 s, tried, let the offset-point
+  robot's value rise at 11 steps after 43 s, at the floor of its cost; the car with a trailer,
+  degree 4, settles to 1 cm and 1 degree at 347 s; its value falls about
   an order of magnitude every 17 s near the setpoint, its position like the 8th root of it).
   At degree 5 the balanced cost settles the car with two trailers to 1 cm and 1 degree at
   68 s, and 150 s keep its design within 10 minutes here (500 s before).
@@ -249,7 +250,7 @@ COARSE_TOLERANCE = 1e-2
 
 #: Proposed closed-loop duration by degree of nonholonomy, seconds; past the table's deepest
 #: row it grows in proportion to the degree.
-RUN_TIME = {1: 20.0, 2: 60.0, 3: 60.0, 4: 400.0, 5: 150.0}
+RUN_TIME = {1: 20.0, 2: 40.0, 3: 60.0, 4: 400.0, 5: 150.0}
 
 
 def depth(analysis) -> int:
@@ -653,11 +654,10 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
         )
     coarse: dict[str, float] = {}
     if k >= COARSE:
-        from .control.simulation import LENGTH_TOLERANCE, default_tolerances
+        from .control._tolerances import default_tolerances
 
-        # the defaults by kind, lengths and velocities coarsened
-        coarse = {name: COARSE_TOLERANCE if tol == LENGTH_TOLERANCE else tol
-                  for name, tol in default_tolerances(analysis.control_model)}
+        # the defaults by kind with lengths coarsened, and with them the speeds that move them
+        coarse = dict(default_tolerances(analysis.control_model, length=COARSE_TOLERANCE))
     if "state_tolerances" not in stated and coarse:
         changes["state_tolerances"] = (
             coarse,

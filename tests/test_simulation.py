@@ -241,28 +241,45 @@ def test_deep_vehicles_are_judged_parked_at_one_centimetre():
             "theta0, theta1, v2") in format_closed_loop(run)
 
 
-def test_rates_of_angles_are_judged_in_degrees_per_second():
+def test_a_speed_is_judged_by_what_it_moves():
+    """A speed is inside when nothing it moves moves by more than its tolerance a second: a
+    car's steering rate in degrees per second, a wheel speed by the point it drives."""
     import sympy as sp
-    from designer import load_model
+    from designer import load_model, model_from_toml
     from designer.control.simulation import ANGLE_TOLERANCE, LENGTH_TOLERANCE, default_tolerances
 
     car = load_model("car").second_order()
-    assert [s.name for s in car.angular_rates] == ["v2"]  # the steering rate moves phi only
     assert dict(default_tolerances(car)) == {"x": LENGTH_TOLERANCE, "y": LENGTH_TOLERANCE, "theta": ANGLE_TOLERANCE,
                                              "phi": ANGLE_TOLERANCE, "v1": LENGTH_TOLERANCE, "v2": ANGLE_TOLERANCE}
-    assert load_model("chained-4").with_unit_actuation().second_order().angular_rates == ()  # no angles at all
-    assert load_model("car").angular_rates == ()  # kinematics: every state is a coordinate
-    # a velocity that moves an angle and a length is not a rate of an angle; the linearization
-    # is read at the setpoint (theta = pi/2: v1 moves y only, v2 theta and x)
+    chained = load_model("chained-4").with_unit_actuation().second_order()
+    assert set(dict(default_tolerances(chained)).values()) == {LENGTH_TOLERANCE}  # no angles at all
+    assert set(dict(default_tolerances(load_model("car"))).values()) <= {LENGTH_TOLERANCE, ANGLE_TOLERANCE}
+    # the linearization is read at the setpoint (theta = pi/2: v1 moves y only, v2 theta alone)
     x, y, th, v1, v2, u1, u2 = sp.symbols("x y theta v1 v2 u1 u2")
     from designer.model import Model
 
     m = Model(name="t", states=(x, y, th, v1, v2), inputs=(u1, u2), setpoint=(0, 0, sp.pi / 2, 0, 0),
               f=sp.ImmutableMatrix([v1 * sp.cos(th), v1 * sp.sin(th), v2, u1, u2 + v2 * 0]), parameters=())
-    assert m.angular_rates == (v2,)
+    assert dict(default_tolerances(m))["v1"] == LENGTH_TOLERANCE and dict(default_tolerances(m))["v2"] == ANGLE_TOLERANCE
+    # v2 moves x at 0.3 and theta at 1 (its own row, the damping -v2, aside): x's 1 mm a second binds
     m2 = Model(name="t", states=(x, y, th, v1, v2), inputs=(u1, u2), setpoint=(0, 0, 0, 0, 0),
-               f=sp.ImmutableMatrix([v1 * sp.cos(th) + v2, v1 * sp.sin(th), v2, u1, -v2 + u2]), parameters=())
-    assert m2.angular_rates == ()  # v2 moves x too (its own row, the damping -v2, aside)
+               f=sp.ImmutableMatrix([v1 * sp.cos(th) + sp.Rational(3, 10) * v2, v1 * sp.sin(th), v2, u1, -v2 + u2]),
+               parameters=())
+    assert dict(default_tolerances(m2))["v2"] == pytest.approx(LENGTH_TOLERANCE / 0.3)
+    # wheel speeds driving the robot at r/2 = 0.05 m and turning it r/b = 0.2 rad per radian
+    from pathlib import Path
+
+    skid = load_model(str(Path(__file__).resolve().parent.parent / "benchmarks" / "models" / "skid-steer-wheels.toml")
+                      ).second_order()
+    wheels = dict(default_tolerances(skid))
+    assert wheels["wl"] == wheels["wr"] == pytest.approx(min(LENGTH_TOLERANCE / 0.05, ANGLE_TOLERANCE / 0.2))
+    # the declared position is one coordinate: a unicycle facing south-west is judged as facing east
+    text = ('name = "u"\nstates = ["x", "y", "theta"]\ninputs = ["v", "w"]\n[kinematics]\n'
+            'G = [["cos(theta)", 0], ["sin(theta)", 0], [0, 1]]\n[setpoint]\ntheta = "{}"\n'
+            '[pose]\nposition = ["x", "y"]\nheading = "theta"\n')
+    east, south_west = (dict(default_tolerances(model_from_toml(text.format(h)).with_unit_actuation().second_order()))
+                        for h in ("0", "-3*pi/4"))
+    assert east == pytest.approx(south_west) and east["v"] == LENGTH_TOLERANCE
 
 
 def test_failed_solves_after_settling_are_counted_apart(integrator_run):
@@ -307,7 +324,8 @@ heading = "theta"
     tolerances = dict(default_tolerances(coin.with_unit_actuation().second_order()))
     assert tolerances["phi"] == ANGLE_TOLERANCE and tolerances["x"] == LENGTH_TOLERANCE
     assert tolerances["v2"] == ANGLE_TOLERANCE  # the turning rate moves theta only
-    assert tolerances["v1"] == LENGTH_TOLERANCE  # the rolling rate moves x as well as phi
+    # the rolling rate (rad/s) moves x at r = 0.3 m per radian as well as phi: x's 1 mm a second
+    assert tolerances["v1"] == pytest.approx(LENGTH_TOLERANCE / 0.3)
     for bad, match in (('angles = ["psi"]', "'psi', which is not a state"), ('angles = "phi"', "must be a list")):
         path.write_text(text + bad + "\n")
         with pytest.raises(ModelError, match=match):

@@ -9,9 +9,9 @@ off that fine grid:
 * the paper's figure (Section 5): the *first* time the pose is reached to a given
   accuracy (by default 1 mm on the declared position and 1 degree on the heading);
 * the *settling time*: from when on every state of the controlled system stays within
-  its tolerance of the setpoint until the end (by default 1 mm for lengths and
-  velocities, 1 degree for angles, 1 degree per second for their rates:
-  :func:`default_tolerances`).  A run that never settles
+  its tolerance of the setpoint until the end (by default 1 mm for lengths, 1 degree for
+  angles, and a speed by what it moves: 1 mm/s, 1 degree per second at unit rate;
+  :func:`~designer.control._tolerances.default_tolerances`).  A run that never settles
   did not park.
 
 The result is a frozen :class:`SimulationResult` of NumPy arrays with
@@ -33,6 +33,7 @@ import numpy as np
 
 from ._transcription import rk4
 from ._sigint import _SigintWatch
+from ._tolerances import ANGLE_TOLERANCE, LENGTH_TOLERANCE, default_accuracy, default_tolerances
 from ._fallbacks import KEPT_SHIFT_STATUS, REST_STATUS, bound_margin
 from .controller import MPCController
 from .settings import PLANT_RELATIVE_TOLERANCE, PLANT_TOLERANCE
@@ -44,11 +45,6 @@ __all__ = [
     "simulate", "stalled_since", "value_increase", "value_rises",
 ]
 
-#: Default tolerance of a length (and of a velocity of the extension), metres: 1 mm.
-LENGTH_TOLERANCE = 1e-3
-#: Default tolerance of an angle, radians: 1 degree (and of a rate of an angle, a turning or
-#: steering rate: 1 degree per second).
-ANGLE_TOLERANCE = math.pi / 180
 
 #: Largest rise of the value function between two steps, relative to V(0), still read as
 #: falling: a rise below that is round-off at the level the value has fallen to.
@@ -76,29 +72,6 @@ def stalled_since(t: np.ndarray, V: np.ndarray) -> float | None:
     moved = np.nonzero(V[-1] < (1 - STALL_FALL) * V)[0]  # samples from which it still fell enough
     k = int(moved[-1]) + 1 if moved.size else 0
     return float(t[k]) if V.size - k >= max(4, V.size / 4) else None
-
-
-def default_tolerances(model) -> tuple[tuple[str, float], ...]:
-    """Every state of ``model`` with its default tolerance by kind: 1 degree for an angle
-    (:attr:`Model.angle_states`), 1 degree per second for a rate of an angle
-    (:attr:`Model.angular_rates`: a car's steering rate, a unicycle's turning rate), 1 mm
-    (or 1 mm/s) otherwise.
-
-    A steering rate held to 1 mm/s would be held to 0.057 degrees per second: the car's
-    closed loop under its fast settings had every other state inside from 440 s on and
-    the steering rate still at 0.39 degrees per second at 450 s."""
-    angular = set(model.angle_states) | set(model.angular_rates)
-    return tuple((s.name, ANGLE_TOLERANCE if s in angular else LENGTH_TOLERANCE) for s in model.states)
-
-
-def default_accuracy(model) -> tuple[tuple[str, float], ...]:
-    """The paper's parking accuracy (Section 5): 1 mm on the declared position, 1 degree on
-    the heading; for a model without a declared pose, every state as in
-    :func:`default_tolerances`."""
-    if model.pose is None or not model.pose.names:
-        return default_tolerances(model)
-    heading = model.pose.heading
-    return tuple((nm, ANGLE_TOLERANCE if nm == heading else LENGTH_TOLERANCE) for nm in model.pose.names)
 
 
 @dataclass(frozen=True)

@@ -354,33 +354,6 @@ class Model:
         declared = {self.pose.heading, *self.pose.angles} if self.pose else set()
         return tuple(s for s in self.states if s in inside or s.name in declared)
 
-    @property
-    def angular_rates(self) -> tuple[sp.Symbol, ...]:
-        """The states that are rates of angles, in radians per second: a state that is not an
-        angle and whose linearization at the setpoint moves angles only, its own row aside
-        (in the second-order extension (5) the turning rate of a unicycle or the steering
-        rate of a car, whose column of ``G`` moves an angle; in a mechanical model the
-        velocity of an angle).  A kinematic model ``qdot = G(q) v`` has none: its states are
-        coordinates."""
-        if self.f is None:
-            return ()
-        angles = set(self.angle_states)
-        at = {**dict(zip(self.states, self.setpoint)), **{u: sp.Integer(0) for u in self.inputs}}
-        params = self.parameter_values
-
-        def moves(i: int, j: int) -> bool:
-            slope = self.f[i].diff(self.states[j]).xreplace(at).xreplace(params)
-            return not (slope.is_number and abs(complex(slope)) < 1e-12)
-
-        rates = []
-        for j, s in enumerate(self.states):
-            if s in angles:
-                continue
-            moved = {self.states[i] for i in range(len(self.states)) if i != j and moves(i, j)}
-            if moved and moved <= angles:
-                rates.append(s)
-        return tuple(rates)
-
     def with_unit_actuation(self) -> "Model":
         """A copy with the actuator dynamics ``vdot = u`` (unit gains): what the second-order
         extension (5) is built from when the model states no ``[actuation]``."""

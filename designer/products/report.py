@@ -6,6 +6,8 @@ driftless and drift analyses share one printer.
 
 from __future__ import annotations
 
+import math
+
 from ..control.settings import PLANT_RELATIVE_TOLERANCE
 from ._text import powers_of_ten
 
@@ -180,12 +182,15 @@ def _bounds(pairs) -> str:
     return ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in pairs) or "none"
 
 
-def _tolerance_text(tol: float) -> str:
-    """A tolerance with the unit a reader needs: ``0.0175 rad (1 degree; ...)``, ``0.001 (m, ...)``."""
+def _tolerance_text(tol: float, names=(), speeds=()) -> str:
+    """A tolerance with the unit a reader needs: ``0.0175 rad (1 degree; ...)``, ``0.001 (m, ...)``,
+    and for speeds judged by what they move (wheel speeds) their own units."""
     from ..control.simulation import ANGLE_TOLERANCE
 
     if tol == ANGLE_TOLERANCE:
         return f"{tol:.3g} rad (1 degree; per second for a rate)"
+    if names and set(names) <= set(speeds) and round(math.log10(tol), 9) % 1:
+        return f"{tol:.3g} (a speed in its own units: it moves what it moves by at most that one's tolerance a second)"
     return f"{tol:.3g} (m, or m/s for a speed)"
 
 
@@ -235,7 +240,7 @@ def format_closed_loop(result) -> str:
     if s["settled"]:
         lines.append(f"  parked: every state inside its tolerance from t = {s['settling_time']:.2f} s to the end "
                      f"({s['duration']:g} s); within "
-                     + "; ".join(f"{_tolerance_text(tol)} on {', '.join(names)}"
+                     + "; ".join(f"{_tolerance_text(tol, names, result.velocities)} on {', '.join(names)}"
                                  for tol, names in result.tolerance_groups().items()))
     else:
         failure = result.metadata.get("plant_failure")
