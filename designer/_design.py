@@ -234,6 +234,22 @@ def _start_pairs(model: Model, start: Mapping[str, float] | tuple, *, default: b
     return tuple(out)
 
 
+#: An NLP (6) of more variables than this is said to take long before its first step shows.
+LARGE_NLP = 100_000
+
+
+def _large_nlp(control: Model, settings: DesignSettings) -> list[str]:
+    """A note for a horizon whose NLP is far beyond any the designer proposes (a trial's
+    ``--horizon 100000`` built and started its first solve without a word, the progress bar at 0
+    for minutes); the largest library problem has a few thousand."""
+    c = settings.controller
+    size = c.horizon * (control.n + control.m) + control.n
+    if size <= LARGE_NLP:
+        return []
+    return [f"a horizon of N = {c.horizon} intervals (T = N dt = {c.horizon * c.dt:g} s) makes an NLP of {size:,} "
+            f"variables: building it and its first solve may take many minutes before the first step shows."]
+
+
 def _start_items(start, names: list[str]) -> list:
     """``(name, value)`` pairs from a start given as pairs or as a whole state vector (in the
     order of the controlled system's states, as :func:`designer.simulate` takes it)."""
@@ -351,6 +367,7 @@ def _design(model: Model, settings: DesignSettings, progress) -> "Design":
     start = settings.closed_loop.start
     start = _start_pairs(control, default_start(control) if start is None else start, default=start is None)
     notes += _unwrapped_angles(control, start)
+    notes += _large_nlp(control, settings)
     _check_named_settings(control, settings)
     return Design(model=model, settings=settings, analysis=analysis, certificate=certificate, start=start, notes=tuple(notes))
 

@@ -130,6 +130,13 @@ def test_a_start_is_a_mapping_or_a_whole_state_vector_and_anything_else_is_a_cle
         analyze("unicycle.toml")
 
 
+def test_a_huge_horizon_is_said_to_take_long_before_its_first_step():
+    d = design(load_model("unicycle"), {"certify": False, "horizon": 100000})
+    assert any("makes an NLP of 700,005 variables" in note for note in d.notes)
+    assert "700,005 variables" in d.report()  # printed before the closed loop starts
+    assert not [n for n in design(load_model("unicycle"), {"certify": False}).notes if "NLP" in n]
+
+
 def test_a_start_outside_the_bounds_is_refused():
     from designer.errors import DomainError
 
