@@ -47,7 +47,7 @@ import sympy as sp
 from ..control import _restarts, _scaling
 from ..control.controller import MPCController
 from ._text import powers_of_ten
-from ..control.settings import PLANT_TOLERANCE, ControllerSettings
+from ..control.settings import PLANT_RELATIVE_TOLERANCE, PLANT_TOLERANCE, ControllerSettings
 from ..errors import ModelError, SettingsError
 from ._templating import load_template
 
@@ -487,6 +487,7 @@ def render_controller_module(
         design_duration=None if design_duration is None else float(design_duration),
         start=start,
         plant_tolerance=float(plant_tolerance),
+        plant_relative_tolerance=PLANT_RELATIVE_TOLERANCE,
         restart_code=_library_code(_restarts, "# Peak speeds"),
         scaling_code=_library_code(_scaling, "# Sizes of the dilation"),
         brake_states=_pylit(None if ctrl.brake is None else list(ctrl.brake.states)),
