@@ -110,8 +110,10 @@ class FallbackPlans:
             U = U.copy()
             U[-1] = self._brake_input(X[-2])
             X[-1] = np.array(self.F(X[-2], U[-1])[0]).ravel()
-        slack = _MEASURED_SLACK
-        if not (np.all(np.isfinite(X)) and np.all(X[1:] >= self.x_lb - slack) and np.all(X[1:] <= self.x_ub + slack)):
+        # as far past a bound as a measured state may lie (bound_margin): relative to the bound
+        lo = self.x_lb - np.vectorize(bound_margin)(self.x_lb)
+        hi = self.x_ub + np.vectorize(bound_margin)(self.x_ub)
+        if not (np.all(np.isfinite(X)) and np.all(X[1:] >= lo) and np.all(X[1:] <= hi)):
             return None
         w = self._join(np.clip(X, self.x_lb, self.x_ub), U)
         value = float(self._J_fun(w))
