@@ -38,10 +38,10 @@ LIBRARY = ("unicycle", "brockett", "hovercraft", "diffdrive-dynamic", "chained-4
 #: generic system and the perpendicular trailers, are the symbolic benchmarks' cases).
 OWN = tuple(str(ROOT / "benchmarks" / "models" / f"{name}.toml")
             for name in ("front-wheel-car", "offset-point-robot", "unicycle-trailer", "off-axle-trailer",
-                         "robot-two-trailers", "skid-steer-wheels")) + (
-    # found by new-user trials: a turning radius of 4.6 m, and a 1.5 m car with a 2 m trailer
-    # (tests/models/, a test parks each too)
-    str(ROOT / "tests" / "models" / "long-car.toml"), str(ROOT / "tests" / "models" / "car-long-trailer.toml"))
+                         "robot-two-trailers", "skid-steer-wheels")) + tuple(
+    # found by new-user trials: a turning radius of 4.6 m, a 1.5 m car with a 2 m trailer (a
+    # test parks each too), and a unicycle pushed by a force on a mass of 4, parked facing north
+    str(ROOT / "tests" / "models" / f"{name}.toml") for name in ("long-car", "car-long-trailer", "north-unicycle"))
 #: The paper's vehicles, whose files state the paper's settings (nothing is proposed for them).
 PAPER = ("diffdrive", "boat", "car")
 

@@ -143,10 +143,16 @@ def test_without_a_c_compiler_jit_falls_back_to_the_same_problem_uncompiled(monk
     assert sol.u[0] == pytest.approx(-K, abs=1e-9) and sol.value == pytest.approx(P, rel=1e-9)
 
 
-def test_measured_state_may_cross_a_bound_by_the_solver_tolerance():
+def test_a_measured_state_past_a_bound_is_steered_back():
+    """The plant is where it is: a trial's rolling ball left the prediction past its pitch bound by
+    6e-4 rad, and the design stopped with exit 2.  A start must lie inside."""
     ctrl = build_controller(integrator_model(), x**2 + u**2, ControllerSettings(state_bounds={"x": 2}))
     assert ctrl.solve([2.0 + 1e-9]).success
-    with pytest.raises(DomainError, match="outside its bounds"):
+    sol = ctrl.solve([2.05])  # within PAST_BOUND max(1, |bound|) = 0.1 of it
+    assert sol.success and np.all(np.abs(sol.x_pred[1:]) <= 2 + 1e-6) and sol.x_pred[0, 0] == 2.05
+    with pytest.raises(DomainError, match="steered back from up to 0.05 max"):
+        ctrl.solve([2.5])  # far past it the model may not hold (a steering angle beyond pi/2)
+    with pytest.raises(DomainError, match="start inside the bounds"):
         ctrl.check_state([2.0 + 1e-9])  # a start must lie inside
 
 
@@ -310,7 +316,7 @@ def test_bounds_that_exclude_the_setpoint():
 def test_start_outside_the_domain():
     ctrl = build_controller(integrator_model(), x**2 + u**2, ControllerSettings(state_bounds={"x": 2}))
     with pytest.raises(DomainError, match="outside its bounds"):
-        ctrl.solve([3.0])
+        ctrl.check_state([3.0])  # a start (solve() takes it: a measured state is where the plant is)
     with pytest.raises(DomainError, match="not finite"):
         ctrl.solve([math.nan])
     phi, v = sp.symbols("phi v")

@@ -463,3 +463,27 @@ def test_the_path_plot_spaces_poses_along_the_path_and_sizes_arrows_by_it():
     extents = [max(p.get_extents().width, p.get_extents().height) for p in ax.patches]
     display = ax.transData.transform([[1e-5, 0.0]])[0, 0] - ax.transData.transform([[0.0, 0.0]])[0, 0]
     assert ax.patches and max(extents) < 0.5 * abs(display)  # each arrow far shorter than the 10 um path
+
+
+def test_a_measured_state_the_controller_refuses_ends_the_run_and_keeps_it():
+    """A trial's rolling ball crossed its pitch bound mid-run and the design stopped with exit 2
+    and nothing written: a measured state the controller refuses ends the run as a plant
+    failure does, kept, and not parked."""
+    from designer.errors import DomainError
+    from designer.products.report import format_closed_loop
+
+    ctrl = integrator_controller(state_bounds={"x": 2})
+    solve, calls = ctrl.solve, []
+
+    def refusing(state):
+        calls.append(1)
+        if len(calls) == 3:
+            raise DomainError("the state lies outside the domain: x = 9 is outside its bounds [-2, 2]")
+        return solve(state)
+
+    ctrl.solve = refusing
+    res = simulate(ctrl, [1.0], 2.0, progress=False)
+    assert res.u.shape[0] == 2 and not res.settled
+    failure = res.metadata["plant_failure"]
+    assert failure.startswith("the controller cannot solve from the state measured at t = 0.2 s") and "x = 9" in failure
+    assert "x = 9" in format_closed_loop(res)

@@ -42,7 +42,7 @@ import sympy as sp
 
 from ._brake import brake_map
 from ._casadi import to_casadi_function
-from ._fallbacks import _MEASURED_SLACK, ITERATE_APPLIED, FallbackPlans, _Attempt, bound_margin
+from ._fallbacks import ITERATE_APPLIED, FallbackPlans, _Attempt, bound_margin
 from ._restarts import manoeuvre_guesses
 from ._scaling import axis_cost, dilation_sizes
 from ._sigint import _SigintWatch
@@ -58,6 +58,11 @@ _IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 #: A start where the dynamics' derivatives exceed this is on a pole of the model (tan(pi/2)
 #: is 1.6e16 in double precision): the plant would fail in the first interval.
 SINGULAR_SLOPE = 1e12
+#: How far past a state bound (relative to ``max(1, |bound|)``) a measured state is still solved
+#: from: a plant that leaves the prediction, by model error or between samples, is steered back
+#: (a trial's rolling ball crossed its pitch bound 1.2 by 6e-4 rad, and the run stopped); far
+#: past a bound the model may not hold (a steering angle beyond pi/2, a pole of tan).
+PAST_BOUND = 0.05
 
 
 @dataclass(frozen=True)
@@ -404,9 +409,11 @@ class MPCController(FallbackPlans):
         ----------
         x: the state.
         slack: how far (relative to ``max(1, |bound|)``) the state may lie outside a
-            state bound.  A start must lie inside (0); a measured state in closed loop
-            may cross a bound by the solver's tolerance, as the plan it follows does
-            (:meth:`solve` allows ``1e-6``).
+            state bound.  A start must lie inside (0); a measured state in closed loop is
+            where the plant is (:meth:`solve` passes :data:`PAST_BOUND`): the bounds constrain
+            the plan's ``x_1 ... x_N``, and a plant that left the prediction a little past a
+            bound (a trial's rolling ball, by 6e-4 rad at 5.4 s) is steered back, not refused;
+            far past one (a steering angle beyond a pole of ``tan``) it is refused.
 
         Raises
         ------
@@ -446,7 +453,9 @@ class MPCController(FallbackPlans):
             nm, v, lo, hi = outside[0]
             raise DomainError(
                 f"the state lies outside the domain: {nm} = {v} is outside its bounds [{lo}, {hi}]; "
-                "start inside the bounds (a measured state may cross them only by the solver's tolerance).",
+                + ("start inside the bounds." if slack == 0 else
+                   f"a measured state is steered back from up to {slack:g} max(1, |bound|) past a bound, not from "
+                   "farther (the model may not hold there)."),
                 entry=nm,
             )
         zero = np.zeros(self.m)
@@ -477,12 +486,14 @@ class MPCController(FallbackPlans):
     def solve(self, x: Sequence[float]) -> Solution:
         """Solve (6) from the measured state ``x`` and return the :class:`Solution`.
 
-        ``x`` is validated first (:meth:`check_state`, with the solver's tolerance as
-        slack on the bounds): ``SettingsError`` or ``DomainError`` before any solve.  A
+        ``x`` is validated first (:meth:`check_state`: finite, inside the model's domain; a
+        measured state up to :data:`PAST_BOUND` past a state bound is solved from, the plan's
+        next states inside):
+        ``SettingsError`` or ``DomainError`` before any solve.  A
         solve that does not converge is returned with ``success=False`` and the solver's
         ``status`` (the closed loop records it as a failed step), never as a solution.
         """
-        x = self.check_state(x, slack=_MEASURED_SLACK)
+        x = self.check_state(x, slack=PAST_BOUND)  # a measured state a little past a bound: steer it back
         s = self.settings
         shifted = self._shifted(x) if self._previous is not None else None
         warm = shifted is not None and s.warm_start != "none"

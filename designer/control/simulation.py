@@ -37,7 +37,7 @@ from ._tolerances import ANGLE_TOLERANCE, LENGTH_TOLERANCE, default_accuracy, de
 from ._fallbacks import KEPT_SHIFT_STATUS, REST_STATUS, bound_margin
 from .controller import MPCController
 from .settings import PLANT_RELATIVE_TOLERANCE, PLANT_TOLERANCE
-from ..errors import SettingsError
+from ..errors import DomainError, SettingsError
 
 __all__ = [
     "ANGLE_TOLERANCE", "LENGTH_TOLERANCE", "STALL_FALL", "VALUE_RISE_TOLERANCE", "VALUE_STEP_TOLERANCE",
@@ -661,7 +661,12 @@ def simulate(
     sigint = _SigintWatch().__enter__()
     try:
         for k in range(K):
-            sol = controller.solve(X[k])
+            try:
+                sol = controller.solve(X[k])
+            except DomainError as exc:  # the start was checked: a measured state the controller refuses
+                # (far past a bound, or outside the model's domain) ends the run, which is kept
+                plant_failure = f"the controller cannot solve from the state measured at t = {t[k]:g} s: {exc}"
+                break
             U[k], V[k], its[k], st[k], ok[k] = sol.u, sol.value, sol.iterations, sol.solve_time, sol.success
             restarts[k], restarted[k] = sol.restarts, sol.restarted
             status.append(sol.status)

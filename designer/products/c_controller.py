@@ -52,7 +52,7 @@ import numpy as np
 
 from ..control._scaling import axis_cost
 from ..control._transcription import rk4
-from ..control.controller import MPCController
+from ..control.controller import PAST_BOUND, MPCController
 from ..control.simulation import default_accuracy
 from ..errors import SettingsError
 from ._files import OutputFolder, marker_line
@@ -327,6 +327,7 @@ def _context(controller: MPCController, solver: str, has_warm: bool, start: np.n
         "scale": _c_double(1.0 if scale == "value" else float(scale)),
         "tolerance": _c_double(s.tolerance),
         "tol_pr": _c_double(tol_pr),
+        "past_bound": _c_double(PAST_BOUND),
         "tol_du": _c_double(tol_du),
         "kkt": int(solver == "sqpmethod"),
         "scaled": int(s.variable_scaling == "dilation"),

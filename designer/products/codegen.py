@@ -45,7 +45,7 @@ import numpy as np
 import sympy as sp
 
 from ..control import _restarts, _scaling
-from ..control.controller import MPCController
+from ..control.controller import PAST_BOUND, MPCController
 from ._text import powers_of_ten
 from ..control.settings import PLANT_RELATIVE_TOLERANCE, PLANT_TOLERANCE, ControllerSettings
 from ..errors import ModelError, SettingsError
@@ -488,6 +488,7 @@ def render_controller_module(
         start=start,
         plant_tolerance=float(plant_tolerance),
         plant_relative_tolerance=PLANT_RELATIVE_TOLERANCE,
+        past_bound=PAST_BOUND,
         restart_code=_library_code(_restarts, "# Peak speeds"),
         scaling_code=_library_code(_scaling, "# Sizes of the dilation"),
         brake_states=_pylit(None if ctrl.brake is None else list(ctrl.brake.states)),
