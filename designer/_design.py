@@ -18,6 +18,7 @@ design's products into a folder.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from dataclasses import dataclass
 from functools import cached_property
@@ -41,7 +42,8 @@ __all__ = ["Design", "DesignFiles", "PARKING_OFFSET", "default_start", "design",
 
 PARKING_OFFSET = (-1.5, 0.75)
 """Default start of a closed loop, relative to the setpoint, on the declared position
-``(x, y)``: the parking manoeuvre of the paper's Section 5."""
+``(x, y)``, in the frame of the parked heading (behind it and to its left): the parking
+manoeuvre of the paper's Section 5, whose vehicles park facing east."""
 
 FIRST_STATE_OFFSET = 0.5
 """Default start displacement of the first state for a model that declares no position."""
@@ -51,18 +53,31 @@ def default_start(model: Model) -> tuple[tuple[str, float], ...]:
     """The default start of the closed loop, absolute, ``((name, value), ...)``.
 
     The paper's parking offsets :data:`PARKING_OFFSET` from the setpoint on the position
-    the model declares (``[pose]``); for a model without one, the first state displaced
-    by :data:`FIRST_STATE_OFFSET`.  States not listed start at the setpoint.
+    the model declares (``[pose]``), turned by the parked heading where one is declared: the
+    same vehicle then starts the same manoeuvre whichever way it parks (read in the world's
+    axes, a vehicle parked facing north started 1.5 m to its side, the hard direction, and a
+    trial's towing robot stood still there); for a model without a position, the first state
+    displaced by :data:`FIRST_STATE_OFFSET`.  States not listed start at the setpoint.
 
     >>> from designer.model import load_model
     >>> default_start(load_model("unicycle"))
     (('x', -1.5), ('y', 0.75))
+    >>> default_start(load_model("unicycle").with_setpoint({"theta": "pi/2"}))  # 1.5 m behind, 0.75 m left
+    (('x', -0.75), ('y', -1.5))
     """
     setpoint = {s.name: float(v) for s, v in zip(model.states, model.setpoint)}
     if model.pose is not None and model.pose.position is not None:
-        return tuple((name, setpoint[name] + off) for name, off in zip(model.pose.position, PARKING_OFFSET))
+        heading = setpoint[model.pose.heading] if model.pose.heading else 0.0
+        back, left = PARKING_OFFSET
+        offset = (back * math.cos(heading) - left * math.sin(heading), back * math.sin(heading) + left * math.cos(heading))
+        return tuple((name, _tidy(setpoint[name] + off)) for name, off in zip(model.pose.position, offset))
     first = model.states[0].name
     return ((first, setpoint[first] + FIRST_STATE_OFFSET),)
+
+
+def _tidy(value: float) -> float:
+    """``value`` without the round-off of a quarter turn (``cos(pi/2)`` is 6e-17)."""
+    return round(value, 12) + 0.0
 
 
 @dataclass(frozen=True)

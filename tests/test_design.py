@@ -109,8 +109,9 @@ def test_start_leaves_unlisted_states_at_the_setpoint():
     assert dict(d.start) == {"y": 0.5}
     res = d.simulate(duration=0.1, progress=False)
     assert res.x[0] == pytest.approx([1.0, 0.5, np.pi / 2, 0.0, 0.0])
-    # the default start: the parking offsets from the setpoint, on the declared position
-    assert dict(design(model, {"certify": False}).start) == {"x": -0.5, "y": 0.75}
+    # the default start: the parking offsets from the setpoint on the declared position, in the
+    # parked heading's frame: facing north, 1.5 m behind (south) and 0.75 m to the left (west)
+    assert dict(design(model, {"certify": False}).start) == {"x": 0.25, "y": -1.5}
 
 
 def test_a_start_is_a_mapping_or_a_whole_state_vector_and_anything_else_is_a_clear_error():

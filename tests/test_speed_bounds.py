@@ -99,7 +99,9 @@ def test_a_plant_that_left_its_domain_is_said_with_what_to_try(monkeypatch):
     monkeypatch.setattr(proposal, "RANGE_PER_INTERVAL", 100.0)  # the old bound, |w| <= 1 / dt
     # and the old horizon of 6 s (the proposal's now holds two quarter turns), without restarts and
     # fallback plans (standing still among them, they now steer this run clear of the failure)
-    settings = {"certify": False, "horizon": 30, "dt": 0.2, "restarts": 0, "fallbacks": False}
+    # and the trial's start (the default start read in the world's axes, before 2026-12-25)
+    settings = {"certify": False, "horizon": 30, "dt": 0.2, "restarts": 0, "fallbacks": False,
+                "start": {"x": -1.5, "y": 0.75}}
     result = design(load_model(str(LONG_CAR)), settings).simulate(duration=12, progress=False)
     text = format_closed_loop(result)
     assert "DID NOT PARK within 8.6 s of 12 s (the plant failed)" in text
@@ -142,7 +144,8 @@ def test_an_asymmetric_bound_is_read_over_its_whole_range():
 
 
 def test_the_long_car_parks_with_the_proposed_settings():
-    """As `designer design tests/models/long-car.toml` with no flags: exit 0 (settled at 132 s)."""
+    """As `designer design tests/models/long-car.toml` with no flags: exit 0 (settled at 114 s, from 1.5 m
+    behind and 0.75 m beside its parking pose; at 132 s from 1.5 m beside it, before 2026-12-25)."""
     d = design(load_model(str(LONG_CAR)), {"certify": False})
     result = d.simulate(progress=False)
     summary = result.summary()
