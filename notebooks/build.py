@@ -481,8 +481,8 @@ NEW_VEHICLE = [
 * **G(q)**, one line per state with the entries of the line separated by commas (`cos(theta), 0`), or,
   for a system with drift (choose *with drift* as model kind), **f(x, u)** with one entry per line;
 * the **setpoint** (states not named are 0), **state bounds** (`phi = pi/3` means $|\\varphi| \\le \\pi/3$);
-* the **actuation** $\\dot v = \\operatorname{diag}(D)\\,u$: without it the form still analyses the
-  kinematics but cannot build a controller (it is built for the second-order extension (5));
+* the **actuation** $\\dot v = \\operatorname{diag}(D)\\,u$: without it the controller is built for the
+  second-order extension (5) with unit gains, $\\dot v = u$, and the report says so;
 * the controller's sampling time, horizon and input bounds, and the closed loop's start and duration.
 
 Or start from a library model with the drop-down. Then

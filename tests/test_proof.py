@@ -286,3 +286,16 @@ def test_a_negative_setpoint_reads_as_a_sum_in_the_deviation():
 
     run = SimpleNamespace(setpoint=[2.0, -1.0, -math.pi / 2, 0.0], state_names=("x", "y", "theta", "v"))
     assert [_deviation(n, run) for n in run.state_names] == ["x - 2", "y + 1", r"\theta + \frac{\pi}{2}", "v"]
+
+
+def test_a_long_component_of_identity_2_is_set_on_two_lines():
+    """A trial's towing robot: h_4 on one line ran 218 pt past the page."""
+    import sympy as sp
+
+    from designer.products.proof import LONG_ROW, _homogeneity_rows
+
+    z, v, w, a, d = sp.symbols("z2 v w a d")
+    short, long = (_homogeneity_rows([z], [v, w], [h], [2], [1, 1], 0)[0]
+                   for h in (v * z, sum(a**k * w * z**2 / d**k for k in range(1, 6))))
+    assert " \\\\\n  &= " not in short and short.count("&=") == 1
+    assert long.count("&=") == 2 and " \\\\\n  &= \\alpha" in long and len(long) > LONG_ROW

@@ -358,6 +358,13 @@ def test_a_stalled_run_is_told_and_not_sent_to_run_longer():
     text = format_closed_loop(stalled)
     assert "stalled: from t = 3.00 s to the end the value fell by less than 0.1 %" in text
     assert "a longer run" not in text and "--horizon 60 --dt 1" in text
+    assert "chatter" not in text  # its input stood still
+    # a trial's towing robot held still with its torque swinging between its bounds at every step
+    from dataclasses import replace
+
+    swinging = replace(stalled, u=np.array([[0.5]] * 3 + [[(-1.0) ** k * 19.2] for k in range(13)]))
+    assert "not at rest: its inputs chatter, u switching its sign at 12 of 12 steps (up to |u| = 19.2)" in \
+        format_closed_loop(swinging)
     # still falling at the end: no stall, and a longer run is worth trying
     slow = _synthetic([10.0 ** -k for k in range(16)], x_end=0.17)
     assert slow.summary()["value_stalled_since"] is None

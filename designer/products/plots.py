@@ -108,6 +108,10 @@ def plot_path(res: "SimulationResult", *, poses: int = 12, length: float | None 
                      length_includes_head=True, color="C1", alpha=0.8)
     ax.plot([x[0]], [y[0]], "o", color="C0", ms=6, label="start")
     ax.plot([res.setpoint[ix]], [res.setpoint[iy]], "k+", ms=12, label="setpoint")
+    if ith is not None:  # the heading to park in
+        ax.arrow(res.setpoint[ix], res.setpoint[iy], length * math.cos(res.setpoint[ith]),
+                 length * math.sin(res.setpoint[ith]), width=0.05 * length, length_includes_head=True,
+                 color="k", alpha=0.6)
     # a declared position is a length, judged in metres (the 1 mm tolerance); other states are not
     unit = " in m" if declared is not None else ""
     ax.set_xlabel(f"{res.state_names[ix]}{unit}")
@@ -132,7 +136,10 @@ def plot_result(res: "SimulationResult") -> "Figure":
     groups = [[n for n in res.state_names if n not in velocities]] + ([velocities] if velocities else [])
     for ax, names, label in zip(axes, groups, ("states", "velocities") if velocities else ("states",)):
         for name in names:
-            ax.plot(res.fine_t, res.fine_x[:, res.state_names.index(name)], label=name)
+            i = res.state_names.index(name)
+            line, = ax.plot(res.fine_t, res.fine_x[:, i], label=name)
+            if res.setpoint[i] != 0:  # where it should end: at 0 the axis shows it
+                ax.axhline(res.setpoint[i], color=line.get_color(), ls=":", lw=1.0)
         ax.set_ylabel(label)
         ax.legend(ncol=3, fontsize="small")
     inputs, value = axes[-2], axes[-1]

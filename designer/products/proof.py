@@ -143,6 +143,10 @@ def _model_context(model) -> dict:
     return ctx
 
 
+#: LaTeX characters of a component of identity (2) beyond which its two sides get lines of their own.
+LONG_ROW = 160
+
+
 def _homogeneity_rows(states, inputs, h, r, s, tau, *, name: str = "h", start: int = 0) -> list[str]:
     """Identity (2) component by component: ``h_j(Lambda x, Delta u) = alpha^(r_j + tau) h_j(x, u)``."""
     weights = dict(zip(states, r)) | dict(zip(inputs, s))
@@ -158,7 +162,11 @@ def _homogeneity_rows(states, inputs, h, r, s, tau, *, name: str = "h", start: i
         power = _alpha_power(sp.sympify(rj) + tau)
         # a sum or a negative term times the power needs its parentheses: alpha^2 (-a - b), not alpha^2 - a - b
         factor = rf"\left({_tex(hj)}\right)" if power and (hj.is_Add or hj.could_extract_minus_sign()) else _tex(hj)
-        rows.append(f"{lhs} &= {_dilated_latex(hj, weights)} = {power}\\,{factor}")
+        dilated = _dilated_latex(hj, weights)
+        # a long component on one line ran 218 pt past the page (a trial's towing robot): the
+        # dilated form and its factored power on lines of their own
+        joint = " \\\\\n  &" if len(dilated) + len(factor) > LONG_ROW else " "
+        rows.append(f"{lhs} &= {dilated}{joint}= {power}\\,{factor}")
     return rows
 
 

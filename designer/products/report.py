@@ -200,6 +200,28 @@ def rise_text(factor: float) -> str:
     return f"{100 * (factor - 1):.2g} %" if factor < 2 else f"a factor {factor:.3g}"
 
 
+def _chatter(result, since: float) -> str:
+    """``"; not at rest: its inputs chatter, u2 switching its sign at 275 of 276 steps ..."`` where
+    an input flips its sign at most steps of a stall: a trial's towing robot sat still to 1.4 cm
+    with its turning torque swinging between its bounds at every step, which "held short" alone
+    did not tell."""
+    import numpy as np
+
+    U = result.u[int(np.searchsorted(result.t, since)):]
+    if U.shape[0] < 4:
+        return ""
+    said = []
+    for j, name in enumerate(result.input_names):
+        sign = np.sign(U[:, j])
+        flips = int(np.count_nonzero(sign[1:] * sign[:-1] < 0))
+        # at rest an input's round-off flips its sign too: a chatter swings at a run's scale
+        swings = np.median(np.abs(U[:, j])) > 0.01 * np.max(np.abs(result.u[:, j]))
+        if flips > (U.shape[0] - 1) / 2 and swings:
+            said.append(f"{name} switching its sign at {flips} of {U.shape[0] - 1} steps (up to |{name}| = "
+                        f"{np.max(np.abs(U[:, j])):.3g})")
+    return "; not at rest: its inputs chatter, " + ", ".join(said) if said else ""
+
+
 def _remedies(result, stalled: bool) -> str:
     """What to try after a run that did not park, with this run's numbers (``stalled``: its value
     stopped falling, and a longer run is not among them)."""
@@ -298,7 +320,7 @@ def format_closed_loop(result) -> str:
         level = f" (at {result.V[-1] / result.V[0]:.1e} V(0))" if result.V[0] > 0 else ""
         lines.append(f"  stalled: from t = {stall:.2f} s to the end the value fell by less than "
                      f"{100 * STALL_FALL:g} %{level}: the loop is held short of the setpoint, in a local optimum of the "
-                     "horizon's problem, and running longer will not move it")
+                     f"horizon's problem, and running longer will not move it{_chatter(result, stall)}")
     later = s.get("failed_steps_after_settling") or 0
     lines.append(f"  failed solves: {s['failed_steps']} of {s['steps']}"
                  + (f" ({later} of them after the run settled)" if later else "")
