@@ -70,14 +70,10 @@ def default_start(model: Model) -> tuple[tuple[str, float], ...]:
         heading = setpoint[model.pose.heading] if model.pose.heading else 0.0
         back, left = PARKING_OFFSET
         offset = (back * math.cos(heading) - left * math.sin(heading), back * math.sin(heading) + left * math.cos(heading))
-        return tuple((name, _tidy(setpoint[name] + off)) for name, off in zip(model.pose.position, offset))
+        # the offset without the round-off of a quarter turn (cos(pi/2) is 6e-17)
+        return tuple((name, setpoint[name] + round(off, 12) + 0.0) for name, off in zip(model.pose.position, offset))
     first = model.states[0].name
     return ((first, setpoint[first] + FIRST_STATE_OFFSET),)
-
-
-def _tidy(value: float) -> float:
-    """``value`` without the round-off of a quarter turn (``cos(pi/2)`` is 6e-17)."""
-    return round(value, 12) + 0.0
 
 
 @dataclass(frozen=True)

@@ -486,11 +486,9 @@ class MPCController(FallbackPlans):
     def solve(self, x: Sequence[float]) -> Solution:
         """Solve (6) from the measured state ``x`` and return the :class:`Solution`.
 
-        ``x`` is validated first (:meth:`check_state`: finite, inside the model's domain; a
-        measured state up to :data:`PAST_BOUND` past a state bound is solved from, the plan's
-        next states inside):
-        ``SettingsError`` or ``DomainError`` before any solve.  A
-        solve that does not converge is returned with ``success=False`` and the solver's
+        ``x`` is validated first (:meth:`check_state`: finite, inside the model's domain, at
+        most :data:`PAST_BOUND` past a state bound, from where the plan's next states return
+        inside): ``SettingsError`` or ``DomainError`` before any solve.  A solve that does not converge is returned with ``success=False`` and the solver's
         ``status`` (the closed loop records it as a failed step), never as a solution.
         """
         x = self.check_state(x, slack=PAST_BOUND)  # a measured state a little past a bound: steer it back
