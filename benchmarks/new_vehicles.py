@@ -34,11 +34,12 @@ from designer.proposal import depth  # noqa: E402
 
 LIBRARY = ("unicycle", "brockett", "hovercraft", "diffdrive-dynamic", "chained-4", "car-trailer-1",
            "chained-5", "car-trailer-2")
-#: The vehicles of ``benchmarks/models/`` (its other files, the cars with 4 and 5 trailers, the
-#: generic system and the perpendicular trailers, are the symbolic benchmarks' cases).
+#: The vehicles of ``benchmarks/models/`` (its other files: the cars with 4 and 5 trailers, the
+#: generic system and the perpendicular trailers are the symbolic benchmarks' cases; the long
+#: trailers of session 14 and the AGV with its cart, which does not park, are documented apart).
 OWN = tuple(str(ROOT / "benchmarks" / "models" / f"{name}.toml")
             for name in ("front-wheel-car", "offset-point-robot", "unicycle-trailer", "off-axle-trailer",
-                         "robot-two-trailers", "skid-steer-wheels")) + tuple(
+                         "robot-two-trailers", "skid-steer-wheels", "rolling-ball")) + tuple(
     # found by new-user trials: a turning radius of 4.6 m, a 1.5 m car with a 2 m trailer (a
     # test parks each too), and a unicycle pushed by a force on a mass of 4, parked facing north
     str(ROOT / "tests" / "models" / f"{name}.toml") for name in ("long-car", "car-long-trailer", "north-unicycle"))
