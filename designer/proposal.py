@@ -517,7 +517,7 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
     """``settings`` with a proposal for every setting still at its default (origin
     ``proposed``, with the reason); stated settings are kept as they are.  ``compiler``: a
     C compiler is available (``jit`` is proposed from :data:`COMPILED` on only then).
-    Values an earlier proposal made are proposed again (:meth:`DesignSettings.without_proposals`)."""
+    Values an earlier proposal made are proposed again (:meth:`~designer.settings.DesignSettings.without_proposals`)."""
     settings = settings.without_proposals()
     stated = settings.stated()
     changes: dict[str, tuple[Any, str]] = {}

@@ -410,7 +410,7 @@ class MPCController(FallbackPlans):
         x: the state.
         slack: how far (relative to ``max(1, |bound|)``) the state may lie outside a
             state bound.  A start must lie inside (0); a measured state in closed loop is
-            where the plant is (:meth:`solve` passes :data:`PAST_BOUND`): the bounds constrain
+            where the plant is (:meth:`solve` passes ``PAST_BOUND``): the bounds constrain
             the plan's ``x_1 ... x_N``, and a plant that left the prediction a little past a
             bound (a trial's rolling ball, by 6e-4 rad at 5.4 s) is steered back, not refused;
             far past one (a steering angle beyond a pole of ``tan``) it is refused.
@@ -487,7 +487,7 @@ class MPCController(FallbackPlans):
         """Solve (6) from the measured state ``x`` and return the :class:`Solution`.
 
         ``x`` is validated first (:meth:`check_state`: finite, inside the model's domain, at
-        most :data:`PAST_BOUND` past a state bound, from where the plan's next states return
+        most ``PAST_BOUND`` past a state bound, from where the plan's next states return
         inside): ``SettingsError`` or ``DomainError`` before any solve.  A solve that does not converge is returned with ``success=False`` and the solver's
         ``status`` (the closed loop records it as a failed step), never as a solution.
         """

@@ -11,7 +11,7 @@ off that fine grid:
 * the *settling time*: from when on every state of the controlled system stays within
   its tolerance of the setpoint until the end (by default 1 mm for lengths, 1 degree for
   angles, and a speed by what it moves: 1 mm/s, 1 degree per second at unit rate;
-  :func:`~designer.control._tolerances.default_tolerances`).  A run that never settles
+  :func:`default_tolerances`).  A run that never settles
   did not park.
 
 The result is a frozen :class:`SimulationResult` of NumPy arrays with
