@@ -27,7 +27,7 @@ TIMES = {
     "01": ("20 s", "25 s"),
     "02": ("30 s", "6 minutes"),
     "03": ("1.5 minutes", "2 minutes"),
-    "04": ("15 s", "30 s"),
+    "04": ("30 s", "40 s"),
     "05": ("10 s", "30 s"),
 }
 
@@ -561,7 +561,7 @@ robot whose pose is the point $a = 0.3$ m ahead of its axle. Nothing but the kin
 pose is given; `design()` proposes the sampling time, the horizon, the cost's scaling and the run's length
 from the analysis (`docs/choosing-settings.md`) and says why. The closed loop counts as parked only if
 every state, the velocities included, stays within 1 mm (1 degree for the heading) until the end.
-The run takes about 10 s, also in quick mode.
+The run takes 10 to 20 s, also in quick mode.
 """),
     code('''
 from designer import design, model_from_toml
