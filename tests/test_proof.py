@@ -232,11 +232,12 @@ def test_a_sum_times_a_power_of_alpha_keeps_its_parentheses():
 
     path = Path(__file__).resolve().parent.parent / "benchmarks" / "models" / "skid-steer-wheels.toml"
     tex = proof_sketch(analyze(load_model(str(path))))
-    rows = re.findall(r"h_\{\d+\}\(\\Lambda_\\alpha \\boldsymbol x, \\Delta_\\alpha \\boldsymbol u\) &= .*", tex)
+    # a long component continues on a line of its own (LONG_ROW): "... \\\n  &= alpha (...)"
+    rows = re.findall(r"h_\{\d+\}\(\\Lambda_\\alpha \\boldsymbol x, \\Delta_\\alpha \\boldsymbol u\) &= .*(?:\n  &= .*)?", tex)
     assert rows
     sums = 0
     for row in rows:
-        rhs = row.rsplit(" = ", 1)[1].rstrip(" \\")
+        rhs = row.rsplit("= ", 1)[1].rstrip(" \\")
         power, _, factor = rhs.partition(r"\,")
         if power.startswith(r"\alpha") and (" + " in factor or " - " in factor or factor.startswith("-")):
             sums += 1
