@@ -8,16 +8,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
-#: A measured state may cross a state bound by this much (relative) before solve() refuses it.
-_MEASURED_SLACK = 1e-6
+#: A plan meets the state bounds to the solver's tolerance: it may cross one by this much
+#: (relative) and still count as inside (a measured state may lie farther past, ``PAST_BOUND``).
+_PLAN_SLACK = 1e-6
 
 
-def bound_margin(bound: float, slack: float = _MEASURED_SLACK) -> float:
-    """How far past ``bound`` a measured state may lie: ``slack`` relative to ``max(1, |bound|)``
-    (0 for an infinite bound)."""
+def bound_margin(bound: float, slack: float = _PLAN_SLACK) -> float:
+    """How far past ``bound`` a state may lie: ``slack`` relative to ``max(1, |bound|)`` (0 for
+    an infinite bound); by default the solver's tolerance on a plan."""
     return slack * max(1.0, abs(bound)) if math.isfinite(bound) else 0.0
 #: The status of a step that applied the shifted plan because the solve ended above it.
 KEPT_SHIFT_STATUS = "shifted plan (below the solve's)"
@@ -46,6 +48,14 @@ class _Attempt:
 class FallbackPlans:
     """The rolled-out plans of :class:`~designer.control.controller.MPCController` (a mixin: it
     uses the controller's interval map ``F``, rollout, bounds, brake and cost)."""
+
+    @cached_property
+    def _plan_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state bounds widened by the solver's tolerance (:func:`bound_margin`), relative to
+        each bound: a rolled-out plan inside them is inside the bounds (computed once, the
+        bounds are the controller's)."""
+        margin = np.vectorize(bound_margin)
+        return self.x_lb - margin(self.x_lb), self.x_ub + margin(self.x_ub)
 
     def _at_rest(self, x: np.ndarray, found: "_Attempt") -> "_Attempt | None":
         """The plan that stops and stands still, rolled out from ``x``: the velocity states braked to
@@ -110,9 +120,7 @@ class FallbackPlans:
             U = U.copy()
             U[-1] = self._brake_input(X[-2])
             X[-1] = np.array(self.F(X[-2], U[-1])[0]).ravel()
-        # as far past a bound as a measured state may lie (bound_margin): relative to the bound
-        lo = self.x_lb - np.vectorize(bound_margin)(self.x_lb)
-        hi = self.x_ub + np.vectorize(bound_margin)(self.x_ub)
+        lo, hi = self._plan_box
         if not (np.all(np.isfinite(X)) and np.all(X[1:] >= lo) and np.all(X[1:] <= hi)):
             return None
         w = self._join(np.clip(X, self.x_lb, self.x_ub), U)

@@ -418,7 +418,7 @@ def bounds_left_between_samples(fine_x: np.ndarray, lower: np.ndarray, upper: np
     """Per state whose plant trajectory left its bounds, ``[lowest, highest, lower, upper]``:
     the controller enforces the bounds at the samples only, and between them the plant may
     overshoot (a bicycle steering ``delta`` in ``[-0.3, 0.6]`` reached -0.356 and 0.612).
-    Excursions within a measured state's slack (``designer.control._fallbacks.bound_margin``)
+    Excursions within the solver's tolerance on a plan (``designer.control._fallbacks.bound_margin``)
     are not counted.
 
     >>> import numpy as np
