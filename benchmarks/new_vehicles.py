@@ -1,6 +1,6 @@
 """Do vehicles nobody tuned park?  ``designer design MODEL`` with no tuning flags, measured.
 
-Run by hand: ``python benchmarks/new_vehicles.py [--only NAME] [--budget SECONDS]``.
+Run by hand: ``python benchmarks/new_vehicles.py [--only NAME[,NAME...]] [--budget SECONDS]``.
 
 For each library model and each model of ``benchmarks/models/`` (vehicles that are not in
 the library) this runs what ``designer design MODEL`` runs, with the settings the model file
@@ -97,7 +97,7 @@ def measure(spec: str, budget: float) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--only", default=None, help="substring filter on the model names")
+    ap.add_argument("--only", default=None, help="substring filter on the model names (several separated by commas)")
     ap.add_argument("--budget", type=float, default=TARGET, help="wall seconds per design before its run is cut")
     args = ap.parse_args()
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}")
@@ -106,7 +106,7 @@ def main() -> int:
     ok, cut = True, False
     for spec in (*LIBRARY, *OWN, *PAPER):
         name = Path(spec).stem if spec.endswith(".toml") else spec
-        if args.only and args.only not in name:
+        if args.only and not any(part in name for part in args.only.split(",")):
             continue
         r = measure(spec, args.budget)
         cut |= r["interrupted"]

@@ -733,7 +733,10 @@ def propose_settings(analysis, settings: DesignSettings, *, compiler: bool = Fal
             "(state --state-tolerances for a finer test)",
         )
     if "jit" not in stated and k >= COMPILED:
-        if compiler:
+        if settings.controller.integrator != "rk4":  # jit compiles the RK4 map: a stated integrator wins
+            changes["jit"] = (False, f"the integrator {settings.controller.integrator!r} is stated, and only the RK4 "
+                                     "interval map is compiled")
+        elif compiler:
             changes["jit"] = (True, "the interval map and its derivatives compiled to C (gcc): each solve takes a fifth "
                                     "to a twentieth of its time without")
         else:

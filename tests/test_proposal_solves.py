@@ -39,6 +39,27 @@ def test_the_controller_is_compiled_from_degree_3_where_a_compiler_is_found(monk
     assert stated.settings.controller.jit is False and stated.settings.origin("jit").origin == "argument"
 
 
+def test_a_stated_integrator_other_than_rk4_is_not_compiled(tmp_path, capsys):
+    """jit compiles the RK4 interval map: a stated CVODES or collocation integrator used to be
+    refused for a jit the user never set ("jit=True compiles the RK4 interval map"), exit 2.
+    (CVODES is only proposed here, not solved: its first solve at degree 3 takes minutes.)"""
+    cvodes = design(load_model("chained-4"), {"certify": False, "integrator": "cvodes"}).settings
+    assert cvodes.controller.jit is False and "'cvodes' is stated" in cvodes.origin("jit").why
+    integrator = "collocation"
+    d = design(load_model("chained-4"), {"certify": False, "integrator": integrator})
+    o = d.settings.origin("jit")
+    assert d.settings.controller.jit is False and o.origin == "proposed" and repr(integrator) in o.why
+    assert d.controller.solve([0.5, 0.0, 0.0, 0.0, 0.0, 0.0]).value > 0
+    report = d.report()
+    assert "jit                 False" in report and f"the integrator {integrator!r} is stated" in report
+    assert "steps               4 finite elements per interval" in report
+    from designer.cli import main
+
+    code = main(["controller", "chained-4", "--integrator", integrator, "--out", str(tmp_path / "c.py"), "--no-progress"])
+    out, err = capsys.readouterr()
+    assert code == 0 and (tmp_path / "c.py").exists(), err
+
+
 def test_a_stated_iteration_limit_holds_for_the_cold_solves_too():
     car = design(load_model("car"), {"certify": False, "jit": False})  # its file states 500
     assert (car.settings.controller.max_iterations, car.settings.controller.cold_max_iterations) == (500, None)

@@ -109,7 +109,7 @@ def format_report(doc: dict) -> str:
 
 #: The settings shown in a design report, in this order (the others are in analysis.json).
 _REPORTED = (
-    "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "solver_options", "integrator",
+    "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "solver_options", "integrator", "steps",
     "tolerance", "max_iterations", "cold_max_iterations", "objective_scale", "variable_scaling", "warm_start", "restarts",
     "fallbacks", "terminal_rest", "jit", "start", "duration", "state_tolerances", "plant_tolerance",
 )
@@ -151,6 +151,9 @@ def format_design_settings(d, title: str = "Settings") -> str:
                       "after a failure)") if s.origin("fallbacks").origin != "default" or s.controller.restarts else None,
         "terminal_rest": "v(T) = 0, every plan ends with the speeds at rest" if s.controller.terminal_rest
         else (None if s.origin("terminal_rest").origin == "default" else "no"),
+        # the integrator's sub-steps (RK4) or finite elements (collocation); CVODES chooses its own
+        "steps": {"rk4": f"{s.controller.steps} RK4 steps per interval",
+                  "collocation": f"{s.controller.steps} finite elements per interval"}.get(s.controller.integrator),
         "input_bounds": _bounds(s.controller.input_bounds),
         "state_bounds": _bounds(s.controller.state_bounds),
         "cost_weights": s.analysis.cost_weights,
