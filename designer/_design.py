@@ -484,6 +484,13 @@ class Rerun:
                     f"{self.value_ratio:.1e} V(0)")
         return f"the {self.duration:g} s run ended with its value still falling, at {self.value_ratio:.1e} V(0)"
 
+    def announce(self, change: Mapping[str, float]) -> str:
+        """The run after this one, by the ``change`` of :func:`run_until_parked`'s ``on_rerun``:
+        ``"with N = 60, T = 12 s"`` or ``"for 120 s"``."""
+        if "horizon" in change:
+            return f"with N = {change['horizon']:g}, T = {change['horizon'] * self.dt:g} s"
+        return f"for {change['duration']:g} s"
+
 
 def _stalled(result: "SimulationResult") -> bool:
     """A run that did not park, was not interrupted, whose plant held, and whose value stood still."""
@@ -517,6 +524,23 @@ def not_run_again(d: Design, result: "SimulationResult", reruns: tuple[Rerun, ..
     """Why a closed loop that stalled was not run again with a longer horizon, or ``None`` (it
     parked, was interrupted, or did not stall): a trial's stall at N = 120 ended with no word."""
     return _why_not_longer_horizon(d, reruns, retries) if _stalled(result) else None
+
+
+def rerun_notes(d: Design, result: "SimulationResult", reruns: tuple[Rerun, ...], retries: int) -> list[str]:
+    """What :func:`run_until_parked` did, as notes for the user: the runs before the last, a Ctrl-C
+    before an announced run began, and why a stall was not run again."""
+    notes = []
+    last = f"N = {d.settings.controller.horizon}, {d.duration:g} s"
+    if reruns:
+        notes.append(f"the closed loop was run again ({'; '.join(r.describe() for r in reruns)}); every product is "
+                     f"of the last run, {last}.")
+    if result.metadata.get("rerun_not_started"):
+        notes.append(f"interrupted before the run with {result.metadata['rerun_not_started']} began: every product "
+                     f"is of the run before it ({last}), complete.")
+    why_not = not_run_again(d, result, reruns, retries)
+    if why_not is not None:
+        notes.append(f"the closed loop stalled and was not run again: {why_not}.")
+    return notes
 
 
 def _next_run(d: Design, result: "SimulationResult", reruns: list[Rerun], retries: int,
@@ -635,15 +659,7 @@ def write_design(
     if simulate:
         d, result, reruns = run_until_parked(d, progress=progress, retries=retries, longer_runs=longer_runs,
                                              on_rerun=on_rerun)
-        if reruns:
-            notes.append(f"the closed loop was run again ({'; '.join(r.describe() for r in reruns)}); every product is "
-                         f"of the last run, N = {d.settings.controller.horizon}, {d.duration:g} s.")
-        if result.metadata.get("rerun_not_started"):
-            notes.append(f"interrupted before the run with {result.metadata['rerun_not_started']} began: every product "
-                         f"is of the run before it (N = {d.settings.controller.horizon}, {d.duration:g} s), complete.")
-        why_not = not_run_again(d, result, reruns, retries)
-        if why_not is not None:
-            notes.append(f"the closed loop stalled and was not run again: {why_not}.")
+        notes += rerun_notes(d, result, reruns, retries)
     controller = d.controller
     files["controller"] = folder.write(
         ["controller.py"], lambda stage: write_controller_module(controller, stage / "controller.py", **d.module_options())

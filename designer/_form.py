@@ -9,11 +9,20 @@ import base64
 import html
 import re
 from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 import sympy as sp
 
 from .errors import DesignerError, DomainError, FieldError, NotBracketGenerating
+
+@dataclass(frozen=True)
+class Entries:
+    """What the form holds, read and checked: the model and the settings of its design."""
+
+    model: Any
+    settings: Any
+
 
 #: The form's fields: key -> (label, placeholder, multi-line).
 FIELDS: Mapping[str, tuple[str, str, bool]] = {

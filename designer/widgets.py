@@ -70,15 +70,14 @@ import html
 import signal
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 import sympy as sp
 
 from ._form import (
     FIELDS,
+    Entries,
     _assignments,
     _bounds,
     _names,
@@ -126,14 +125,6 @@ _KINDS = (("driftless: qdot = G(q) v", "driftless"), ("with drift: xdot = f(x, u
 _EXPORTS = ("controller.py", "proof-*.tex")
 
 
-@dataclass(frozen=True)
-class _Entries:
-    """What the form holds, read and checked: the model and the settings of its design."""
-
-    model: Model
-    settings: Any
-
-
 # -- the form ----------------------------------------------------------------------------
 class ModelDesigner:
     """The interactive model designer (see the module docstring).
@@ -168,6 +159,9 @@ class ModelDesigner:
     export_output: ``HTML`` with download links of the exported files.
     design: the last :class:`designer.Design`, or ``None``.
     result: the last :class:`designer.control.simulation.SimulationResult`, or ``None``.
+    ran: ``(design, design of its last run, notes)`` of the last simulation, or ``None``: a run
+        that stalled under a proposed horizon runs again with a longer one, as in ``designer
+        design``, and Export writes the controller of the run shown.
     figures: the figures of the last simulation.
     exported: ``{"controller": path, "proof": path}`` of the last export.
     """
@@ -178,6 +172,7 @@ class ModelDesigner:
         self.certify = certify
         self.design = None
         self.result = None
+        self.ran: tuple | None = None
         self.figures: list[Any] = []
         self.exported: dict[str, Path] = {}
         self._design_key: tuple | None = None
@@ -377,7 +372,7 @@ class ModelDesigner:
             arguments["f"] = lines
         return model_from_strings(**arguments)
 
-    def read(self) -> _Entries:
+    def read(self) -> Entries:
         """The model and the settings of its design the form describes: the model's own
         settings, with the form's non-empty entries where they differ (origin ``form``);
         what stays empty the designer proposes."""
@@ -422,7 +417,7 @@ class ModelDesigner:
             settings = base.with_changes(changes, origin="form")
         except DesignerError as exc:
             raise FieldError(next(iter(changes), "dt"), str(exc)) from None
-        return _Entries(model=model, settings=settings)
+        return Entries(model=model, settings=settings)
 
     # -- the buttons ---------------------------------------------------------------------------
     def analyze(self) -> bool:
@@ -462,10 +457,28 @@ class ModelDesigner:
 
         self._begin_run()
         try:
-            outcome: Any = d.simulate(progress=True, on_step=on_step)
+            outcome: Any = self._run_until_parked(d, progress=True, on_step=on_step, on_rerun=self._rerunning)
         except (KeyboardInterrupt, Exception) as exc:  # Interrupt before the first step, a failure
             outcome = exc
         return self._finish(outcome)
+
+    def _run_until_parked(self, d, **options: Any):
+        """The closed loop as ``designer design`` runs it (:func:`designer.run_until_parked`); the
+        design of its last run is kept (:attr:`ran`) for Export."""
+        from ._design import STALL_RETRIES, rerun_notes, run_until_parked
+
+        last, result, reruns = run_until_parked(d, **options)
+        self.ran = (d, last, tuple(rerun_notes(last, result, reruns, STALL_RETRIES)))
+        return result
+
+    def _rerunning(self, rerun, change: dict) -> None:
+        """A run that did not park runs again (in the kernel's thread): say so, restart the trace."""
+        self.live_trace = ([], [])
+        if self.progress.layout.display != "none":
+            self.progress.max, self.progress.value = max(1, round(change.get("duration", rerun.duration) / rerun.dt)), 0
+        self._clock["start"] = time.perf_counter()
+        self._set_status(f"the closed loop did not park ({rerun.describe()}); running it again {rerun.announce(change)}",
+                         ok=True)
 
     def start_simulation(self) -> bool:
         """Start the closed loop in a worker thread and return at once (what Simulate does when
@@ -499,7 +512,8 @@ class ModelDesigner:
                 d.controller  # built here, not in the kernel's thread; Stop meanwhile ends the run before it starts
                 if stop.is_set():
                     raise KeyboardInterrupt
-                outcome: Any = d.simulate(progress=False, on_step=on_step)
+                outcome: Any = self._run_until_parked(
+                    d, progress=False, on_step=on_step, on_rerun=lambda rerun, change: later(self._rerunning, rerun, change))
             except (KeyboardInterrupt, Exception) as exc:
                 outcome = exc
             later(self._finish, outcome)
@@ -525,6 +539,8 @@ class ModelDesigner:
         if d is not self._shown:  # exporting another design than the one shown: start afresh
             self._clear_outputs()
             self._show_analysis(d)
+        if self.ran is not None and self.ran[0] is d:  # the controller of the run shown, after reruns
+            d = self.ran[1]
         self.export_output.value, self.exported = "", {}
         name = slug(d.model.name)
         try:
@@ -620,20 +636,10 @@ class ModelDesigner:
             clock["interval"] = max(LIVE_INTERVAL, 10 * (clock["last"] - now))
 
     def _draw_live(self) -> None:
-        """Redraw the value function so far (the live plot of a running simulation).  A bare
-        ``Figure``, not pyplot's: no backend keeps it, so an interrupt while it is drawn
-        leaves no figure that the inline backend would show after the cell."""
-        from matplotlib.figure import Figure
+        """Redraw the value function so far (the live plot of a running simulation)."""
+        from .products.plots import plot_live_values
 
-        ts, values = self.live_trace
-        fig = Figure(figsize=(6, 2.4))
-        ax = fig.subplots()
-        ax.semilogy(ts, np.maximum(values, np.finfo(float).tiny))
-        ax.set_xlabel("time t in s")
-        ax.set_ylabel("value V")
-        ax.set_title("running ...")
-        ax.grid(True, alpha=0.3)
-        self.live_output.outputs = (_figure_output(fig),)
+        self.live_output.outputs = (_figure_output(plot_live_values(*self.live_trace)),)
 
     def _finish(self, outcome: Any) -> bool:
         """A run ended (in the kernel's thread): show its result, or why there is none."""
@@ -668,6 +674,8 @@ class ModelDesigner:
                              f"{accuracy_text(result)}", ok=True)
         else:
             self._set_status(f"closed loop: {accuracy_text(result)}", ok=True)
+        if self.ran is not None and self.ran[2]:
+            self.status.value += "".join(f"<br><i>{html.escape(note)}</i>" for note in self.ran[2])
         return True
 
     def _end_run(self) -> None:
@@ -729,6 +737,7 @@ class ModelDesigner:
     def _clear_results(self) -> None:
         """Clear the simulation's plots, the live plot and the export links."""
         self.result = None
+        self.ran = None
         self.figures = []
         self.exported = {}
         self.live_trace = ([], [])

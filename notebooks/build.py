@@ -559,12 +559,13 @@ display(HTML(form.export_output.value))
 The form above started from a library model. Here is one that is in no library: a differential-drive
 robot whose pose is the point $a = 0.3$ m ahead of its axle. Nothing but the kinematics and the declared
 pose is given; `design()` proposes the sampling time, the horizon, the cost's scaling and the run's length
-from the analysis (`docs/choosing-settings.md`) and says why. The closed loop counts as parked only if
+from the analysis (`docs/choosing-settings.md`) and says why; `run_until_parked` runs the closed loop as
+`designer design` does (again, with twice the horizon, if it stalls). The closed loop counts as parked only if
 every state, the velocities included, stays within 1 mm (1 degree for the heading) until the end.
 The run takes 10 to 20 s, also in quick mode.
 """),
     code('''
-from designer import design, model_from_toml
+from designer import design, model_from_toml, run_until_parked
 from designer.products.report import format_closed_loop
 
 robot = model_from_toml(\'\'\'
@@ -583,7 +584,8 @@ d = design(robot, {"certify": False})
 for name in ("dt", "horizon", "duration", "objective_scale"):
     o = d.settings.origin(name)
     print(f"{name:16} {o.origin:9} {o.why}")
-result = d.simulate()
+# as `designer design`: a run that stalls under the proposed horizon runs again with twice it
+d, result, reruns = run_until_parked(d)
 print(format_closed_loop(result))
 '''),
     code('''

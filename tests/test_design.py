@@ -293,6 +293,40 @@ def test_a_stalled_closed_loop_is_run_again_with_twice_the_horizon():
     assert run_until_parked(stated, progress=False)[2] == ()
 
 
+def _stall(K: int) -> SimulationResult:
+    """A synthetic closed loop of ``K`` steps whose value stands still from t = 1 s, short of the setpoint."""
+    return SimulationResult(
+        t=np.arange(K + 1.0), x=np.ones((K + 1, 1)), u=np.zeros((K, 1)), V=np.r_[10.0, np.ones(K - 1)],
+        iterations=np.ones(K, int), solve_time=np.ones(K), success=np.ones(K, bool), status=("ok",) * K,
+        fine_t=np.arange(K + 1.0), fine_x=np.ones((K + 1, 1)), first_accuracy_time=None, accuracy=(),
+        state_names=("x",), input_names=("u",), setpoint=np.zeros(1), wall_time=1.0, settling_time=None,
+    )
+
+
+def test_designer_simulate_runs_a_stall_again_as_design_does(monkeypatch, capsys):
+    """``designer simulate`` used to run once where ``designer design`` ran again and parked (the AGV,
+    the trial's hitch): both go through run_until_parked now, with the same options and words."""
+    import json
+
+    from designer import _design
+    from designer.cli import main
+
+    monkeypatch.setattr(_design.Design, "simulate", lambda self, **kw: _stall(40))
+    code = main(["simulate", "unicycle", "--json", "--no-progress"])
+    out, err = capsys.readouterr()
+    assert code == 3  # it never parks
+    summary = json.loads(out)
+    assert [r["horizon"] for r in summary["reruns"]] == [30, 60] and summary["run_settings"]["horizon"] == 120
+    assert err.count("running it again with N = ") == 2 and "N = 120, T = 24 s" in err
+    assert any("stalled again after 2 reruns with longer horizons (--retries 2)" in n for n in summary["notes"])
+    code = main(["simulate", "unicycle", "--retries", "0", "--no-progress"])
+    out, err = capsys.readouterr()
+    assert code == 3 and "running it again" not in err and "reruns are off (--retries 0)" in err
+    code = main(["simulate", "unicycle", "--retries", "-1", "--no-progress"])
+    out, err = capsys.readouterr()
+    assert code == 2 and "--retries" in err and "Traceback" not in err
+
+
 def test_which_runs_are_run_again(monkeypatch):
     # only a stall of a proposed, unsearched horizon, up to RETRY_MAX_INTERVALS and the retries given
     from dataclasses import replace
@@ -302,12 +336,7 @@ def test_which_runs_are_run_again(monkeypatch):
     d = design(load_model("unicycle"), {"certify": False})
     assert d.settings.origin("horizon").origin == "proposed" and d.settings.controller.horizon == 30
     K = 40
-    flat = SimulationResult(
-        t=np.arange(K + 1.0), x=np.ones((K + 1, 1)), u=np.zeros((K, 1)), V=np.r_[10.0, np.ones(K - 1)],
-        iterations=np.ones(K, int), solve_time=np.ones(K), success=np.ones(K, bool), status=("ok",) * K,
-        fine_t=np.arange(K + 1.0), fine_x=np.ones((K + 1, 1)), first_accuracy_time=None, accuracy=(),
-        state_names=("x",), input_names=("u",), setpoint=np.zeros(1), wall_time=1.0, settling_time=None,
-    )
+    flat = _stall(K)
     assert flat.summary()["value_stalled_since"] == 1.0 and not flat.settled
     monkeypatch.setattr(_design.Design, "simulate", lambda self, **kw: flat)
     final, _, reruns = _design.run_until_parked(d, progress=False)

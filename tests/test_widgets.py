@@ -304,6 +304,39 @@ def test_stop_ends_a_running_simulation_and_keeps_what_ran(form, monkeypatch):
     assert not form._stop_requested.is_set()
 
 
+def test_a_stall_runs_again_with_a_longer_horizon_and_export_writes_that_controller(form, monkeypatch):
+    """As ``designer design``: a run that stalled under the proposed horizon runs again with twice
+    it, the status says so, and Export writes the controller of the run shown."""
+    import numpy as np
+
+    from designer._design import Design
+    from designer.control.simulation import SimulationResult
+
+    form.library.value = "unicycle"
+    form.fields["duration"].value = "1"  # stated: only the horizon, proposed, may change
+    K = 5
+    stall = SimulationResult(
+        t=np.arange(K + 1.0), x=np.ones((K + 1, 5)), u=np.zeros((K, 2)), V=np.r_[10.0, np.ones(K - 1)],
+        iterations=np.ones(K, int), solve_time=np.ones(K), success=np.ones(K, bool), status=("ok",) * K,
+        fine_t=np.arange(K + 1.0), fine_x=np.ones((K + 1, 5)), first_accuracy_time=None, accuracy=(),
+        state_names=("x", "y", "theta", "v1", "v2"), input_names=("u1", "u2"), setpoint=np.zeros(5),
+        wall_time=1.0, settling_time=None,
+    )
+    original, horizons = Design.simulate, []
+
+    def simulate(self, *args, **kwargs):
+        horizons.append(self.settings.controller.horizon)
+        return stall if len(horizons) == 1 else original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Design, "simulate", simulate)
+    assert form.simulate() is True
+    assert horizons == [30, 60] and form.ran[1].settings.controller.horizon == 60
+    assert form.result.u.shape == (5, 2)  # the second run's, 1 s at dt = 0.2 s
+    assert "the closed loop was run again (N = 30 (T = 6 s) stalled" in plain(form.status.value)
+    assert form.export() is True
+    assert "N = 60" in form.exported["controller"].read_text()
+
+
 def test_analyze_and_a_new_model_clear_every_output_below(form):
     _quick_diffdrive(form)
     assert form.simulate() is True and form.export() is True

@@ -109,6 +109,32 @@ def add_closed_loop_arguments(p: argparse.ArgumentParser) -> None:
                         "degree of nonholonomy of 4 on)")
 
 
+def add_rerun_arguments(p: argparse.ArgumentParser) -> None:
+    """``--retries`` and ``--longer-runs``: how often a closed loop that did not park because of a
+    proposed horizon or duration is run again (:func:`designer.run_until_parked`)."""
+    from .._design import LONGER_RUNS, STALL_RETRIES
+
+    p.add_argument("--retries", default=str(STALL_RETRIES), metavar="K",
+                   help=f"a closed loop that stalls under a proposed horizon is run again with twice the horizon "
+                        f"(the same dt), at most K times (default {STALL_RETRIES}; 0: never)")
+    p.add_argument("--longer-runs", default=str(LONGER_RUNS), metavar="K",
+                   help=f"a closed loop that did not park within a proposed duration while its value still fell is "
+                        f"run again for twice the duration, at most K times (default {LONGER_RUNS}; 0: never)")
+
+
+def rerun_counts(args: argparse.Namespace) -> tuple[int, int]:
+    """``(retries, longer_runs)`` of :func:`add_rerun_arguments`, checked (exit 2 for nonsense)."""
+    return (parse_count(args.retries, "--retries", "reruns with twice the horizon after a stall", minimum=0),
+            parse_count(args.longer_runs, "--longer-runs", "reruns for twice the duration", minimum=0))
+
+
+def say_rerunning(rerun, change: dict) -> None:
+    """stderr, before a closed loop runs again (``on_rerun`` of :func:`designer.run_until_parked`)."""
+    option = "--retries" if rerun.stalled else "--longer-runs"
+    print(f"designer: the closed loop did not park ({rerun.describe()}); running it again {rerun.announce(change)} "
+          f"({option} 0 stops at the first run)", file=sys.stderr)
+
+
 def parse_assignments(text: str | None, what: str) -> dict[str, str]:
     """``"a=1,b=pi/6"`` -> ``{"a": "1", "b": "pi/6"}`` (a name given twice is an error).
 

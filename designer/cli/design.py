@@ -15,21 +15,13 @@ from ._common import (
     add_controller_arguments,
     add_force_argument,
     add_model_argument,
+    add_rerun_arguments,
     make_design,
-    parse_count,
+    rerun_counts,
+    say_rerunning,
 )
-from .._design import LONGER_RUNS, STALL_RETRIES
 from .horizon import add_search_arguments, format_search, search_horizon
 from .simulate import exit_code
-
-
-def _rerunning(rerun, change: dict) -> None:
-    if rerun.stalled:
-        N = change["horizon"]
-        again = f"with N = {N}, T = {N * rerun.dt:g} s (--retries 0 stops at the first run)"
-    else:
-        again = f"for {change['duration']:g} s (--longer-runs 0 stops at the first run)"
-    print(f"designer: the closed loop did not park ({rerun.describe()}); running it again {again}", file=sys.stderr)
 
 
 def add_parser(sub) -> None:
@@ -48,12 +40,7 @@ def add_parser(sub) -> None:
     p.add_argument("--no-pdf", action="store_true", help="write the proof sketch as LaTeX only")
     p.add_argument("--find-horizon", action="store_true",
                    help="search the shortest stabilizing horizon first (see `designer horizon`) and design with it")
-    p.add_argument("--retries", default=str(STALL_RETRIES), metavar="K",
-                   help=f"a closed loop that stalls under a proposed horizon is run again with twice the horizon "
-                        f"(the same dt), at most K times (default {STALL_RETRIES}; 0: never)")
-    p.add_argument("--longer-runs", default=str(LONGER_RUNS), metavar="K",
-                   help=f"a closed loop that did not park within a proposed duration while its value still fell is "
-                        f"run again for twice the duration, at most K times (default {LONGER_RUNS}; 0: never)")
+    add_rerun_arguments(p)
     add_analysis_arguments(p)
     add_controller_arguments(p)
     add_closed_loop_arguments(p)
@@ -97,8 +84,7 @@ def run(args: argparse.Namespace) -> int:
 
     # a bad --out is refused before any work
     out = OutputFolder(args.out, force=args.force, writes=(*DESIGN_FILES, "horizon.json"))
-    retries = parse_count(args.retries, "--retries", "reruns with twice the horizon after a stall", minimum=0)
-    longer_runs = parse_count(args.longer_runs, "--longer-runs", "reruns for twice the duration", minimum=0)
+    retries, longer_runs = rerun_counts(args)
     d = make_design(args, certify=True)
     if args.find_horizon:
         d = with_searched_horizon(args, d, out)
@@ -112,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         retries=retries,
         longer_runs=longer_runs,
-        on_rerun=_rerunning,
+        on_rerun=say_rerunning,
     )
     if files.reruns:  # the report above is the first run's settings; report.txt is the last run's
         print(format_design_settings(files.design, title="Settings of the last run").lstrip("\n"))

@@ -68,6 +68,22 @@ def plot_values(results: Mapping[str, "SimulationResult"], *, floor: float = 1e-
     return fig
 
 
+def plot_live_values(times, values) -> "Figure":
+    """The value function of a run so far (the form's live plot).  A bare ``Figure``, not
+    pyplot's: no backend keeps it, so an interrupt while it is drawn leaves no figure that the
+    inline backend would show after the cell."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 2.4))
+    ax = fig.subplots()
+    ax.semilogy(times, np.maximum(values, np.finfo(float).tiny))
+    ax.set_xlabel("time t in s")
+    ax.set_ylabel("value V")
+    ax.set_title("running ...")
+    ax.grid(True, alpha=0.3)
+    return fig
+
+
 def _pose_indices(res) -> tuple[int, int, int | None] | None:
     """Indices of the declared position and heading (:attr:`SimulationResult.pose`), or ``None``."""
     names = list(res.state_names)
