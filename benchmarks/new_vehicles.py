@@ -97,16 +97,20 @@ def measure(spec: str, budget: float) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--only", default=None, help="substring filter on the model names (several separated by commas)")
+    ap.add_argument("--only", default=None, help="models to run: names or parts of names, separated by commas "
+                                                 "(a whole name picks that model only)")
     ap.add_argument("--budget", type=float, default=TARGET, help="wall seconds per design before its run is cut")
     args = ap.parse_args()
     print(f"# {platform.processor() or platform.machine()}, Python {platform.python_version()}")
     print(f"{'model':<34} {'deg':>3} {'T/s':>5} {'d':>4} {'parked':>7} {'at/s':>7} {'worst left':>16} "
           f"{'V falls':>7} {'after':>5} {'failed':>6} {'solve/ms':>8} {'wall/s':>7}")
     ok, cut = True, False
-    for spec in (*LIBRARY, *OWN, *PAPER):
-        name = Path(spec).stem if spec.endswith(".toml") else spec
-        if args.only and not any(part in name for part in args.only.split(",")):
+    specs = (*LIBRARY, *OWN, *PAPER)
+    names = [Path(spec).stem if spec.endswith(".toml") else spec for spec in specs]
+    parts = args.only.split(",") if args.only else []
+    for spec, name in zip(specs, names):
+        # a part that is a model's whole name picks that model only ("car", not the cars with trailers)
+        if parts and not any(part == name or (part not in names and part in name) for part in parts):
             continue
         r = measure(spec, args.budget)
         cut |= r["interrupted"]

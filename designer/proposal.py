@@ -228,10 +228,13 @@ RESTARTED = 3
 #: the value of the car with two trailers rose at 42 of its 150 steps (measured 2026-12-17,
 #: docs/choosing-settings.md); at degree 4 the value of the robot towing two trailers rose
 #: after settling at 25 steps, at 1 with its plans at rest (the other rise: the plant, see
-#: :data:`DEEP_PLANT_TOLERANCE`).  At degree 3 it helped one vehicle (the chained form) and
-#: harmed another (the off-axle trailer: 2 rises instead of 1, and stuck 0.4 m short when
-#: the plant follows the prediction exactly), so it starts at 4 (2026-12-24).
-RESTING = 4
+#: :data:`DEEP_PLANT_TOLERANCE`).  At degree 3 (from 2026-12-25; 4 before) the plans ended in
+#: motion too, the warm start cost up to 1e8 times the optimum near the setpoint (its scaled
+#: objective ended at 1e-7 to 1e-9, so the solves were accurate to a few digits), and the
+#: degree-3 vehicles of the benchmark rose after settling at 59 steps together, at 7 with their
+#: plans at rest (the forklift 40 to 0, the trial's hitch 17 to 1; the off-axle trailer 1 to 2,
+#: the rolling ball 0 to 4), with far fewer failed solves (the forklift 325 to 36).
+RESTING = 3
 
 #: The simulated plant's absolute tolerance from :data:`DEEP` on (``plant_tolerance``).  With
 #: the default 1e-13 the one rise of the value after settling left for the robot towing two

@@ -32,7 +32,7 @@ STALLING = {
     "warm_start": "primal",
     "state_bounds": {},
     "solver_options": dict(IPOPT_ACCEPTABLE),
-    "terminal_rest": False,  # proposed from degree 4 on since 2026-12-24
+    "terminal_rest": False,  # proposed from degree 3 on since 2026-12-25
     # the stall is flat: compiled and uncompiled derivatives, rounded apart, part its first input by 3e-6
     "jit": False,
 }

@@ -99,9 +99,10 @@ def test_a_plant_that_left_its_domain_is_said_with_what_to_try(monkeypatch):
     monkeypatch.setattr(proposal, "RANGE_PER_INTERVAL", 100.0)  # the old bound, |w| <= 1 / dt
     # and the old horizon of 6 s (the proposal's now holds two quarter turns), without restarts and
     # fallback plans (standing still among them, they now steer this run clear of the failure)
-    # and the trial's start (the default start read in the world's axes, before 2026-12-25)
+    # and the trial's start (the default start read in the world's axes, before 2026-12-25), with
+    # plans in motion (at rest from degree 3 on since 2026-12-25)
     settings = {"certify": False, "horizon": 30, "dt": 0.2, "restarts": 0, "fallbacks": False,
-                "start": {"x": -1.5, "y": 0.75}}
+                "terminal_rest": False, "start": {"x": -1.5, "y": 0.75}}
     result = design(load_model(str(LONG_CAR)), settings).simulate(duration=12, progress=False)
     text = format_closed_loop(result)
     assert "DID NOT PARK within 8.6 s of 12 s (the plant failed)" in text

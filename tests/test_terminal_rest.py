@@ -104,15 +104,19 @@ def test_refused_where_no_velocity_is_driven_by_the_inputs_alone():
         ControllerSettings(terminal_rest="yes")
 
 
-def test_proposed_from_degree_four_on():
-    three = design(load_model("chained-4"), {"certify": False})  # degree of nonholonomy 3
-    assert three.settings.controller.terminal_rest is False
-    assert three.settings.origin("terminal_rest").origin == "default"
-    four = design(load_model("chained-5"), {"certify": False})  # degree of nonholonomy 4
-    assert four.settings.controller.terminal_rest is True
-    assert four.settings.origin("terminal_rest").origin == "proposed"
+def test_proposed_from_degree_three_on():
+    two = design(load_model("unicycle"), {"certify": False})  # degree of nonholonomy 2
+    assert two.settings.controller.terminal_rest is False
+    assert two.settings.origin("terminal_rest").origin == "default"
+    for name in ("chained-4", "chained-5"):  # degrees of nonholonomy 3 and 4
+        deep = design(load_model(name), {"certify": False})
+        assert deep.settings.controller.terminal_rest is True
+        assert deep.settings.origin("terminal_rest").origin == "proposed"
     stated = design(load_model("chained-5"), {"certify": False, "terminal_rest": False})
     assert not stated.settings.controller.terminal_rest and stated.settings.origin("terminal_rest").origin != "proposed"
+    # the paper's car (degree 3) keeps (6) as the paper states it: its file says so
+    car = design(load_model("car"), {"certify": False, "jit": False}).settings
+    assert car.controller.terminal_rest is False and car.origin("terminal_rest").origin == "model file"
 
 
 @pytest.mark.latex
