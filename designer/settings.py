@@ -332,7 +332,7 @@ def design_settings(
         file_why = str(table.get("why", "")) or f"[{section}] of {label}"
         values = {k: v for k, v in table.items() if k not in _SECTION_META}
         for name in values:
-            group = _group(name, where=f"[{section}] of {label}")
+            group = _group(name, where=f"[{section}] of {label}", section=section)
             if group not in _FILE_SECTIONS[section]:
                 home = next(s for s, g in _FILE_SECTIONS.items() if group in g and s != "paper")
                 raise SettingsError(f"{label}: {name!r} belongs in [{home}], not in [{section}].")
@@ -348,7 +348,7 @@ def design_settings(
 
 
 # -- helpers --------------------------------------------------------------------------------
-def _group(name: str, where: str = "") -> str:
+def _group(name: str, where: str = "", section: str | None = None) -> str:
     if name in _GROUP_OF:
         return _GROUP_OF[name]
     from .model._parsing import did_you_mean
@@ -357,9 +357,14 @@ def _group(name: str, where: str = "") -> str:
     # the command line's --bounds are input bounds, a model file's [bounds] state bounds
     hint = (" (input bounds are 'input_bounds', the command line's --bounds; state bounds 'state_bounds', "
             "--state-bounds, added to a model file's [bounds])") if name == "bounds" else did_you_mean(name, _GROUP_OF)
+    if hint:  # the likely name says it; the whole list (some 50 names) would bury it
+        raise SettingsError(f"unknown setting {name!r}{place}{hint}; "
+                            "docs/model-format.md (Design settings) lists every setting.")
+    # a model file's section may state the names of its own groups only: those are the ones to list
+    groups = _FILE_SECTIONS.get(section, tuple(SETTING_GROUPS)) if section else tuple(SETTING_GROUPS)
     raise SettingsError(
-        f"unknown setting {name!r}{place}{hint}; the settings are "
-        + "; ".join(f"{g}: {', '.join(n)}" for g, n in SETTING_GROUPS.items())
+        f"unknown setting {name!r}{place}; the settings{f' of [{section}]' if section else ''} are "
+        + "; ".join(f"{g}: {', '.join(SETTING_GROUPS[g])}" for g in groups)
         + "."
     )
 
@@ -374,6 +379,8 @@ def _float(value: object, what: str) -> float:
             return float(value)
         except (TypeError, ValueError):
             raise SettingsError(f"{what} must be a number, got {value!r}.") from None
+    if value.strip().lower() == "nan":  # else the parser calls it an unknown name, true but no help
+        raise SettingsError(f"{what} must be a number, got {value!r} (not a number).")
     return float(parse_number(value, where=what))
 
 

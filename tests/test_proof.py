@@ -68,8 +68,10 @@ def with_settings(tmp_path_factory):
     if shutil.which("pdflatex") is None:
         pytest.skip("pdflatex is not installed")
     analysis = analyze(load_model("car"))
+    from designer.proposal import IPOPT_ACCEPTABLE
+
     settings = ControllerSettings(dt=0.25, horizon=400, input_bounds={"u1": 5, "u2": 2.5}, max_iterations=100,
-                                  cold_max_iterations=300)
+                                  cold_max_iterations=300, solver_options=IPOPT_ACCEPTABLE)
     files = write_proof(analysis, tmp_path_factory.mktemp("proof-settings"), pdf=True, controller_settings=settings)
     return files, analysis
 
@@ -123,6 +125,10 @@ def test_the_pdf_lists_the_mpc_settings(with_settings):
     assert "−5≤u1≤5" in text or "-5≤u1≤5" in text
     assert "Ipopt" in text or "ipopt" in text
     assert "iterationlimitpersolve" in text and "100(fromacoldguess300)" in text
+    # the acceptable termination ends solves short of the tolerance: the sketch says so, each on its row
+    assert "solveroptions" in text and "acceptabletol=1.0·10−6" in text and "acceptableiter=15" in text
+    log = files.log.read_text(encoding="latin-1")
+    assert "Overfull \\hbox" not in log
 
 
 # ---------------------------------------------------------------- what the document contains

@@ -435,6 +435,11 @@ def test_a_first_pose_time_at_speed_is_said_to_pass_through():
     assert "t = 1.00 s (passing through: the pose left its tolerance again; it stays inside from t = 3.00 s)" \
         in format_closed_loop(run)
     assert run.summary()["pose_settling_time"] == 3.0  # machine-readable as well (analysis.json, --json)
+    # back inside at the last sample only (a run cut short): nothing says it stays there
+    cut = np.array([[1.0], [0.0], [-0.5], [0.2], [0.1], [0.3], [0.0]])
+    text = format_closed_loop(replace(run, fine_x=cut, x=cut.copy(), settling_time=None))
+    assert "t = 1.00 s (passing through: the pose left its tolerance again; it is inside again at the end of the " \
+        "run, from t = 6.00 s)" in text and "stays inside" not in text
     # reached and kept: the figure alone
     kept = replace(run, first_accuracy_time=3.0)
     assert "(the paper's figure): t = 3.00 s\n" in format_closed_loop(kept) + "\n"
@@ -514,3 +519,26 @@ def test_solves_that_stop_on_a_tiny_step_at_the_tolerance_are_not_failures():
     assert result.failures == 0
     assert any(st.endswith(AT_TOLERANCE) for st in result.status)
     assert result.value_falls
+
+
+def test_steps_longer_than_dt_say_when_the_nlp_was_not_compiled():
+    """A trial's `designer simulate --integrator collocation` ran 100 times slower than the
+    compiled RK4 and nothing said compilation was off."""
+    from dataclasses import replace
+
+    from designer.products.report import format_closed_loop
+
+    run = _synthetic([1.0, 0.5, 0.2])
+    slow = replace(run, solve_time=np.full(3, 2.0))  # dt = 1 s
+    said = {
+        "collocation": "(the NLP was not compiled: only the RK4 integrator is, and this run used collocation)",
+        "rk4": "(the NLP was not compiled: --jit compiles it with gcc, for the RK4 integrator only)",
+    }
+    for integrator, words in said.items():
+        meta = {**run.metadata, "settings": {"horizon": 30, "dt": 1.0, "jit": False, "integrator": integrator}}
+        assert f"steps took longer than dt {words}" in format_closed_loop(replace(slow, metadata=meta))
+    # compiled, or in time: nothing to say about compiling
+    compiled = {**run.metadata, "settings": {"horizon": 30, "dt": 1.0, "jit": True, "integrator": "rk4"}}
+    assert "not compiled" not in format_closed_loop(replace(slow, metadata=compiled))
+    uncompiled = {**run.metadata, "settings": {"horizon": 30, "dt": 1.0, "jit": False, "integrator": "rk4"}}
+    assert "not compiled" not in format_closed_loop(replace(run, metadata=uncompiled))

@@ -57,6 +57,8 @@ VALUE_STEP_TOLERANCE = 1e-6
 #: A run that did not park has stalled where its value fell by less than this over its last
 #: quarter or more (an off-axle trailer held 0.17 m off for 50 s of 60): running longer won't help.
 STALL_FALL = 1e-3
+#: Decimals the sampling instants ``k dt`` are rounded to (a picosecond: far below any dt).
+TIME_DECIMALS = 12
 
 
 def stalled_since(t: np.ndarray, V: np.ndarray) -> float | None:
@@ -636,7 +638,9 @@ def simulate(
     K = max(1, int(round(duration / dt)))
     _check_memory(K, int(substeps), controller.n, duration, dt)
     n, m = controller.n, controller.m
-    t = dt * np.arange(K + 1)
+    # the sampling instants are the decimals k dt: rounded, the times reported (a settling time in
+    # JSON, 22.23 rather than 22.230000000000004) read as they were meant
+    t = np.round(dt * np.arange(K + 1), TIME_DECIMALS)
     X = np.empty((K + 1, n))
     U = np.empty((K, m))
     V = np.empty(K)
@@ -685,7 +689,7 @@ def simulate(
                 )
                 break
             rows = slice(k * substeps + 1, (k + 1) * substeps + 1)
-            fine_t[rows] = t[k] + dt * np.arange(1, substeps + 1) / substeps
+            fine_t[rows] = np.round(t[k] + dt * np.arange(1, substeps + 1) / substeps, TIME_DECIMALS)
             fine_x[rows] = xs
             X[k + 1] = xs[-1]
             done = k + 1

@@ -318,7 +318,23 @@ def _settings_context(settings, controller=None) -> list[tuple[str, str]] | None
         cold = getattr(settings, "cold_max_iterations", None)
         limit = f"${int(settings.max_iterations)}$" + ("" if cold is None else f" (from a cold guess ${int(cold)}$)")
         rows.append(("iteration limit per solve", limit))
+    options = getattr(settings, "solver_options", ())
+    options = options.items() if isinstance(options, Mapping) else options
+    if options:
+        # an "acceptable" termination (Ipopt's acceptable_tol and kin) ends solves short of the
+        # tolerance above: a reader checking the accuracy of the values must see it
+        # one per row: five on one line run past the page
+        rows.extend(("solver options" if i == 0 else "", f"{tex_escape(str(k))} = {_option_tex(v)}")
+                    for i, (k, v) in enumerate(options))
     return rows
+
+
+def _option_tex(value) -> str:
+    """A solver option's value as TeX: numbers in math (1e-06 as $1.0 \\cdot 10^{-6}$), the rest as text."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"\\texttt{{{tex_escape(str(value))}}}"
+    number = sp.Integer(value) if isinstance(value, int) else sp.Float(float(value), 3)
+    return f"${sp.latex(number)}$"
 
 
 def _terminal_rest(settings, controller=None) -> str | None:

@@ -277,7 +277,13 @@ def _passing(result, s, t: float) -> str:
     if stays is not None and stays <= t:
         return "" if s["settled"] or result.metadata.get("inside_until_interrupted") is not None else (
             " (the pose alone, not every state)")
-    later = "" if stays is None else f"; it stays inside from t = {stays:.2f} s"
+    if stays is None:
+        later = ""
+    elif result.t[-1] - stays < (result.dt or 0) * (1 - 1e-9):
+        # inside for less than one interval (a run cut short): "stays" would rest on a sample or two
+        later = f"; it is inside again at the end of the run, from t = {stays:.2f} s"
+    else:
+        later = f"; it stays inside from t = {stays:.2f} s"
     return f" (passing through: the pose left its tolerance again{later})"
 
 
@@ -378,6 +384,12 @@ def format_closed_loop(result) -> str:
     if s["step_time_max"] is not None:
         late = s["steps_over_dt"]
         verdict = "every step within dt" if not late else f"{late} step{'s' if late != 1 else ''} took longer than dt"
+        used = result.metadata.get("settings", {})
+        if late and used.get("jit") is False:
+            # uncompiled, a solve takes 5 to 20 times as long (docs/controller.md): the first thing to change
+            verdict += (" (the NLP was not compiled: --jit compiles it with gcc, for the RK4 integrator only)"
+                        if used.get("integrator", "rk4") == "rk4" else
+                        f" (the NLP was not compiled: only the RK4 integrator is, and this run used {used['integrator']})")
         lines.append(f"  real time: first solve {1e3 * s['first_solve_time']:.1f} ms (from rest), then at most "
                      f"{1e3 * s['step_time_max']:.1f} ms per step against dt = {1e3 * result.dt:.0f} ms: {verdict}")
     if not s["settled"] and not s["interrupted"] and not result.metadata.get("plant_failure"):
