@@ -508,7 +508,7 @@ def test_the_real_part_sympy_writes_for_a_real_variable_is_the_variable():
 def test_a_tiny_step_at_the_tolerance_is_converged_in_both_controllers(modules):
     # Ipopt's stop on a step that no longer changes the iterate: a kinematic AUV's 111 of 200
     # solves ended so at inf_pr 1e-17, inf_du 1.1e-13, mu 2e-14 (tol 1e-13) and counted as failed
-    from designer.control.controller import AT_TOLERANCE, TINY_STEP, TINY_STEP_ACCURACY, converged
+    from designer.control._solver_status import AT_TOLERANCE, TINY_STEP, TINY_STEP_ACCURACY, converged
 
     tol = modules["diffdrive"].TOLERANCE
 

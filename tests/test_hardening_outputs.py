@@ -250,8 +250,8 @@ def test_an_interrupt_swallowed_inside_a_step_still_ends_the_loop():
     ctrl = d.controller
     solve = ctrl.solve
 
-    def swallowing(x):
-        sol = solve(x)
+    def swallowing(x, **kw):
+        sol = solve(x, **kw)
         try:
             os.kill(os.getpid(), signal.SIGINT)
             for _ in range(10_000):  # the handler runs between bytecodes

@@ -105,11 +105,11 @@ def test_interrupt_returns_the_partial_result():
     solve = ctrl.solve
     calls = []
 
-    def interrupted(state):
+    def interrupted(state, **kw):
         calls.append(1)
         if len(calls) == 4:
             raise KeyboardInterrupt
-        return solve(state)
+        return solve(state, **kw)
 
     ctrl.solve = interrupted
     res = simulate(ctrl, [1.0], 2.0, progress=False)
@@ -491,11 +491,11 @@ def test_a_measured_state_the_controller_refuses_ends_the_run_and_keeps_it():
     ctrl = integrator_controller(state_bounds={"x": 2})
     solve, calls = ctrl.solve, []
 
-    def refusing(state):
+    def refusing(state, **kw):
         calls.append(1)
         if len(calls) == 3:
             raise DomainError("the state lies outside the domain: x = 9 is outside its bounds [-2, 2]")
-        return solve(state)
+        return solve(state, **kw)
 
     ctrl.solve = refusing
     res = simulate(ctrl, [1.0], 2.0, progress=False)
@@ -512,7 +512,7 @@ def test_solves_that_stop_on_a_tiny_step_at_the_tolerance_are_not_failures():
     from pathlib import Path
 
     from designer import design, load_model
-    from designer.control.controller import AT_TOLERANCE
+    from designer.control._solver_status import AT_TOLERANCE
 
     d = design(load_model(str(Path(__file__).parent / "models" / "auv.toml")), {"certify": False, "duration": 24})
     result = d.simulate(progress=False)

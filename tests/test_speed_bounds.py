@@ -93,21 +93,49 @@ def test_a_run_that_stopped_says_how_far_it_got_and_the_proof_does_not_claim_it(
 
 
 def test_a_plant_that_left_its_domain_is_said_with_what_to_try(monkeypatch):
+    """A trial's long car, under the old speed bound |w| <= 1 / dt, steered past pi/2 between two
+    samples and the plant failed there.  Which interval fails moves with every change of the
+    numerics (8.6 s until the loop carried deviations, 2026-12-25): the plant fails here at its
+    43rd interval, as CVODES fails there, and the words are what is tested."""
+    from designer.control import simulation
+    from designer.products.report import format_closed_loop
+
+    real = simulation._plant
+
+    def failing(*args, **kwargs):
+        P, calls = real(*args, **kwargs), []
+
+        def plant(x, u):
+            calls.append(1)
+            if len(calls) == 43:
+                raise RuntimeError("Error in Function::call for 'plant' [IntegratorInternal] at .../integrator.cpp:\n"
+                                   "CVODES returned \"CV_TOO_MUCH_WORK\": failed at t = 0.13")
+            return P(x, u)
+        return plant
+
+    monkeypatch.setattr(simulation, "_plant", failing)
+    settings = {"certify": False, "restarts": 0, "start": {"x": -1.5, "y": 0.75}}
+    result = design(load_model(str(LONG_CAR)), settings).simulate(duration=12, progress=False)
+    text = format_closed_loop(result)
+    assert "DID NOT PARK within 8.4 s of 12 s (the plant failed)" in text
+    assert "the plant left the model's domain between two samples" in text and "--state-bounds" in text
+    assert "try:" not in text  # a longer run would not help
+
+
+def test_a_state_far_past_its_bound_ends_the_run_with_what_to_try(monkeypatch):
+    """The same trial's settings (|w| <= 1 / dt, a horizon of 6 s, no restarts or fallback plans,
+    plans in motion): the steering ends 0.97 rad past its bound 0.5 at a sample."""
     from designer import proposal
     from designer.products.report import format_closed_loop
 
-    monkeypatch.setattr(proposal, "RANGE_PER_INTERVAL", 100.0)  # the old bound, |w| <= 1 / dt
-    # and the old horizon of 6 s (the proposal's now holds two quarter turns), without restarts and
-    # fallback plans (standing still among them, they now steer this run clear of the failure)
-    # and the trial's start (the default start read in the world's axes, before 2026-12-25), with
-    # plans in motion (at rest from degree 3 on since 2026-12-25)
+    monkeypatch.setattr(proposal, "RANGE_PER_INTERVAL", 100.0)
     settings = {"certify": False, "horizon": 30, "dt": 0.2, "restarts": 0, "fallbacks": False,
                 "terminal_rest": False, "start": {"x": -1.5, "y": 0.75}}
     result = design(load_model(str(LONG_CAR)), settings).simulate(duration=12, progress=False)
     text = format_closed_loop(result)
-    assert "DID NOT PARK within 8.6 s of 12 s (the plant failed)" in text
-    assert "the plant left the model's domain between two samples" in text and "--state-bounds" in text
-    assert "try:" not in text  # a longer run would not help
+    assert "(the plant failed)" in text and "the controller cannot solve from the state measured at t = " in text
+    assert "is outside its bounds [-0.5, 0.5]" in text and "--state-bounds" in text
+    assert "try:" not in text
 
 
 def test_a_bounded_steering_lengthens_the_horizon_to_two_quarter_turns():

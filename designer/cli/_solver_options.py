@@ -122,7 +122,7 @@ def check_solver_options(solver: str, edits: Mapping[str, object], settings, whe
     """
     import casadi as ca
 
-    from ..control.controller import _raise_for_solver_option
+    from ..control._solver_status import _raise_for_solver_option
 
     x = ca.SX.sym("x", 2)
     nlp = {"x": x, "f": ca.sumsqr(x), "g": x[1] - x[0]}

@@ -12,9 +12,13 @@ from functools import cached_property
 
 import numpy as np
 
-#: A plan meets the state bounds to the solver's tolerance: it may cross one by this much
-#: (relative) and still count as inside (a measured state may lie farther past, ``PAST_BOUND``).
-PLAN_SLACK = 1e-6
+#: A plan rolled out from the measured state meets the state bounds to the plant's departure
+#: from the prediction: it may cross one by this much (relative) and still count as inside (a
+#: measured state may lie farther past, ``PAST_BOUND``).  With 1e-6, the solver's tolerance, the
+#: rolling ball's shifted plans, riding its pitch bound 1.2, crossed it rolled out by 1.2e-6 to
+#: 4.2e-6 rad, were refused at 4 of its first 8 steps, and at the 8th standing still (2.3 times
+#: the value) was applied: the value rose by a factor 2.31 (2026-12-25).
+PLAN_SLACK = 1e-4
 
 
 def bound_margin(bound: float, slack: float = PLAN_SLACK) -> float:
@@ -53,11 +57,11 @@ class _Attempt:
 
 class FallbackPlans:
     """The rolled-out plans of :class:`~designer.control.controller.MPCController` (a mixin: it
-    uses the controller's interval map ``F``, rollout, bounds, brake and cost)."""
+    uses the controller's interval map ``F_dev``, rollout, bounds, brake and cost)."""
 
     @cached_property
     def _plan_box(self) -> tuple[np.ndarray, np.ndarray]:
-        """The state bounds widened by the solver's tolerance (:func:`bound_margin`), relative to
+        """The state bounds widened by :data:`PLAN_SLACK` (:func:`bound_margin`), relative to
         each bound: a rolled-out plan inside them is inside the bounds (computed once, the
         bounds are the controller's)."""
         return widened_box(self.x_lb, self.x_ub)
@@ -120,16 +124,21 @@ class FallbackPlans:
         ``lam_x`` and ``lam_g`` to warm-start from), ``None`` when it leaves a state bound.
         With ``terminal_rest`` the last interval brakes (:meth:`_brake_input`): a failed solve's
         iterate need not end at rest, and the plan followed must."""
-        X = np.vstack([x, self._states_after(x, U)])
+        D, q = self._rolled_out(x, U)
         if self.settings.terminal_rest:  # only the last interval changes: no second roll-out
             U = U.copy()
-            U[-1] = self._brake_input(X[-2])
-            X[-1] = np.array(self.F(X[-2], U[-1])[0]).ravel()
+            before = D[-2] if self.N > 1 else self._deviation(x)
+            U[-1] = self._brake_input(self.setpoint + before)
+            last, cost = self.F_dev(before, U[-1])
+            D[-1], q[-1] = np.array(last).ravel(), float(cost)
+        X = np.vstack([x, self.setpoint + D])
         lo, hi = self._plan_box
         if not (np.all(np.isfinite(X)) and np.all(X[1:] >= lo) and np.all(X[1:] <= hi)):
             return None
         w = self._join(np.clip(X, self.x_lb, self.x_ub), U)
-        value = float(self._J_fun(w))
+        # summed in deviations: valued from the rounded absolute plan, a plan near a setpoint
+        # away from the origin would differ from the same plan at the origin from its 8th digit
+        value = float(np.sum(q))
         res = {"x": w, "f": value * scale, "lam_x": duals["lam_x"], "lam_g": duals["lam_g"]}
         return _Attempt(res=res, w=w, value=value, scale=scale, status=status,
                         success=True, iterations=0, seconds=0.0)

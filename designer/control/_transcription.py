@@ -9,7 +9,7 @@ import casadi as ca
 
 from ..errors import SettingsError
 
-__all__ = ["compiled", "compiled_library", "interval_map", "rk4"]
+__all__ = ["compiled", "compiled_library", "interval_map", "interval_map_of", "rk4"]
 
 
 def rk4(f, x, u, h: float, steps: int):
@@ -58,6 +58,22 @@ def interval_map(
     us = ca.MX.sym("u", m)
     res = I(x0=xs, p=us)
     return ca.Function(name, [xs, us], [res["xf"], res["qf"]], ["x", "u"], ["xf", "qf"])
+
+
+def interval_map_of(f: ca.Function, l: ca.Function, settings) -> ca.Function:
+    """``F(x, u) -> (x_next, cost)`` of ``xdot = f(x, u)`` and the stage cost ``l`` over one
+    interval, with the integrator, steps and cost rule of ``settings`` (``ControllerSettings``)."""
+    n, m = f.size1_in(0), f.size1_in(1)
+    x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
+    f_aug = ca.Function("f_aug", [x, u], [ca.vertcat(f(x, u), l(x, u))])
+    F = interval_map(f_aug, n, m, settings.dt, settings.integrator, settings.steps)
+    if settings.cost_rule == "integrated":
+        return F
+    sym = ca.SX if settings.integrator == "rk4" else ca.MX
+    xs, us = sym.sym("x", n), sym.sym("u", m)
+    xf = F(xs, us)[0]
+    at = xs if settings.cost_rule == "sampled" else xf
+    return ca.Function("F", [xs, us], [xf, settings.dt * l(at, us)], ["x", "u"], ["xf", "qf"])
 
 
 def has_compiler() -> bool:

@@ -20,6 +20,9 @@ Transcription (theory note, Sections 10 and 11):
 * with ``jit`` the interval map is compiled to C and called once per interval from an
   MX NLP (exact Hessians at machine-code speed, compiled in seconds whatever ``N``);
 * input box bounds, optional state bounds on ``x1 ... xN``;
+* the NLP's states are the deviations from the setpoint, through the interval map ``F_dev``
+  of the model moved there in SymPy: a state near ``x = 2`` is known to ``4e-16`` only in
+  absolute numbers, above the solver's tolerance once the dilation has scaled its gaps;
 * with ``variable_scaling = "dilation"`` the solver works on the states and inputs divided
   by their sizes at the measured state (:meth:`MPCController.sizes`, the dilation of the
   homogeneous approximation), the same problem in numbers of order one;
@@ -42,45 +45,21 @@ import numpy as np
 import sympy as sp
 
 from ._brake import brake_map
+from ._centred import centred_model
 from ._casadi import to_casadi_function
 from ._fallbacks import ITERATE_APPLIED, FallbackPlans, _Attempt, bound_margin, widened_box
 from ._restarts import manoeuvre_guesses
 from ._scaling import axis_cost, dilation_sizes
 from ._sigint import _SigintWatch
+from ._solver_status import _raise_for_solver_option, converged
 from ._stages import compiled_stage_functions, structured_nlp
-from ._transcription import compiled, has_compiler, interval_map
+from ._transcription import compiled, has_compiler, interval_map_of
 from .settings import INTEGRATORS, SOLVERS, ControllerSettings
 from ..errors import DomainError, MissingActuation, ModelError, SettingsError
 from ..model._model import Model
 
 __all__ = ["ControllerSettings", "MPCController", "Solution", "build_controller", "INTEGRATORS", "SOLVERS"]
 
-_IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
-#: Ipopt stops with ``Search_Direction_Becomes_Too_Small`` when its step no longer changes the
-#: iterate in double precision.  Where that iterate is feasible and stationary to this many times
-#: the tolerance (its last primal and dual infeasibility and barrier parameter), the solve has
-#: converged as far as doubles allow: a kinematic AUV's 111 such stops of 200 solves ended at
-#: ``inf_pr ~ 1e-17``, ``inf_du = 1.1e-13 to 1.7e-13`` and ``mu ~ 2e-14`` against ``tol = 1e-13``,
-#: and counted as failed solves (each one followed by the restarts' cold solves).
-TINY_STEP_ACCURACY = 10.0
-TINY_STEP = "Search_Direction_Becomes_Too_Small"
-#: Appended to a tiny-step stop's status when it counts as converged.
-AT_TOLERANCE = f" (converged: feasible and stationary to {TINY_STEP_ACCURACY:g} times the tolerance)"
-
-
-def converged(stats: dict, tolerance: float) -> tuple[bool, str]:
-    """Whether a solve converged, and its status: Ipopt's success, or a tiny-step stop
-    (:data:`TINY_STEP`) whose last iterate meets :data:`TINY_STEP_ACCURACY` times ``tolerance``
-    in primal and dual infeasibility and complementarity (the barrier parameter ``mu``)."""
-    status = str(stats.get("return_status", "unknown"))
-    if bool(stats.get("success", False)) or status in _IPOPT_SUCCESS:
-        return True, status
-    if status != TINY_STEP:
-        return False, status
-    last = [(stats.get("iterations") or {}).get(key) for key in ("inf_pr", "inf_du", "mu")]
-    if all(seq and abs(float(seq[-1])) <= TINY_STEP_ACCURACY * tolerance for seq in last):
-        return True, status + AT_TOLERANCE
-    return False, status
 #: A start where the dynamics' derivatives exceed this is on a pole of the model (tan(pi/2)
 #: is 1.6e16 in double precision): the plant would fail in the first interval.
 SINGULAR_SLOPE = 1e12
@@ -140,6 +119,11 @@ class MPCController(FallbackPlans):
     cost: the stage cost (SymPy, in the model's states and inputs).
     settings: the :class:`ControllerSettings`.
     setpoint: numeric setpoint (the state the cost is minimal at).
+    f, l, F: the dynamics, the stage cost and the interval map ``F(x, u) -> (x_next, cost)``
+        in the model's states (CasADi).
+    f_dev, l_dev, F_dev: the same of the model moved to its setpoint, in the deviations
+        ``x - setpoint``: what the NLP, the roll-outs and the plant integrate (the same
+        functions where the setpoint is the origin).
     """
 
     def __init__(self, model: Model, cost: sp.Expr, settings: ControllerSettings) -> None:
@@ -152,16 +136,18 @@ class MPCController(FallbackPlans):
         params = model.parameter_values
         self.f = to_casadi_function(model.f, [model.states, model.inputs], "f", params, ["x", "u"])
         self.l = to_casadi_function([cost], [model.states, model.inputs], "l", params, ["x", "u"])
-        x = ca.SX.sym("x", n)
-        u = ca.SX.sym("u", m)
-        f_aug = ca.Function("f_aug", [x, u], [ca.vertcat(self.f(x, u), self.l(x, u))])
-        self.F = interval_map(f_aug, n, m, settings.dt, settings.integrator, settings.steps)
-        if settings.cost_rule != "integrated":
-            sym = ca.SX if settings.integrator == "rk4" else ca.MX
-            xs, us = sym.sym("x", n), sym.sym("u", m)
-            xf = self.F(xs, us)[0]
-            at = xs if settings.cost_rule == "sampled" else xf
-            self.F = ca.Function("F", [xs, us], [xf, settings.dt * self.l(at, us)], ["x", "u"], ["xf", "qf"])
+        self.F = interval_map_of(self.f, self.l, settings)
+        # The NLP's states are the deviations from the setpoint, its dynamics and cost those of
+        # the model moved there (exactly, in SymPy): a parked AGV at (2, 1) is known to 4e-16 in
+        # absolute numbers, above the solver's tolerance on the gaps of states of size 1e-11
+        # (dilation), and its value rose after settling at 43 steps, at none moved to the origin.
+        centred = centred_model(model, cost)
+        if centred is None:
+            self.f_dev, self.l_dev, self.F_dev = self.f, self.l, self.F
+        else:
+            self.f_dev = to_casadi_function(centred[0], [model.states, model.inputs], "f_dev", params, ["x", "u"])
+            self.l_dev = to_casadi_function([centred[1]], [model.states, model.inputs], "l_dev", params, ["x", "u"])
+            self.F_dev = interval_map_of(self.f_dev, self.l_dev, settings)
         # A model file asks for jit where a C compiler makes the controller real-time; without
         # one the same problem is solved uncompiled (SX, slower) rather than not at all.
         self.jit = settings.jit and has_compiler()
@@ -176,7 +162,7 @@ class MPCController(FallbackPlans):
         # Ipopt takes the derivatives of the NLP from outside: with jit they are assembled from
         # compiled stage functions (_stages); fatrop and sqpmethod call the compiled F instead
         self._structured = self.jit and settings.solver == "ipopt"
-        self._F_nlp = compiled(self.F) if self.jit and not self._structured else self.F
+        self._F_nlp = compiled(self.F_dev) if self.jit and not self._structured else self.F_dev
 
         self.u_lb, self.u_ub = self._box(model.inputs, settings.input_bounds_dict, "input")
         merged = {}
@@ -197,6 +183,7 @@ class MPCController(FallbackPlans):
         self._build_nlp()
         self._solvers: dict[str, ca.Function] = {}
         self._previous: dict[str, np.ndarray] | None = None
+        self._measured: tuple[np.ndarray, np.ndarray] | None = None  # this step's state and its deviation
         self._last_applied: tuple[float, float] | None = None  # (V, cost of the first interval)
         self._rollout: ca.Function | None = None
         self._axis_cost: ca.Function | None = None  # the stage cost along each axis (sizes)
@@ -204,6 +191,19 @@ class MPCController(FallbackPlans):
         self._restart_wait = self._restart_backoff = 0  # steps until restarts are tried again, and the next wait
 
     # -- construction ---------------------------------------------------------
+    def _deviation(self, x: Sequence[float]) -> np.ndarray:
+        """``x - setpoint``: for the state measured at this step, as exactly as its solve was given it."""
+        x = np.asarray(x, dtype=float)
+        if self._measured is not None and np.array_equal(x, self._measured[0]):
+            return self._measured[1]
+        return x - self.setpoint
+
+    def step(self, x: Sequence[float], u: Sequence[float]) -> tuple[np.ndarray, float]:
+        """The state after one interval from ``x`` under ``u`` and the interval's cost, through
+        the NLP's own interval map (in deviations from the setpoint, :attr:`F_dev`)."""
+        xf, qf = self.F_dev(np.asarray(x, dtype=float) - self.setpoint, np.asarray(u, dtype=float))
+        return self.setpoint + np.array(xf).ravel(), float(qf)
+
     def _box(self, symbols: Sequence[sp.Symbol], bounds: Mapping[str, tuple[float, float]], what: str):
         names = [s.name for s in symbols]
         unknown = sorted(set(bounds) - set(names))
@@ -246,15 +246,16 @@ class MPCController(FallbackPlans):
         self._derivatives: dict = {}
         self._scaled = self.settings.variable_scaling == "dilation"
         if self._structured:
-            stages = structured_nlp(*compiled_stage_functions(self.F), n, m, N, scaled=self._scaled)
+            stages = structured_nlp(*compiled_stage_functions(self.F_dev), n, m, N, scaled=self._scaled)
             self._nlp, cost, self._derivatives = stages.nlp, stages.cost, stages.options
         else:
             self._nlp, cost = self._symbolic_nlp()
+        # the NLP's plan is the plan less the setpoint (inputs unchanged)
+        self._offset = np.concatenate([np.tile(np.concatenate([self.setpoint, np.zeros(m)]), N), self.setpoint])
         # the value of a plan in the model's own units (a scaled NLP's cost at sizes 1)
-        if self._scaled:
-            w = ca.MX.sym("w", cost.size1_in(0))
-            cost = ca.Function("J", [w], [cost(w, ca.DM.ones(n + m))])
-        self._J_fun = cost
+        w = ca.MX.sym("w", cost.size1_in(0))
+        deviation = w - ca.DM(self._offset)
+        self._J_fun = ca.Function("J", [w], [cost(deviation, ca.DM.ones(n + m)) if self._scaled else cost(deviation)])
         self._w = self._nlp["x"]
 
     @property
@@ -405,7 +406,7 @@ class MPCController(FallbackPlans):
         n, m, N = self._layout
         X, U = self._split(prev["w"])
         last = self._brake_input(X[-1]) if self.settings.terminal_rest else U[-1]  # at rest, it stays there
-        Xn = np.vstack([X[1:], np.array(self.F(X[-1], last)[0]).ravel()[None, :]])
+        Xn = np.vstack([X[1:], self.step(X[-1], last)[0][None, :]])
         Xn[1:] = np.clip(Xn[1:], self.x_lb, self.x_ub)
         Xn[0] = x
         Un = np.vstack([U[1:], last[None, :]])
@@ -509,8 +510,13 @@ class MPCController(FallbackPlans):
             )
         return x
 
-    def solve(self, x: Sequence[float]) -> Solution:
+    def solve(self, x: Sequence[float], *, deviation: Sequence[float] | None = None) -> Solution:
         """Solve (6) from the measured state ``x`` and return the :class:`Solution`.
+
+        ``deviation``: ``x - setpoint`` where the caller knows it more exactly than ``x`` holds
+        it (:func:`~designer.control.simulation.simulate` integrates the deviations): near a
+        setpoint at ``y = -1`` a state is one of the doubles 2.2e-16 apart, and a forklift's
+        value, held at the cost of that one step, rose after settling at 56 steps.
 
         ``x`` is validated first (:meth:`check_state`: finite, inside the model's domain, at
         most ``PAST_BOUND`` past a state bound, from where the plan's next states return
@@ -518,6 +524,10 @@ class MPCController(FallbackPlans):
         ``status`` (the closed loop records it as a failed step), never as a solution.
         """
         x = self.check_state(x, slack=PAST_BOUND)  # a measured state a little past a bound: steer it back
+        dx = x - self.setpoint if deviation is None else np.asarray(deviation, dtype=float).ravel()
+        if dx.shape != x.shape or not np.all(np.isfinite(dx)) or np.any(np.abs(self.setpoint + dx - x) > 1e-9 * (1 + np.abs(x))):
+            raise SettingsError(f"the deviation {dx} is not the measured state {x} less the setpoint {self.setpoint}.")
+        self._measured = (x, dx)
         s = self.settings
         shifted = self._shifted(x) if self._previous is not None else None
         warm = shifted is not None and s.warm_start != "none"
@@ -571,12 +581,14 @@ class MPCController(FallbackPlans):
             # the failed solve's rolled-out iterate; also the next guess
             self._previous = shifted if fallback is None else _plan(fallback)
             w = self._previous["w"]
-            value = float(self._J_fun(w))
+            # a rolled-out plan's value is its roll-out's, summed in deviations; the plan itself
+            # is in absolute numbers, rounded near a setpoint away from the origin
+            value = fallback.value if fallback is not None else float(self._J_fun(w))
             if fallback is not None and fallback.status.endswith(ITERATE_APPLIED):
                 status = fallback.status
         X, U = self._split(w)
         if s.restarts:  # the next step's decrease is judged against this plan
-            self._last_applied = (value, float(self.F(X[0], U[0])[1]))
+            self._last_applied = (value, self.step(X[0], U[0])[1])
         return Solution(
             u=U[0].copy(),
             x_pred=X,
@@ -605,14 +617,17 @@ class MPCController(FallbackPlans):
         # the plan, its bounds and bound multipliers divided by Sw; the gaps' multipliers times Sg
         Sw = np.ones(w0.size) if sizes is None else np.concatenate([np.tile(sizes, N), sizes[:n]])
         Sg = np.ones(self._ng) if sizes is None else np.tile(sizes[:n], N + 1)
-        params = np.append(x, scale) if sizes is None else np.concatenate([x, [scale], sizes])
-        args = {"x0": w0 / Sw, "p": params, "lbx": self._lbw / Sw, "ubx": self._ubw / Sw, "lbg": 0.0, "ubg": 0.0}
+        P = self._offset
+        dx = self._deviation(x)
+        params = np.append(dx, scale) if sizes is None else np.concatenate([dx, [scale], sizes])
+        args = {"x0": (w0 - P) / Sw, "p": params, "lbx": (self._lbw - P) / Sw, "ubx": (self._ubw - P) / Sw,
+                "lbg": 0.0, "ubg": 0.0}
         if duals is not None:
             lam_x, lam_g, old = duals
             ratio = scale / old  # multipliers scale with the objective
             args["lam_x0"], args["lam_g0"] = lam_x * ratio * Sw, lam_g * ratio * Sg
         solver, res, seconds = self._call(warm, args)
-        res = {"x": np.array(res["x"]).ravel() * Sw, "f": res["f"],
+        res = {"x": P + np.array(res["x"]).ravel() * Sw, "f": res["f"],
                "lam_x": np.array(res["lam_x"]).ravel() / Sw, "lam_g": np.array(res["lam_g"]).ravel() / Sg}
         stats = solver.stats()
         success, status = converged(stats, self.settings.tolerance)
@@ -635,9 +650,10 @@ class MPCController(FallbackPlans):
         n, m = self.n, self.m
         x = np.asarray(x, dtype=float).ravel()
         if self._axis_cost is None:
-            self._axis_cost = axis_cost(self.l, self.setpoint, n, m)
+            self._axis_cost = axis_cost(self.l_dev, np.zeros(n), n, m)
         X, U = self._split(np.asarray(w0, dtype=float)) if w0 is not None else (self.setpoint[None, :], np.zeros((1, m)))
-        return dilation_sizes(self._axis_cost, float(self.l(x, np.zeros(m))), X, U, self.setpoint)
+        level = float(self.l_dev(self._deviation(x), np.zeros(m)))
+        return dilation_sizes(self._axis_cost, level, X, U, self.setpoint)
 
     def _call(self, warm: bool, args: dict) -> tuple[ca.Function, dict, float]:
         """One solver call; a Ctrl-C inside it (or the solver's construction) is raised here."""
@@ -698,9 +714,15 @@ class MPCController(FallbackPlans):
     def _states_after(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
         """The states after ``x0`` under the inputs ``U`` (``(N, m)``), through the NLP's own
         interval map: shape ``(N, n)``."""
+        return self.setpoint + self._rolled_out(x0, U)[0]
+
+    def _rolled_out(self, x0: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The deviations from the setpoint after ``x0`` under ``U`` (``(N, n)``) and the cost of
+        each interval (``(N,)``), through :attr:`F_dev`: the value of a plan, summed in deviations."""
         if self._rollout is None:
-            self._rollout = self.F.mapaccum(self.N)
-        return np.array(self._rollout(x0, U.T)[0]).T
+            self._rollout = self.F_dev.mapaccum(self.N)
+        D, q = self._rollout(self._deviation(x0), U.T)
+        return np.array(D).T, np.array(q).ravel()
 
     def _scale(self, w0: np.ndarray) -> float:
         if self.settings.objective_scale != "value":
@@ -718,26 +740,6 @@ def _plan(found: "_Attempt") -> dict[str, np.ndarray]:
     res = found.res
     return {"w": found.w, "lam_x": np.array(res["lam_x"]).ravel(), "lam_g": np.array(res["lam_g"]).ravel(),
             "scale": found.scale}
-
-
-def _raise_for_solver_option(exc: BaseException, settings: ControllerSettings) -> None:
-    """A solver's refusal of an option (``solver_options``) as a :class:`SettingsError`.
-
-    The solvers refuse an unknown option when they are first called, each in its own words
-    (Ipopt and fatrop: "option not supported" / "No such ... option", sqpmethod: "Unknown
-    option").
-    """
-    import re
-
-    found = re.search(r"(?:option not supported|No such \w+ option|Unknown option):\s*'?([^\s']+)", str(exc))
-    if found:
-        raise SettingsError(
-            f"the solver option {found.group(1)!r} is not an option of {settings.solver}; the solver options "
-            f"given are {sorted(dict(settings.solver_options))}. Remove it (on the command line "
-            f"--solver-option {found.group(1)}=) or give {settings.solver}'s own options; a change of solver "
-            "drops the options the model file states for its own.",
-            field="solver_options",
-        ) from None
 
 
 def _cost_expression(model: Model, cost: object) -> sp.Expr:

@@ -420,7 +420,7 @@ def bounds_left_between_samples(fine_x: np.ndarray, lower: np.ndarray, upper: np
     """Per state whose plant trajectory left its bounds, ``[lowest, highest, lower, upper]``:
     the controller enforces the bounds at the samples only, and between them the plant may
     overshoot (a bicycle steering ``delta`` in ``[-0.3, 0.6]`` reached -0.356 and 0.612).
-    Excursions within the solver's tolerance on a plan (``designer.control._fallbacks.bound_margin``)
+    Excursions within the slack of a rolled-out plan (``designer.control._fallbacks.bound_margin``)
     are not counted.
 
     >>> import numpy as np
@@ -506,12 +506,19 @@ def settling_time(
 
 
 def _plant(controller: MPCController, plant: str, substeps: int, abstol: float = PLANT_TOLERANCE) -> ca.Function:
-    """``P(x, u) -> states on the fine grid`` (``n x substeps``, excluding the start); ``abstol``:
-    CVODES' absolute tolerance (its relative one is ``PLANT_RELATIVE_TOLERANCE``)."""
+    """``P(d, u) -> deviations on the fine grid`` (``n x substeps``, excluding the start) from the
+    deviation ``d`` of the state from the setpoint; ``abstol``: CVODES' absolute tolerance (its
+    relative one is ``PLANT_RELATIVE_TOLERANCE``).
+
+    The plant integrates the deviations (the model moved to its setpoint, ``controller.f_dev``):
+    the relative tolerance then bounds the error by the deviation, not by the setpoint's size
+    (2e-13 a step at ``x = 2``, where an AGV parked at (2, 1) rose after settling at 13 steps, at
+    none moved to the origin), and a deviation below the spacing of the doubles at the setpoint
+    (2.2e-16 at ``y = -1``) is not rounded to it."""
     n, m, dt = controller.n, controller.m, controller.settings.dt
     x = ca.SX.sym("x", n)
     u = ca.SX.sym("u", m)
-    ode = controller.f(x, u)
+    ode = controller.f_dev(x, u)
     grid = [dt * (k + 1) / substeps for k in range(substeps)]
     if plant == "cvodes":
         I = ca.integrator(
@@ -583,6 +590,10 @@ def simulate(
 ) -> SimulationResult:
     """Run the closed loop from ``x0`` for ``duration`` seconds.
 
+    The loop carries the state's deviation from the setpoint: the plant integrates it (the model
+    moved to its setpoint, ``controller.f_dev``) and each step is solved from it
+    (``controller.solve(x, deviation=d)``); the states recorded are ``setpoint + d``.
+
     Parameters
     ----------
     controller:
@@ -653,6 +664,7 @@ def simulate(
     fine_t = np.empty(K * substeps + 1)
     fine_x = np.empty((K * substeps + 1, n))
     X[0] = x
+    D = x - sp_  # the state the loop carries: its deviation from the setpoint (the plant integrates it)
     fine_t[0], fine_x[0] = 0.0, x
     first = first_accuracy_time(t[:1], X[:1], watch, tols, sp_)
     done = 0
@@ -666,7 +678,7 @@ def simulate(
     try:
         for k in range(K):
             try:
-                sol = controller.solve(X[k])
+                sol = controller.solve(X[k], deviation=D)
             except DomainError as exc:  # the start was checked: a measured state the controller refuses
                 # (far past a bound, or outside the model's domain) ends the run, which is kept
                 plant_failure = f"the controller cannot solve from the state measured at t = {t[k]:g} s: {exc}"
@@ -675,7 +687,8 @@ def simulate(
             restarts[k], restarted[k] = sol.restarts, sol.restarted
             status.append(sol.status)
             try:
-                xs = np.array(P(X[k], sol.u)).T  # substeps x n
+                ds = np.array(P(D, sol.u)).T  # substeps x n deviations
+                xs = sp_ + ds
             except RuntimeError as exc:
                 if sigint.caught:  # CasADi reporting the Ctrl-C, not the plant failing
                     raise KeyboardInterrupt from None
@@ -691,7 +704,7 @@ def simulate(
             rows = slice(k * substeps + 1, (k + 1) * substeps + 1)
             fine_t[rows] = np.round(t[k] + dt * np.arange(1, substeps + 1) / substeps, TIME_DECIMALS)
             fine_x[rows] = xs
-            X[k + 1] = xs[-1]
+            X[k + 1], D = xs[-1], ds[-1]
             done = k + 1
             if first is None:
                 first = first_accuracy_time(fine_t[rows], fine_x[rows], watch, tols, sp_)

@@ -46,7 +46,8 @@ import sympy as sp
 
 from ..control import _restarts, _scaling
 from ..control._fallbacks import PLAN_SLACK
-from ..control.controller import AT_TOLERANCE, PAST_BOUND, TINY_STEP_ACCURACY, MPCController
+from ..control._solver_status import AT_TOLERANCE, TINY_STEP_ACCURACY
+from ..control.controller import PAST_BOUND, MPCController
 from ._text import powers_of_ten
 from ..control.settings import PLANT_RELATIVE_TOLERANCE, PLANT_TOLERANCE, ControllerSettings
 from ..errors import ModelError, SettingsError

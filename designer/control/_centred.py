@@ -1,0 +1,21 @@
+"""The model moved to its setpoint: the dynamics and stage cost in the deviations ``q - p``,
+which the NLP, its roll-outs and the plant integrate (``MPCController.f_dev``, ``F_dev``)."""
+
+from __future__ import annotations
+
+import sympy as sp
+
+from ..model._model import Model
+
+__all__ = ["centred_model"]
+
+
+def centred_model(model: Model, cost: sp.Expr) -> tuple[sp.ImmutableMatrix, sp.Expr] | None:
+    """The dynamics and the stage cost of ``model`` moved to its setpoint, ``q -> p + q``, in
+    SymPy (where ``cos(theta + pi/2)`` is ``-sin(theta)`` and ``(x + 2) - 2`` is ``x``,
+    exactly), or ``None`` for a setpoint at the origin.  The states then stand for the
+    deviations from the setpoint."""
+    if all(sp.sympify(v) == 0 for v in model.setpoint):
+        return None
+    moved = {q: q + sp.sympify(v) for q, v in zip(model.states, model.setpoint) if sp.sympify(v) != 0}
+    return model.f.xreplace(moved), sp.sympify(cost).xreplace(moved)
