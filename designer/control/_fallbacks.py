@@ -61,7 +61,7 @@ class FallbackPlans:
 
     @cached_property
     def _plan_box(self) -> tuple[np.ndarray, np.ndarray]:
-        """The state bounds widened by :data:`PLAN_SLACK` (:func:`bound_margin`), relative to
+        """The state bounds widened by ``PLAN_SLACK`` (:func:`bound_margin`), relative to
         each bound: a rolled-out plan inside them is inside the bounds (computed once, the
         bounds are the controller's)."""
         return widened_box(self.x_lb, self.x_ub)

@@ -200,7 +200,7 @@ class MPCController(FallbackPlans):
 
     def step(self, x: Sequence[float], u: Sequence[float]) -> tuple[np.ndarray, float]:
         """The state after one interval from ``x`` under ``u`` and the interval's cost, through
-        the NLP's own interval map (in deviations from the setpoint, :attr:`F_dev`)."""
+        the NLP's own interval map (in deviations from the setpoint, ``F_dev``)."""
         xf, qf = self.F_dev(np.asarray(x, dtype=float) - self.setpoint, np.asarray(u, dtype=float))
         return self.setpoint + np.array(xf).ravel(), float(qf)
 
