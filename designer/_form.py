@@ -8,13 +8,14 @@ from __future__ import annotations
 import base64
 import html
 import re
-from pathlib import Path
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Mapping
 
 import sympy as sp
 
 from .errors import DesignerError, DomainError, FieldError, NotBracketGenerating
+
 
 @dataclass(frozen=True)
 class Entries:

@@ -477,8 +477,8 @@ class ModelDesigner:
         if self.progress.layout.display != "none":
             self.progress.max, self.progress.value = max(1, round(change.get("duration", rerun.duration) / rerun.dt)), 0
         self._clock["start"] = time.perf_counter()
-        self._set_status(f"the closed loop did not park ({rerun.describe()}); running it again {rerun.announce(change)}",
-                         ok=True)
+        self._set_status(f"the closed loop did not park ({rerun.describe()}); "
+                         f"running it again {rerun.announce(change)}", ok=True)
 
     def start_simulation(self) -> bool:
         """Start the closed loop in a worker thread and return at once (what Simulate does when
@@ -513,7 +513,8 @@ class ModelDesigner:
                 if stop.is_set():
                     raise KeyboardInterrupt
                 outcome: Any = self._run_until_parked(
-                    d, progress=False, on_step=on_step, on_rerun=lambda rerun, change: later(self._rerunning, rerun, change))
+                    d, progress=False, on_step=on_step,
+                    on_rerun=lambda rerun, change: later(self._rerunning, rerun, change))
             except (KeyboardInterrupt, Exception) as exc:
                 outcome = exc
             later(self._finish, outcome)

@@ -525,7 +525,8 @@ class MPCController(FallbackPlans):
         """
         x = self.check_state(x, slack=PAST_BOUND)  # a measured state a little past a bound: steer it back
         dx = x - self.setpoint if deviation is None else np.asarray(deviation, dtype=float).ravel()
-        if dx.shape != x.shape or not np.all(np.isfinite(dx)) or np.any(np.abs(self.setpoint + dx - x) > 1e-9 * (1 + np.abs(x))):
+        if (dx.shape != x.shape or not np.all(np.isfinite(dx))
+                or np.any(np.abs(self.setpoint + dx - x) > 1e-9 * (1 + np.abs(x)))):
             raise SettingsError(f"the deviation {dx} is not the measured state {x} less the setpoint {self.setpoint}.")
         self._measured = (x, dx)
         s = self.settings

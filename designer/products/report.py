@@ -109,9 +109,9 @@ def format_report(doc: dict) -> str:
 
 #: The settings shown in a design report, in this order (the others are in analysis.json).
 _REPORTED = (
-    "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "solver_options", "integrator", "steps",
-    "tolerance", "max_iterations", "cold_max_iterations", "objective_scale", "variable_scaling", "warm_start", "restarts",
-    "fallbacks", "terminal_rest", "jit", "start", "duration", "state_tolerances", "plant_tolerance",
+    "dt", "horizon", "input_bounds", "state_bounds", "cost_weights", "sizes", "solver", "solver_options", "integrator",
+    "steps", "tolerance", "max_iterations", "cold_max_iterations", "objective_scale", "variable_scaling", "warm_start",
+    "restarts", "fallbacks", "terminal_rest", "jit", "start", "duration", "state_tolerances", "plant_tolerance",
 )
 
 
@@ -387,9 +387,10 @@ def format_closed_loop(result) -> str:
         used = result.metadata.get("settings", {})
         if late and used.get("jit") is False:
             # uncompiled, a solve takes 5 to 20 times as long (docs/controller.md): the first thing to change
+            integrator = used.get("integrator", "rk4")
             verdict += (" (the NLP was not compiled: --jit compiles it with gcc, for the RK4 integrator only)"
-                        if used.get("integrator", "rk4") == "rk4" else
-                        f" (the NLP was not compiled: only the RK4 integrator is, and this run used {used['integrator']})")
+                        if integrator == "rk4" else
+                        f" (the NLP was not compiled: only the RK4 integrator is, and this run used {integrator})")
         lines.append(f"  real time: first solve {1e3 * s['first_solve_time']:.1f} ms (from rest), then at most "
                      f"{1e3 * s['step_time_max']:.1f} ms per step against dt = {1e3 * result.dt:.0f} ms: {verdict}")
     if not s["settled"] and not s["interrupted"] and not result.metadata.get("plant_failure"):
