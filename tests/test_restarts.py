@@ -322,6 +322,38 @@ def test_the_generated_module_applies_a_failed_solves_iterate_too(tmp_path):
     np.testing.assert_allclose(u, c.solve(x1).u, atol=1e-6)
 
 
+def test_the_generated_module_continues_a_failed_solve_too(tmp_path):
+    from designer.control._fallbacks import CONTINUED
+
+    d = design(load_model("unicycle"), {"certify": False, "restarts": 1})
+    spec = importlib.util.spec_from_file_location("uni", write_controller_module(d.controller, tmp_path / "uni.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    ctrl = module.Controller()
+    x0 = np.array([-0.3, 0.1, 0.0, 0.0, 0.0])
+    ctrl.step(x0)
+    x1 = ctrl.last_plan[0][1]
+    still = module._join(np.tile(x1, (module.N + 1, 1)), np.zeros((module.N, 2)))
+    real, calls = ctrl._solve, []
+
+    def failing_once(warm, *a):  # the warm solve "fails" at standing still; continued, it is real
+        res, stats = real(warm, *a)
+        calls.append(warm)
+        if len(calls) == 1:
+            res, stats = dict(res, x=still), {"return_status": "Maximum_Iterations_Exceeded", "success": False}
+        return res, stats
+
+    ctrl._solve = failing_once
+    ctrl._restart = lambda x, plan, value: None
+    ctrl._last_applied = (1e-12, 1.0)  # every plan of the step would raise the value
+    u = ctrl.step(x1)
+    assert len(calls) == 2 and all(calls) and ctrl.last_success
+    assert CONTINUED + " (1 solves)" in ctrl.last_status
+    c = d.controller
+    c.solve(x0)
+    np.testing.assert_allclose(u, c.solve(x1).u, atol=1e-6)  # the library's converged solve from x1
+
+
 def test_the_shifted_plan_may_brake_in_its_new_last_interval(tmp_path):
     from designer.control._brake import brake_map
 
@@ -410,3 +442,49 @@ def test_fallback_plans_are_proposed_at_every_degree_and_the_paper_vehicles_appl
 
     d = design(load_model("unicycle"), {"certify": False, "fallbacks": False})
     assert "\nFALLBACKS = False\n" in render_controller_module(d.controller)
+
+
+def test_a_failed_solve_is_continued_where_every_plan_would_raise_the_value(monkeypatch):
+    from dataclasses import replace
+
+    from designer.control._fallbacks import CONTINUED, CONTINUATIONS
+    from designer.control.controller import MPCController
+
+    d = design(load_model("unicycle"), {"certify": False, "restarts": 1})
+    c = d.controller
+    x0 = [-0.3, 0.1, 0.0, 0.0, 0.0]
+    first = c.solve(x0)
+    x1 = first.x_pred[1]
+    shifted = c._rolled_shift(x1, c._shifted(x1))
+    real = MPCController._attempt
+    optimum = real(c, x1, c._shifted(x1)["w"], True)
+    still = c._join(np.tile(x1, (c.N + 1, 1)), np.zeros((c.N, c.m)))
+    calls = []
+
+    def failing_once(self, *a, **k):  # the warm solve "fails" at standing still; continued, it is real
+        calls.append(a[2])
+        found = real(self, *a, **k)
+        return replace(found, w=still, status="Maximum_Iterations_Exceeded", success=False) if len(calls) == 1 else found
+
+    monkeypatch.setattr(MPCController, "_attempt", failing_once)
+    monkeypatch.setattr(MPCController, "_restart", lambda self, x, plan, value: (None, 0, 0, 0.0))
+    # every plan of the step would rise: the previous value is below even the optimum from x1
+    c._last_applied = (optimum.value / 2, 1.0)
+    got = c.solve(x1)
+    assert 2 <= len(calls) <= 1 + CONTINUATIONS and all(calls[1:])  # warm-started, from the iterate
+    assert got.success and CONTINUED in got.status
+    assert got.value == pytest.approx(optimum.value, rel=1e-6) and got.value < shifted.value
+    np.testing.assert_allclose(got.x_pred[1:], c._states_after(x1, got.u_pred), atol=1e-9)
+    # where the step's lowest plan does not rise, nothing is continued
+    monkeypatch.setattr(MPCController, "_attempt", real)
+    found = replace(optimum, success=False)
+    assert c._continued(x1, found, shifted, before=shifted.value * 1.01) == (found, shifted, 0, 0.0)
+    run = SimulationResult(
+        t=np.arange(3.0), x=np.ones((3, 1)), u=np.zeros((2, 1)), V=np.array([2.0, 1.0]), iterations=np.ones(2, int),
+        solve_time=np.ones(2), success=np.ones(2, bool), status=("ok", "Solve_Succeeded" + CONTINUED + " (1 solves)"),
+        fine_t=np.arange(3.0), fine_x=np.ones((3, 1)), first_accuracy_time=None, accuracy=(), state_names=("x",),
+        input_names=("u",), setpoint=np.zeros(1), wall_time=1.0)
+    assert run.summary()["continued_steps"] == 1
+    from designer.products.report import format_closed_loop
+
+    assert "continued: at 1 step a failed solve" in format_closed_loop(run)

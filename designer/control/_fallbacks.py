@@ -19,6 +19,16 @@ import numpy as np
 #: 4.2e-6 rad, were refused at 4 of its first 8 steps, and at the 8th standing still (2.3 times
 #: the value) was applied: the value rose by a factor 2.31 (2026-12-25).
 PLAN_SLACK = 1e-4
+#: Largest rise of the value between two steps, relative to the value before it, still read
+#: as falling: the solver's relative accuracy.  The mixed-exponent costs (7) of the deeper
+#: vehicles fall by 30 orders of magnitude and more, so a rise of 10^4 times the value in the
+#: end game is far below ``1e-9 V(0)``: "fell at every step" is judged step by step.
+VALUE_STEP_TOLERANCE = 1e-6
+#: Solves, each of up to ``max_iterations``, that continue a failed solve from its last iterate
+#: and multipliers where every plan of the step would raise the value.  The car with two
+#: trailers' solve 141 ended on the iteration limit 0.14 % above the value before it; continued,
+#: its rolled-out iterates fell 0.04 % above, then 0.05 % and 0.15 % below (0.5 s each).
+CONTINUATIONS = 3
 
 
 def bound_margin(bound: float, slack: float = PLAN_SLACK) -> float:
@@ -37,6 +47,8 @@ KEPT_SHIFT_STATUS = "shifted plan (below the solve's)"
 ITERATE_APPLIED = "; its last iterate, rolled out, applied (below the shifted plan)"
 #: The status of a step that applied the plan of standing still (``FallbackPlans._at_rest``).
 REST_STATUS = "standing still (below the solve's plan)"
+#: In the status of a step whose failed solve was continued (``FallbackPlans._continued``).
+CONTINUED = "; continued from its last iterate"
 
 
 @dataclass(frozen=True)
@@ -106,6 +118,34 @@ class FallbackPlans:
         plans = [self._rolled(x, Uc, shifted["scale"], shifted, KEPT_SHIFT_STATUS) for Uc in tails]
         plans = [p for p in plans if p is not None]
         return min(plans, key=lambda p: p.value) if plans else None
+
+    def _continued(self, x: np.ndarray, found: "_Attempt", fallback: "_Attempt | None",
+                   before: float) -> tuple["_Attempt", "_Attempt | None", int, float]:
+        """A failed solve ``found`` continued from its last iterate and multipliers, at most
+        :data:`CONTINUATIONS` warm-started solves, while its step's lowest plan ``fallback``
+        would raise the value above ``before`` (the previous step's; by more than
+        :data:`VALUE_STEP_TOLERANCE`): the iteration limit ended it, not a stationary point.
+
+        Returns ``(found, fallback, iterations, seconds)``: a continuation that converges below
+        the fallback becomes the solve (its status says it was continued), else the lowest
+        continued iterate rolled out from ``x`` below the fallback becomes the fallback."""
+        iterations, seconds, current = 0, 0.0, found
+        for k in range(1, CONTINUATIONS + 1):
+            if fallback is not None and fallback.value <= before * (1 + VALUE_STEP_TOLERANCE):
+                break
+            current = self._attempt(x, current.w, True, (current.res["lam_x"], current.res["lam_g"], current.scale))
+            iterations, seconds = iterations + max(0, current.iterations), seconds + current.seconds
+            status = f"{current.status}{CONTINUED} ({k} solves)"
+            bar = math.inf if fallback is None else fallback.value
+            if current.success:
+                solved = replace(self._consistent(x, current), status=status)
+                if solved.value < bar:
+                    return solved, fallback, iterations, seconds
+                continue
+            rolled = self._rolled(x, self._split(current.w)[1], current.scale, current.res, status + ITERATE_APPLIED)
+            if rolled is not None and rolled.value < bar:
+                fallback = rolled
+        return found, fallback, iterations, seconds
 
     def _brake_input(self, x: np.ndarray) -> np.ndarray:
         """The input that brings the velocity states from ``x`` to 0 in one interval, inside

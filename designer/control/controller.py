@@ -573,6 +573,9 @@ class MPCController(FallbackPlans):
                 found, restarted, kept = best, True, None
             elif best is not None:  # below the failed solve's fallback, but from a failed solve too
                 fallback, restarted, kept = best, True, None
+        if compares and not found.success and shifted is not None and self._last_applied is not None:
+            found, fallback, its, seconds = self._continued(x, found, fallback, self._last_applied[0])
+            iterations, elapsed = iterations + its, elapsed + seconds
         w, value, status, success = found.w, found.value, found.status, found.success
         if success or (shifted is None and np.all(np.isfinite(w))):
             self._previous = _plan(found)

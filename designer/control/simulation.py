@@ -34,7 +34,7 @@ import numpy as np
 from ._transcription import rk4
 from ._sigint import _SigintWatch
 from ._tolerances import ANGLE_TOLERANCE, LENGTH_TOLERANCE, default_accuracy, default_tolerances
-from ._fallbacks import KEPT_SHIFT_STATUS, REST_STATUS, bound_margin
+from ._fallbacks import CONTINUED, KEPT_SHIFT_STATUS, REST_STATUS, VALUE_STEP_TOLERANCE, bound_margin
 from .controller import MPCController
 from .settings import PLANT_RELATIVE_TOLERANCE, PLANT_TOLERANCE
 from ..errors import DomainError, SettingsError
@@ -49,11 +49,6 @@ __all__ = [
 #: Largest rise of the value function between two steps, relative to V(0), still read as
 #: falling: a rise below that is round-off at the level the value has fallen to.
 VALUE_RISE_TOLERANCE = 1e-9
-#: Largest rise of the value between two steps, relative to the value before it, still read
-#: as falling: the solver's relative accuracy.  The mixed-exponent costs (7) of the deeper
-#: vehicles fall by 30 orders of magnitude and more, so a rise of 10^4 times the value in the
-#: end game is far below ``1e-9 V(0)``: "fell at every step" is judged step by step.
-VALUE_STEP_TOLERANCE = 1e-6
 #: A run that did not park has stalled where its value fell by less than this over its last
 #: quarter or more (an off-axle trailer held 0.17 m off for 50 s of 60): running longer won't help.
 STALL_FALL = 1e-3
@@ -265,6 +260,7 @@ class SimulationResult:
             "restarted_steps": int(np.count_nonzero(self.restarted)),
             "shift_kept_steps": sum(1 for st_ in self.status if st_ == KEPT_SHIFT_STATUS),
             "rest_steps": sum(1 for st_ in self.status if st_ == REST_STATUS),
+            "continued_steps": sum(1 for st_ in self.status if CONTINUED in st_),
             "interrupted": self.interrupted,
         }
 

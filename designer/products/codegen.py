@@ -45,7 +45,7 @@ import numpy as np
 import sympy as sp
 
 from ..control import _restarts, _scaling
-from ..control._fallbacks import PLAN_SLACK
+from ..control._fallbacks import CONTINUATIONS, PLAN_SLACK, VALUE_STEP_TOLERANCE
 from ..control._solver_status import AT_TOLERANCE, TINY_STEP_ACCURACY
 from ..control.controller import PAST_BOUND, MPCController
 from ._text import powers_of_ten
@@ -492,6 +492,8 @@ def render_controller_module(
         plant_relative_tolerance=PLANT_RELATIVE_TOLERANCE,
         past_bound=PAST_BOUND,
         plan_slack=PLAN_SLACK,
+        continuations=CONTINUATIONS,
+        value_step_tolerance=VALUE_STEP_TOLERANCE,
         tiny_step_accuracy=TINY_STEP_ACCURACY,
         at_tolerance=AT_TOLERANCE,
         restart_code=_library_code(_restarts, "# Peak speeds"),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from ..control._fallbacks import CONTINUATIONS
 from ..control.settings import PLANT_RELATIVE_TOLERANCE
 from ._text import powers_of_ten
 
@@ -375,6 +376,10 @@ def format_closed_loop(result) -> str:
         n = s["rest_steps"]
         lines.append(f"  stood still: at {n} step{'s' if n != 1 else ''} the solve ended above the plan of standing "
                      "still, which was applied instead")
+    if s.get("continued_steps"):
+        n = s["continued_steps"]
+        lines.append(f"  continued: at {n} step{'s' if n != 1 else ''} a failed solve, whose every plan would have raised "
+                     f"the value, was solved on from its last iterate (at most {CONTINUATIONS} more solves)")
     left = result.metadata.get("bounds_left_between_samples")
     if left:
         ranges = "; ".join(f"{name} from {lo:.4g} to {hi:.4g} (bounds {blo:.4g}, {bhi:.4g})"
