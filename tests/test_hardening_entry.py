@@ -657,3 +657,7 @@ def test_an_unknown_option_is_said_by_its_command_with_the_closest_one(tmp_path)
     assert err == ("designer: error: designer design: unrecognized arguments: --horizn 40 "
                    "(--horizn: did you mean --horizon?) (`designer design --help` lists the options)\n")
     assert not (tmp_path / "u").exists()
+    # nothing like it: no guess (with the dashes every long option shares, --frobnicate was "close" to --force)
+    code, _, err = run_cli("design", "unicycle", "--out", str(tmp_path / "u"), "--frobnicate")
+    assert code == 2 and "unrecognized arguments: --frobnicate (`designer design --help`" in err
+    assert "did you mean" not in err

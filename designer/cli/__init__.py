@@ -60,14 +60,15 @@ def _refuse_unknown(args: argparse.Namespace, extra: list[str]) -> None:
     import difflib
 
     command = args._commands[args.command]
-    known = [o for action in command._actions for o in action.option_strings]
+    # compared without their dashes, which every long option shares: with them, --frobnicate was "close" to --force
+    known = [o[2:] for action in command._actions for o in action.option_strings if o.startswith("--")]
     hints = []
     for word in extra:
         name = word.split("=", 1)[0]
         if name.startswith("--"):
-            close = difflib.get_close_matches(name, known, n=1)
+            close = difflib.get_close_matches(name[2:], known, n=1)
             if close:
-                hints.append(f"{name}: did you mean {close[0]}?")
+                hints.append(f"{name}: did you mean --{close[0]}?")
     command.error(f"unrecognized arguments: {' '.join(extra)}" + (f" ({'; '.join(hints)})" if hints else ""))
 
 
