@@ -86,6 +86,12 @@ def test_plots_return_figures(tmp_path, integrator_run):
     out = save_figure(integrator_run.plot(), tmp_path / "fig.png")
     assert out.stat().st_size > 1000
     assert len(integrator_run.plot().axes) == 3  # x' = u: its one state is not plotted as a velocity
+    # the legend says the sampling and horizon where the run's metadata has them
+    from dataclasses import replace
+
+    bare = replace(integrator_run, metadata={})
+    labels = [h.get_label() for h in plot_values({"a": integrator_run, "b": bare}).axes[0].get_legend().legend_handles]
+    assert labels[0] == "a, dt = 0.1 s, N = 10 (T = 1 s)" and "b" in labels  # the fixture's N = 10
 
 
 def test_the_extensions_velocities_get_their_own_panel(tmp_path):

@@ -51,7 +51,7 @@ def plot_values(results: Mapping[str, "SimulationResult"], *, floor: float = 1e-
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     for label, res in results.items():
         V = np.maximum(np.asarray(res.V, float), floor)
-        ax.semilogy(res.t[: V.size], V, label=str(label))
+        ax.semilogy(res.t[: V.size], V, label=str(label) + _horizon_text(res))
         if res.first_accuracy_time is not None:
             stays = res.pose_settling_time()  # the report's "passing through" where it is later
             passing = "" if stays is not None and stays <= res.first_accuracy_time else " (passing through)"
@@ -66,6 +66,16 @@ def plot_values(results: Mapping[str, "SimulationResult"], *, floor: float = 1e-
     ax.legend(fontsize="small")
     fig.tight_layout()
     return fig
+
+
+def _horizon_text(res: "SimulationResult") -> str:
+    """``", dt = 0.2 s, N = 30 (T = 6 s)"``: the sampling and horizon the run was solved with,
+    from its metadata (empty for a run without them)."""
+    settings = (getattr(res, "metadata", None) or {}).get("settings") or {}
+    dt, N = settings.get("dt"), settings.get("horizon")
+    if not isinstance(dt, (int, float)) or not isinstance(N, int):
+        return ""
+    return f", dt = {dt:g} s, N = {N} (T = {N * dt:g} s)"
 
 
 def plot_live_values(times, values) -> "Figure":
