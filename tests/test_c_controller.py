@@ -77,8 +77,9 @@ def test_the_demo_runs_the_closed_loop_of_the_library(diffdrive):
     """The C closed loop (controller and RK4 plant in C) ends where the library's does."""
     d, folder = diffdrive
     done = _demo(folder, "--duration", "2")
-    assert done.returncode == 0, done.stderr
-    assert "failed steps: 0 of 20" in done.stdout and "worst" in done.stdout
+    # 2 s of the 40 s it takes: every step solved, and exit 3 says it did not park
+    assert done.returncode == 3 and "did not park in 2 s" in done.stderr, done.stderr
+    assert "failed steps: 0 of 20" in done.stdout and "worst" in done.stdout and "not parked" in done.stdout
     x_c = _states(done.stdout, "final state")
     assert np.allclose(_states(done.stdout, "start"), [-1.5, 0.75, 0, 0, 0])
     result = d.simulate(duration=2, plant="rk4", progress=False)
@@ -264,3 +265,37 @@ def test_what_the_c_controller_leaves_out_is_said(tmp_path):
     assert d.settings.controller.compares_plans
     files = write_c_controller(d.controller, tmp_path / "c", start=dict(d.start), duration=0.3)
     assert any("no restarts and no fallback plans" in note for note in files.notes)
+
+
+@pytest.mark.parametrize("jit", [False, True])
+def test_a_setpoint_away_from_the_origin_is_solved_as_the_library_does(tmp_path, jit):
+    """The C controller's NLP is the library's, in deviations from the setpoint (the model moved
+    there exactly): solved from absolute states instead, it drove a unicycle parked at (2, -1)
+    facing north to x = -36.5 (uncompiled) or failed at its setpoint with a value of 2.5e40
+    (compiled stages), while the Python controllers parked."""
+    from pathlib import Path
+
+    model = Path(__file__).parent / "models" / "north-unicycle.toml"
+    folder = tmp_path / "c"
+    code = main(["controller", str(model), "--language", "c", "--out", str(folder), "--jit" if jit else "--no-jit",
+                 "--no-progress"])
+    assert code == 0
+    _build(folder)
+    d = design(load_model(str(model)), {"certify": False, "jit": jit})
+    controller = d.controller
+    X = d.simulate(duration=1.0, plant="rk4", progress=False).x
+    controller.reset()
+    u_py = np.array([controller.solve(x).u for x in X])
+    done = _demo(folder, "--solve", stdin=_lines(X))
+    assert done.returncode == 0, done.stderr
+    np.testing.assert_allclose(_solved(done.stdout, controller.m)[1], u_py, atol=1e-6, rtol=0)
+    # at the setpoint: nothing to do, at no cost (it cost 2.5e40 solved from absolute states)
+    done = _demo(folder, "--solve", "--cold", stdin=_lines([controller.setpoint]))
+    status, u = _solved(done.stdout, controller.m)
+    controller.reset()
+    at_rest = controller.solve(controller.setpoint)
+    assert status == ["solved"] and np.all(np.abs(u) < 1e-6)
+    np.testing.assert_allclose(u[0], at_rest.u, atol=1e-6, rtol=0)
+    assert abs(float(done.stdout.split()[1 + controller.m])) < 1e-9
+    done = _demo(folder)  # the design's whole closed loop: it parks
+    assert done.returncode == 0 and "parked: every state inside its tolerance" in done.stdout, done.stderr

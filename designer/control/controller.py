@@ -252,10 +252,11 @@ class MPCController(FallbackPlans):
             self._nlp, cost = self._symbolic_nlp()
         # the NLP's plan is the plan less the setpoint (inputs unchanged)
         self._offset = np.concatenate([np.tile(np.concatenate([self.setpoint, np.zeros(m)]), N), self.setpoint])
-        # the value of a plan in the model's own units (a scaled NLP's cost at sizes 1)
+        # the value of a plan in the model's own units (a scaled NLP's cost at sizes 1), of the NLP's
+        # plan (deviations, J_dev: the C controller's) and of the plan itself (J_fun)
         w = ca.MX.sym("w", cost.size1_in(0))
-        deviation = w - ca.DM(self._offset)
-        self._J_fun = ca.Function("J", [w], [cost(deviation, ca.DM.ones(n + m)) if self._scaled else cost(deviation)])
+        self._J_dev = ca.Function("J_dev", [w], [cost(w, ca.DM.ones(n + m)) if self._scaled else cost(w)])
+        self._J_fun = ca.Function("J", [w], [self._J_dev(w - ca.DM(self._offset))])
         self._w = self._nlp["x"]
 
     @property

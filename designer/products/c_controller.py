@@ -53,7 +53,7 @@ import numpy as np
 from ..control._scaling import axis_cost
 from ..control._transcription import rk4
 from ..control.controller import PAST_BOUND, MPCController
-from ..control.simulation import default_accuracy
+from ..control.simulation import default_accuracy, default_tolerances
 from ..errors import SettingsError
 from ._files import OutputFolder, marker_line
 from ._templating import load_template
@@ -202,7 +202,7 @@ def _nlp_source(controller: MPCController, solver: str) -> tuple[MPCController, 
     if getattr(controller, "_structured", False) and controller.settings.solver == solver:
         from ..control._stages import library_functions
 
-        return controller, library_functions(controller.F)
+        return controller, library_functions(controller.F_dev)
     return _mx_controller(controller, solver), []
 
 
@@ -219,7 +219,7 @@ def _kkt_function(ctl: MPCController) -> ca.Function:
     w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
     lam_x = ca.MX.sym("lam_x", w.shape[0])
     lam_g = ca.MX.sym("lam_g", g.shape[0])
-    lbw, ubw = ca.DM(ctl._lbw), ca.DM(ctl._ubw)
+    lbw, ubw = ca.DM(ctl._lbw - ctl._offset), ca.DM(ctl._ubw - ctl._offset)  # the NLP's plan: deviations
     pr = ca.mmax(ca.vertcat(ca.fmax(lbw - w, w - ubw), ca.fabs(g), 0))
     du = ca.norm_inf(ca.gradient(f, w) + ca.jtimes(g, w, lam_g, True) + lam_x)
     return ca.Function("mpc_kkt", [w, p, lam_x, lam_g], [pr, du], ["w", "p", "lam_x", "lam_g"], ["pr_inf", "du_inf"])
@@ -243,17 +243,18 @@ def _casadi_functions(
     x, u = ca.SX.sym("x", n), ca.SX.sym("u", m)
     w = ca.MX.sym("w", ctl._w.shape[0])
     h = ctl.settings.dt / PLANT_SUBSTEPS / _PLANT_RK4
+    # in deviations from the setpoint, as the NLP (the model moved there: MPCController.F_dev), but the plant
     funs += [
-        ca.Function("mpc_value", [w], [ctl._J_fun(w)], ["w"], ["J"]),
-        ca.Function("mpc_interval", [x, u], list(ctl.F(x, u)), ["x", "u"], ["xf", "qf"]),
-        ca.Function("mpc_dynamics", [x, u], [ctl.f(x, u)], ["x", "u"], ["xdot"]),
-        ca.Function("mpc_stage_cost", [x, u], [ctl.l(x, u)], ["x", "u"], ["l"]),
+        ca.Function("mpc_value", [w], [ctl._J_dev(w)], ["w"], ["J"]),
+        ca.Function("mpc_interval", [x, u], list(ctl.F_dev(x, u)), ["x", "u"], ["xf", "qf"]),
+        ca.Function("mpc_dynamics", [x, u], [ctl.f_dev(x, u)], ["x", "u"], ["xdot"]),
+        ca.Function("mpc_stage_cost", [x, u], [ctl.l_dev(x, u)], ["x", "u"], ["l"]),
         ca.Function("mpc_plant_step", [x, u], [rk4(ctl.f, x, u, h, _PLANT_RK4)[0]], ["x", "u"], ["xf"]),
     ]
     if solver == "sqpmethod":
         funs.append(_kkt_function(ctl))
     if ctl.settings.variable_scaling == "dilation":
-        funs.append(axis_cost(ctl.l, ctl.setpoint, n, m, name="mpc_axis_cost"))
+        funs.append(axis_cost(ctl.l_dev, np.zeros(n), n, m, name="mpc_axis_cost"))
     return funs, warm_solver, stages
 
 
@@ -301,6 +302,7 @@ def _context(controller: MPCController, solver: str, has_warm: bool, start: np.n
     model = controller.model
     names = [sym.name for sym in model.states]
     accuracy = default_accuracy(model)
+    tolerances = default_tolerances(model)
     scale = s.objective_scale
     lo = np.where(np.isfinite(controller.u_lb), controller.u_lb, -1.0)
     hi = np.where(np.isfinite(controller.u_ub), controller.u_ub, 1.0)
@@ -352,6 +354,9 @@ def _context(controller: MPCController, solver: str, has_warm: bool, start: np.n
         "accuracy_tol": _c_array([tol for _, tol in accuracy]),
         "accuracy_count": len(accuracy),
         "accuracy_c": _c_string(", ".join(f"{nm} {tol:g}" for nm, tol in accuracy) + " from the setpoint"),
+        "tolerances": _c_array([dict(tolerances)[nm] for nm in names]),
+        "tolerances_c": _c_string(", ".join(f"{nm} {tol:g}" for nm, tol in tolerances)),
+        "tolerances_comment": _c_comment(", ".join(f"{nm} {tol:g}" for nm, tol in tolerances)),
         "casadi_dir": _make_path(casadi_dir),
         "libraries": _c_comment(" ".join(f"-l{lib}" for lib in _LIBRARIES[solver])),
         "needs_casadi": int(casadi_dir is not None),
