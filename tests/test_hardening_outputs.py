@@ -174,6 +174,11 @@ def test_controller_out_refuses_a_foreign_module_and_bad_paths(tmp_path, capsys,
             assert len(err.splitlines()) == 1 and message in err and "Traceback" not in err, err
             assert out != mine or "--force" in err
     assert mine.read_text() == "print('my code')\n"
+    # a module's name ends in .py: a trial's --out out/ctl3/ wrote a file named ctl3, which python cannot import
+    for out, hint in (("ctl3/", "ctl3/controller.py"), ("ctl3", "ctl3/controller.py"), ("ctl3.txt", "ctl3.py")):
+        assert main(["controller", "diffdrive", "--out", str(tmp_path / out)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "the Python controller is one module, FILE.py; give e.g. --out " + str(tmp_path / hint) in err, err
     # a new file, then again onto the file designer generated: both fine
     gen = tmp_path / "gen.py"
     assert main(["controller", "diffdrive", "--out", str(gen), "--no-progress"]) == 0

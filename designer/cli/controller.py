@@ -46,6 +46,14 @@ def run(args: argparse.Namespace) -> int:
     from ..products._files import OutputFile
     from ..products.codegen import write_controller_module
 
+    out = Path(args.out)
+    if not out.is_dir() and (out.suffix.lower() != ".py" or args.out.endswith(("/", "\\"))):  # a folder: OutputFile says
+        # a trial's --out out/ctl3/ wrote a file named ctl3, which python cannot import
+        stem = out / "controller.py" if args.out.endswith(("/", "\\")) or not out.suffix else out.with_suffix(".py")
+        raise SettingsError(
+            f"--out {args.out}: the Python controller is one module, FILE.py; give e.g. --out {stem} "
+            "(or --language c for a folder of C sources)."
+        )
     # a bad --out (a folder, a file designer did not write, a place that cannot be written) before any work
     target = OutputFile(args.out, force=args.force)
     duration = PYTHON_DEMO_DURATION if args.demo_duration is None else parse_seconds(args.demo_duration, "--demo-duration")
