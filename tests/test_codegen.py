@@ -134,7 +134,8 @@ def test_the_module_is_code_not_serialised_functions(designs):
     text = designs["car"][1].read_text()
     # the class, checks, three solvers, the guesses of restarts, the shifted plan, its braking tail, standing
     # still, terminal rest, the dilation's sizes, the tiny-step rule and a failed first solve's iterate
-    assert "deserialize" not in text and len(text) < 50_000
+    # (about 50 KB of plain code since the continued solves of 2026-12-25; 119 KB serialised)
+    assert "deserialize" not in text and len(text) < 55_000
     for line in ("DT = 0.25", "N = 20", "COST_WEIGHTS = [1e12, 1e6, 1e6, 1, 1, 1, 0.01, 0.01]",
                  "COST_EXPONENTS = [12, 4, 6, 12, 12, 12, 12, 12]", "x[4] * ca.tan(x[3]) / P['l'],",
                  "P['c_v'] * u[0],", "TOLERANCE = 1e-10", 'VARIABLE_SCALING = "dilation"', "U_UB = np.array([5, 2.5], dtype=float)"):
@@ -144,7 +145,7 @@ def test_the_module_is_code_not_serialised_functions(designs):
     trailer = render_controller_module(design(load_model("car-trailer-1"), {"certify": False, "horizon": 2}).controller)
     for line in ("x[4] - x[1] / P['d1'],", "ca.fabs(x[1]),", "COST_EXPONENTS = [8, 8 / 3, 8, 4, 2, 8, 8, 8, 8]"):
         assert line in trailer, line
-    assert len(trailer) < 50_000  # 119 KB as serialised CasADi
+    assert len(trailer) < 55_000  # 119 KB as serialised CasADi
     compile(text, "car.py", "exec")
 
 
