@@ -85,7 +85,9 @@ def test_plots_return_figures(tmp_path, integrator_run):
         assert isinstance(fig, Figure)
     out = save_figure(integrator_run.plot(), tmp_path / "fig.png")
     assert out.stat().st_size > 1000
-    assert len(integrator_run.plot().axes) == 3  # x' = u: its one state is not plotted as a velocity
+    # x' = u: its one state is not plotted as a velocity; the last panel, its distance over its tolerance
+    assert [ax.get_ylabel() for ax in integrator_run.plot().axes] == ["states", "u", "value V",
+                                                                      "|x - setpoint| / tolerance"]
     # the legend says the sampling and horizon where the run's metadata has them
     from dataclasses import replace
 
@@ -101,9 +103,30 @@ def test_the_extensions_velocities_get_their_own_panel(tmp_path):
     res = d.simulate(duration=0.3, progress=False)
     assert res.velocities == ("v1", "v2")  # d/dt v = D u
     fig = res.plot()
-    assert [ax.get_ylabel() for ax in fig.axes] == ["states", "velocities", "inputs", "value V"]
+    assert [ax.get_ylabel() for ax in fig.axes] == ["states", "velocities", "inputs", "value V",
+                                                    "|x - setpoint| / tolerance"]
     assert {t.get_text() for t in fig.axes[0].get_legend().get_texts()} == {"x", "y", "theta"}
     assert SimulationResult.load(res.save(tmp_path / "run")).velocities == ("v1", "v2")
+
+
+def test_the_states_plot_draws_the_bounds_and_gives_unlike_inputs_a_panel_each():
+    """A new user's rover: its force of 100 N flattened its steering input of 1 in one panel, and
+    nothing showed the speed and steering-rate bounds it rode."""
+    from dataclasses import replace
+
+    from designer import design, load_model
+
+    d = design(load_model("unicycle"), {"certify": False, "horizon": 5, "state_bounds": {"v1": (-0.2, 0.3)}})
+    res = d.simulate(duration=0.3, progress=False)
+    assert res.metadata["bounds"] == {"v1": [-0.2, 0.3]}  # every bound the controller enforced, JSON-able
+    fig = res.plot()
+    dashed = [ln.get_ydata()[0] for ln in fig.axes[1].get_lines() if ln.get_linestyle() == "--"]
+    assert sorted(dashed) == [-0.2, 0.3]
+    unlike = replace(res, u=res.u * np.array([100.0, 1.0]))
+    assert [ax.get_ylabel() for ax in unlike.plot().axes][2:4] == ["u1", "u2"]
+    # the last panel: every watched state over its tolerance, the tolerance at 1, the settling time
+    ratios = fig.axes[-1].get_lines()
+    assert len(ratios) == len(res.tolerances) + 1 + (res.settling_time is not None)
 
 
 def test_interrupt_returns_the_partial_result():

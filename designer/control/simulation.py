@@ -734,6 +734,12 @@ def simulate(
         **({"plant_tolerance": float(plant_tolerance)} if plant == "cvodes" else {}),
         "x0": X[0].tolist(),
         "planned_duration": K * dt,  # what was asked for; the run may end earlier (Ctrl-C, the plant)
+        # every bound the controller enforces (the model file's, the settings', proposed ones; None: none that
+        # side), which the plots draw
+        "bounds": {nm: [float(lo) if lo > -np.inf else None, float(hi) if hi < np.inf else None]
+                   for nm, lo, hi in zip([*names, *(u.name for u in controller.model.inputs)],
+                                         [*controller.x_lb, *controller.u_lb], [*controller.x_ub, *controller.u_ub])
+                   if lo > -np.inf or hi < np.inf},
     }
     meta.update(metadata or {})
     if plant_failure is not None:

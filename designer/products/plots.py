@@ -149,16 +149,46 @@ def plot_path(res: "SimulationResult", *, poses: int = 12, length: float | None 
     return fig
 
 
+def _bounds_of(res) -> dict[str, tuple[float | None, float | None]]:
+    """The bounds the run's controller enforced, by state or input name (its metadata)."""
+    bounds = (getattr(res, "metadata", None) or {}).get("bounds") or {}
+    return {name: (lo, hi) for name, (lo, hi) in bounds.items()}
+
+
+def _draw_bounds(ax, bounds, name: str, color) -> None:
+    for b in bounds.get(name, ()):
+        if b is not None:
+            ax.axhline(b, color=color, ls="--", lw=0.8, alpha=0.7)
+
+
+def _input_groups(res) -> list[list[int]]:
+    """The inputs in one panel where their ranges are alike, else one panel each: a rover's force
+    of 100 N flattened its steering input of 1 next to it (a new user's trial)."""
+    m = len(res.input_names)
+    if m < 2 or not res.u.shape[0]:
+        return [list(range(m))]
+    spans = np.array([max(float(np.ptp(res.u[:, j])), float(np.max(np.abs(res.u[:, j])))) for j in range(m)])
+    positive = spans[spans > 0]
+    alike = not positive.size or positive.max() <= 10 * positive.min()
+    return [list(range(m))] if alike else [[j] for j in range(m)]
+
+
 def plot_result(res: "SimulationResult") -> "Figure":
-    """States, inputs (zero-order hold) and the value function over time; the velocities of a
-    second-order extension (``res.velocities``) in a panel of their own, since they are
-    often ten times the configuration's scale and would flatten it."""
+    """States, inputs (zero-order hold), the value function and each watched state's distance
+    from the setpoint over its tolerance, over time.  The velocities of a second-order extension
+    (``res.velocities``) get a panel of their own, since they are often ten times the
+    configuration's scale and would flatten it; inputs of unlike scales one each.  Dashed lines:
+    the bounds the controller enforced; the last panel (log scale) shows the run park, every
+    line below 1 from the settling time on."""
     plt = _pyplot()
     velocities = [name for name in getattr(res, "velocities", ()) if name in res.state_names]
     if len(velocities) == len(res.state_names):  # an integrator: its velocities are its states
         velocities = []
-    panels = 4 if velocities else 3
-    fig, axes = plt.subplots(panels, 1, figsize=(7.0, 2.7 * panels), sharex=True)
+    inputs = _input_groups(res)
+    watched = [(nm, tol) for nm, tol in getattr(res, "tolerances", ()) if nm in res.state_names]
+    panels = (2 if velocities else 1) + len(inputs) + 1 + bool(watched)
+    fig, axes = plt.subplots(panels, 1, figsize=(7.0, 2.4 * panels), sharex=True)
+    bounds = _bounds_of(res)
     groups = [[n for n in res.state_names if n not in velocities]] + ([velocities] if velocities else [])
     for ax, names, label in zip(axes, groups, ("states", "velocities") if velocities else ("states",)):
         for name in names:
@@ -166,17 +196,37 @@ def plot_result(res: "SimulationResult") -> "Figure":
             line, = ax.plot(res.fine_t, res.fine_x[:, i], label=name)
             if res.setpoint[i] != 0:  # where it should end: at 0 the axis shows it
                 ax.axhline(res.setpoint[i], color=line.get_color(), ls=":", lw=1.0)
+            _draw_bounds(ax, bounds, name, line.get_color())
         ax.set_ylabel(label)
         ax.legend(ncol=3, fontsize="small")
-    inputs, value = axes[-2], axes[-1]
-    for j, name in enumerate(res.input_names):
-        if res.u.shape[0]:
-            inputs.step(res.t[: res.u.shape[0] + 1], np.append(res.u[:, j], res.u[-1, j]), where="post", label=name)
-    inputs.set_ylabel("inputs")
-    inputs.legend(fontsize="small")
+    first = len(groups)
+    for ax, group in zip(axes[first:], inputs):
+        for j in group:
+            name = res.input_names[j]
+            if res.u.shape[0]:
+                line, = ax.step(res.t[: res.u.shape[0] + 1], np.append(res.u[:, j], res.u[-1, j]), where="post",
+                                label=name, color=f"C{j}")
+                _draw_bounds(ax, bounds, name, line.get_color())
+        ax.set_ylabel("inputs" if len(group) > 1 else res.input_names[group[0]])
+        ax.legend(fontsize="small")
+    value = axes[first + len(inputs)]
     value.semilogy(res.t[: res.V.size], np.maximum(res.V, 1e-300))
     value.set_ylabel("value V")
-    value.set_xlabel("time t in s")
+    if watched:
+        ax = axes[-1]
+        ratios = [np.abs(res.fine_x[:, res.state_names.index(nm)] - res.setpoint[res.state_names.index(nm)]) / tol
+                  for nm, tol in watched]
+        for (nm, tol), ratio in zip(watched, ratios):
+            ax.semilogy(res.fine_t, np.maximum(ratio, 1e-9), lw=1.0, label=f"{nm} ({tol:.3g})")
+        ax.axhline(1.0, color="k", lw=0.9)
+        if res.settling_time is not None:
+            ax.axvline(res.settling_time, color="k", ls="--", lw=0.8, label=f"parked from t = {res.settling_time:.2f} s")
+        # eight decades below the tolerance: the deepest coordinates fall by far more, and would flatten the rest
+        top = max(10.0, 10 * float(np.nanmax([np.max(r) for r in ratios]) if ratios else 10.0))
+        ax.set_ylim(1e-8, top)
+        ax.set_ylabel("|x - setpoint| / tolerance")
+        ax.legend(ncol=4, fontsize="x-small")
+    axes[-1].set_xlabel("time t in s")
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
