@@ -183,8 +183,14 @@ class Design:
                 "design with certify = true (drop --no-certificate)."
             )
         return proof_sketch(
-            self.analysis, self.certificate, controller=self.controller, result=result, horizon=self.horizon_evidence
+            self.analysis, self.certificate, controller=self.controller, result=result, horizon=self.horizon_evidence,
+            origins=self.bound_origins,
         )
+
+    @property
+    def bound_origins(self) -> dict[str, str]:
+        """Where the input and state bounds of the settings came from (the proof sketch says it)."""
+        return {name: self.settings.origin(name).origin for name in ("input_bounds", "state_bounds")}
 
     def to_dict(self) -> dict:
         """The analysis JSON (docs/json-schema.md) with the certificate, the settings and their origins."""
@@ -707,6 +713,7 @@ def write_design(
         proof = write_proof(
             d.analysis, folder, pdf=pdf, certificate=d.certificate, controller=controller, result=result,
             horizon=d.horizon_evidence, reruns=reruns,
+            origins=d.bound_origins,
         )
         files["tex"] = proof.tex
         if proof.pdf is not None:

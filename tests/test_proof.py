@@ -347,3 +347,28 @@ def test_the_proof_sketch_says_why_the_horizon_is_longer_than_proposed():
     assert "The duration is longer than first proposed" in tex
     assert "the 60 s run ended with its value still falling, at 3.0e-09 V(0)." in tex
     assert "than first proposed" not in proof_sketch(analysis, result=result)
+
+
+def test_the_sketch_states_the_plans_applied_the_bounds_origins_and_the_late_steps():
+    """A new user's trial: the sketch said "the first input of each solution is applied" of a
+    controller that compares plans, restarts and continues, listed the designer's proposed speed
+    bounds as if stated, and kept quiet about steps slower than dt."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    d = design(load_model("unicycle"), {"horizon": 5, "restarts": 2, "state_bounds": {"v1": (-0.3, 0.3)}})
+    result = d.simulate(duration=4 * d.settings.controller.dt, progress=False)
+    dt = d.settings.controller.dt
+    tex = d.proof_tex(replace(result, solve_time=np.r_[0.05, np.full(result.solve_time.size - 1, dt / 10)]))
+    assert "at each step the first input of the lowest of several plans is applied" in tex
+    assert "the optima of $2$ other initial guesses" in tex and "(at most $3$ more solves)" in tex
+    origin = d.settings.origin("state_bounds").origin
+    assert f"$-0.3 \\le v_{{1}} \\le 0.3$ ({origin})" in tex and origin != "default"
+    assert "took longer than the sampling time" not in tex
+    late = d.proof_tex(replace(result, solve_time=np.r_[0.05, np.full(result.solve_time.size - 1, 2 * dt)]))
+    assert f"{result.solve_time.size - 1} of the {result.solve_time.size} steps took longer than the sampling time" in late
+    # the paper's controller applies its solutions
+    paper = proof_sketch(analyze(load_model("diffdrive")), controller=design(load_model("diffdrive"),
+                                                                             {"certify": False}).controller)
+    assert "the first input of each solution is applied (after a failed solve" in paper

@@ -34,6 +34,7 @@ import numpy as np
 import sympy as sp
 
 from ..certificate import ResidualCertificate, analysis_certificate, format_constant, format_lower
+from ..control._fallbacks import CONTINUATIONS
 from ..errors import LatexError, LatexNotFound
 from ._latex import (
     LINE_WIDTH,
@@ -274,8 +275,9 @@ def _settings_of(settings, controller=None):
     return SimpleNamespace(**settings) if isinstance(settings, Mapping) else settings
 
 
-def _settings_context(settings, controller=None) -> list[tuple[str, str]] | None:
+def _settings_context(settings, controller=None, origins=None) -> list[tuple[str, str]] | None:
     settings = _settings_of(settings, controller)
+    origins = origins or {}
     if settings is None:
         return None
     rows: list[tuple[str, str]] = []
@@ -288,17 +290,21 @@ def _settings_context(settings, controller=None) -> list[tuple[str, str]] | None
     if dt is not None and N is not None:
         rows.append(("prediction horizon", f"$T = N \\delta_t = {float(dt) * int(N):g}$ s"))
 
-    def bounds(pairs) -> str:
+    def bounds(pairs, whence=lambda name: "") -> str:
         items = pairs.items() if isinstance(pairs, Mapping) else pairs
         out = []
         for name, value in items:
             lo, hi = value if isinstance(value, (tuple, list)) else (-float(value), float(value))
-            sym = _tex(sp.Symbol(getattr(name, "name", str(name))))
-            out.append(f"${float(lo):g} \\le {sym} \\le {float(hi):g}$")
+            name = getattr(name, "name", str(name))
+            out.append(f"${float(lo):g} \\le {_tex(sp.Symbol(name))} \\le {float(hi):g}${whence(name)}")
         return ", ".join(out) if out else "none"
 
+    def origin_of(setting: str):  # a trial's proposed speed bounds read as the user's: where each came from
+        told = origins.get(setting)
+        return (lambda name: f" ({tex_escape(told)})") if told and told != "default" else (lambda name: "")
+
     if hasattr(settings, "input_bounds"):
-        rows.append(("input bounds $\\mathcal U$", bounds(settings.input_bounds)))
+        rows.append(("input bounds $\\mathcal U$", bounds(settings.input_bounds, origin_of("input_bounds"))))
     if controller is not None:
         # what the controller enforces: the model's own bounds merged with the settings'
         enforced = [
@@ -306,7 +312,9 @@ def _settings_context(settings, controller=None) -> list[tuple[str, str]] | None
             for s, lo, hi in zip(controller.model.states, controller.x_lb, controller.x_ub)
             if np.isfinite(lo) or np.isfinite(hi)
         ]
-        rows.append(("state bounds", bounds(enforced)))
+        declared = {sym.name for sym, _ in controller.model.state_bounds}
+        stated = origin_of("state_bounds")
+        rows.append(("state bounds", bounds(enforced, lambda name: " (model)" if name in declared else stated(name))))
     elif hasattr(settings, "state_bounds"):
         rows.append(("state bounds", bounds(settings.state_bounds)))
     for attr, label in (("integrator", "integrator"), ("steps", "integrator steps per interval"), ("solver", "NLP solver")):
@@ -327,6 +335,24 @@ def _settings_context(settings, controller=None) -> list[tuple[str, str]] | None
         rows.extend(("solver options" if i == 0 else "", f"{tex_escape(str(k))} = {_option_tex(v)}")
                     for i, (k, v) in enumerate(options))
     return rows
+
+
+def _applied_rule(settings, controller=None) -> str:
+    """What a step applies, as text: the solution's first input, or with ``fallbacks`` the lowest
+    of the plans compared (and the restarts' and continued solves' plans)."""
+    s = _settings_of(settings, controller)
+    if s is None or not getattr(s, "compares_plans", False):
+        return ("the first input of each solution is applied (after a failed solve, that of the previous plan "
+                "shifted by one interval)")
+    text = ("at each step the first input of the lowest of several plans is applied: the solution, the previous plan "
+            "shifted by one interval, standing still and a failed solve's last iterate, each valued by its inputs "
+            "rolled out from the measured state")
+    restarts = int(getattr(s, "restarts", 0) or 0)
+    if restarts:
+        text += (f"; where the value did not fall by ${float(s.restart_decrease):g}$ of the stage cost, the optima of "
+                 f"${restarts}$ other initial guesses are among them, and a failed solve whose every plan would raise "
+                 f"the value is solved on from its last iterate (at most ${CONTINUATIONS}$ more solves)")
+    return text
 
 
 def _option_tex(value) -> str:
@@ -432,6 +458,8 @@ def _closed_loop_context(result) -> dict | None:
         rise=None if s.get("value_rise_factor_max") is None else tex_escape(rise_text(s["value_rise_factor_max"])),
         failed=int(s["failed_steps"]),
         steps=int(s["steps"]),
+        late=int(s.get("steps_over_dt") or 0),
+        slowest=None if s.get("step_time_max") is None else f"{s['step_time_max']:.3g}",
         value_steps=max(0, int(result.V.size) - 1),  # from one sample's value to the next, as report.txt counts
         interrupted=bool(s["interrupted"]),
         outside=[
@@ -464,7 +492,8 @@ def _horizon_context(search) -> dict | None:
     }
 
 
-def _context(analysis, certificate: ResidualCertificate, controller_settings, controller=None, result=None) -> dict:
+def _context(analysis, certificate: ResidualCertificate, controller_settings, controller=None, result=None,
+             origins=None) -> dict:
     model = analysis.model
     drift = model.kind == "drift"
     hp = analysis.homogeneity
@@ -472,7 +501,8 @@ def _context(analysis, certificate: ResidualCertificate, controller_settings, co
         "drift": drift,
         "model": _model_context(model),
         "residual": _residual_context(analysis.residual, certificate),
-        "settings": _settings_context(controller_settings, controller),
+        "settings": _settings_context(controller_settings, controller, origins),
+        "applied": _applied_rule(controller_settings, controller),
         "closed_loop": _closed_loop_context(result),
         "version": _version(),
         "terminal_rest": _terminal_rest(controller_settings, controller),
@@ -562,6 +592,7 @@ def proof_sketch(
     result=None,
     horizon=None,
     reruns=(),
+    origins: Mapping[str, str] | None = None,
 ) -> str:
     """The LaTeX source of the proof sketch for one analysis.
 
@@ -590,6 +621,9 @@ def proof_sketch(
         The closed loops (:class:`designer.Rerun`) run before ``result``
         (:func:`designer.run_until_parked`): the sketch says why the horizon or the duration
         is longer than proposed.
+    origins:
+        ``{setting: origin}`` (``"proposed"``, ``"model file"``, ...; :meth:`DesignSettings.origin
+        <designer.settings.DesignSettings.origin>`): the bounds are listed with where they came from.
 
     Returns
     -------
@@ -599,7 +633,7 @@ def proof_sketch(
     """
     if certificate is None:
         certificate = analysis_certificate(analysis)
-    ctx = _context(analysis, certificate, controller_settings, controller, result)
+    ctx = _context(analysis, certificate, controller_settings, controller, result, origins)
     ctx["horizon"] = _horizon_context(horizon)
     ctx["stalled"] = [tex_escape(run.describe()) for run in reruns if run.stalled]
     ctx["converging"] = [tex_escape(run.describe()) for run in reruns if not run.stalled]
@@ -648,6 +682,7 @@ def write_proof(
     reruns=(),
     stem: str | None = None,
     force: bool = False,
+    origins: Mapping[str, str] | None = None,
 ) -> ProofFiles:
     """Write the proof sketch to ``out_dir/<stem>.tex`` and, with ``pdf=True``, compile it.
 
@@ -658,7 +693,7 @@ def write_proof(
         :class:`designer.products._files.OutputFolder`.  A folder holding files designer did
         not write is refused (``force`` writes anyway); see :mod:`designer.products._files`.
     pdf: run ``pdflatex -interaction=nonstopmode -halt-on-error`` twice (for references).
-    certificate, controller_settings, controller, result, horizon, reruns: as for :func:`proof_sketch`.
+    certificate, controller_settings, controller, result, horizon, reruns, origins: as for :func:`proof_sketch`.
     stem: file name without extension; default ``proof-<model>``.
     force: write into a folder holding other files (files of the same names are replaced).
 
@@ -679,7 +714,7 @@ def write_proof(
     else:
         folder = OutputFolder(out_dir, force=force, writes=(f"{stem}.*",), option="out_dir")
     text = proof_sketch(analysis, certificate, controller_settings, controller=controller, result=result, horizon=horizon,
-                        reruns=reruns)
+                        reruns=reruns, origins=origins)
     tex_path = folder.write_text(f"{stem}.tex", text)
     if not pdf:
         return ProofFiles(tex=tex_path)
