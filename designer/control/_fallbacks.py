@@ -122,9 +122,9 @@ class FallbackPlans:
     def _continued(self, x: np.ndarray, found: "_Attempt", fallback: "_Attempt | None",
                    before: float) -> tuple["_Attempt", "_Attempt | None", int, float]:
         """A failed solve ``found`` continued from its last iterate and multipliers, at most
-        :data:`CONTINUATIONS` warm-started solves, while its step's lowest plan ``fallback``
+        ``CONTINUATIONS`` warm-started solves, while its step's lowest plan ``fallback``
         would raise the value above ``before`` (the previous step's; by more than
-        :data:`VALUE_STEP_TOLERANCE`): the iteration limit ended it, not a stationary point.
+        ``VALUE_STEP_TOLERANCE``): the iteration limit ended it, not a stationary point.
 
         Returns ``(found, fallback, iterations, seconds)``: a continuation that converges below
         the fallback becomes the solve (its status says it was continued), else the lowest

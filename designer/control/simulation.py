@@ -199,7 +199,7 @@ class SimulationResult:
     @property
     def value_falls(self) -> bool:
         """The value fell at every step until the run settled: no step ends above ``1 +``
-        :data:`VALUE_STEP_TOLERANCE` times the value before it (relaxed dynamic programming,
+        ``VALUE_STEP_TOLERANCE`` times the value before it (relaxed dynamic programming,
         step by step).  Once every state stays inside its tolerance the rises are reported
         apart (``value_rises(after_settling=True)``): the chained form of 4 states rises by up
         to 20 % there, at 10^-70 of ``V(0)``.
