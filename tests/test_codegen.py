@@ -6,6 +6,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import importlib.util
+import inspect
 import json
 import os
 import re
@@ -531,3 +532,28 @@ def test_a_tiny_step_at_the_tolerance_is_converged_in_both_controllers(modules):
     for name, (st_, expected) in cases.items():
         assert converged(st_, tol) == expected, name
         assert modules["diffdrive"].converged(st_) == expected, name
+
+
+def test_the_module_solves_in_deviations_from_a_setpoint_away_from_the_origin(tmp_path):
+    """As the library's NLP (F_dev): the module's is in deviations from SETPOINT, through the model
+    moved there exactly; at the AGV's (2, 1) the absolute states are known to 4e-16, above the
+    solver's tolerance on the gaps of states of size 1e-11 (docs/controller.md)."""
+    from pathlib import Path
+
+
+    d = design(load_model(str(Path(__file__).parent / "models" / "north-unicycle.toml")), {"certify": False})
+    module = _import(write_controller_module(d.controller, tmp_path / "nu.py", **d.module_options()), "nu")
+    assert "-x[3] * ca.sin(x[2])," in inspect.getsource(module.deviation_dynamics)  # cos(theta + pi/2), exactly
+    rng = np.random.default_rng(3)
+    for dev in rng.normal(0, 0.3, (5, 5)):
+        u = rng.normal(0, 1, 2)
+        np.testing.assert_allclose(np.array(module.deviation_dynamics(ca.DM(dev), ca.DM(u))).ravel(),
+                                   np.array(module.dynamics(ca.DM(module.SETPOINT + dev), ca.DM(u))).ravel(), atol=1e-12)
+        assert float(module.deviation_stage_cost(ca.DM(dev), ca.DM(u))) == pytest.approx(
+            float(module.stage_cost(ca.DM(module.SETPOINT + dev), ca.DM(u))), rel=1e-9)
+    # the same inputs as the library's, state by state along its closed loop
+    X = d.simulate(duration=2.0, plant="rk4", progress=False).x
+    c, ctrl = d.controller, module.Controller()
+    c.reset()
+    for x in X:
+        np.testing.assert_allclose(ctrl.step(x, allow_failure=True), c.solve(x).u, atol=1e-6)

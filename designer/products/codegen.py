@@ -319,6 +319,7 @@ class _CostTerm:
     exponent: str  # the code of the exponent
     code: str  # the term as CasADi code
     text: str  # the term in the model's names (for comments)
+    base: sp.Expr = sp.Integer(0)  # the term itself, for the deviation_cost_terms moved to the setpoint
 
 
 def _cost_terms(cost: sp.Expr, model, names: Mapping[sp.Symbol, str]) -> list[_CostTerm]:
@@ -339,7 +340,7 @@ def _cost_terms(cost: sp.Expr, model, names: Mapping[sp.Symbol, str]) -> list[_C
             base, exponent = rest, sp.Integer(1)
         order = max((index[s] for s in base.free_symbols if s in index), default=-1)
         terms.append((order, str(base), _CostTerm(_number(weight.real), _exponent(exponent),
-                                                  python_casadi(base, names), sp.sstr(base))))
+                                                  python_casadi(base, names), sp.sstr(base), base)))
     return [t for _, _, t in sorted(terms, key=lambda item: item[:2])]
 
 
@@ -454,6 +455,10 @@ def render_controller_module(
     params = model.parameter_values
     nq = _extension_split(model)
     cost = _cost_terms(ctrl.cost, model, code)
+    # the model and each cost term's base moved to the setpoint, exactly (as the library's F_dev)
+    moved = {q: q + sp.sympify(v) for q, v in zip(model.states, model.setpoint) if sp.sympify(v) != 0}
+    deviation_dynamics = [model.f[i].xreplace(moved) for i in range(model.n)] if moved else []
+    deviation_cost = [t.base.xreplace(moved) for t in cost] if moved else []
     bounds_text = {}
     for s, b in model.state_bounds:
         lo, hi = (b.start, b.end) if isinstance(b, sp.Interval) else b
@@ -477,6 +482,10 @@ def render_controller_module(
         nq=nq,
         dynamics=[(_Emitted(c), sp.sstr(e)) for c, e in zip(_aligned([python_casadi(e, code) for e in model.f]), model.f)],
         cost=[replace(t, code=c) for t, c in zip(cost, _aligned([t.code for t in cost]))],
+        deviation_dynamics=[(_Emitted(c), f"d/dt {nm} = {sp.sstr(e)}") for c, e, nm in zip(
+            _aligned([python_casadi(e, code) for e in deviation_dynamics]), deviation_dynamics, names)],
+        deviation_cost=[(_Emitted(c), sp.sstr(e)) for c, e in zip(
+            _aligned([python_casadi(e, code) for e in deviation_cost]), deviation_cost)],
         cost_text=powers_of_ten(sp.sstr(ctrl.cost)),
         parameters=[(_Emitted(repr(p.name)), _Emitted(_number(float(sp.N(sp.sympify(v).xreplace(params), 20)))))
                     for p, v in model.parameters],
