@@ -66,6 +66,10 @@ def test_a_short_horizon_is_not_shown_to_work(tmp_path, capsys):
     assert code == 3
     out = capsys.readouterr().out
     assert "no stabilizing horizon" in out
+    # the library's result says it as the command does (a trial's script got None and no reason)
+    d = design(load_model("unicycle"), {"certify": False, "duration": 1})
+    verdict = horizon_search(d, [5], samples=1).verdict(d.duration)
+    assert verdict.startswith("no stabilizing horizon up to the longest tried") and verdict in out
     doc = json.loads((tmp_path / "horizon.json").read_text())
     assert doc["shortest"] is None and doc["trials"][0]["horizon"] == 5
     assert len(doc["trials"][0]["loops"]) == 3  # every closed loop is kept

@@ -124,18 +124,8 @@ def format_search(search, duration: float | None = None) -> str:
     if any(t.failed_read_steps for t in search.trials):
         lines.append("  failed: solves that did not converge while the value was above its floor; each one "
                      "disqualifies its horizon (its value is no optimum)")
-    if search.shortest is not None:
-        lines.append(f"shortest stabilizing horizon: N = {search.shortest} (T = {search.shortest * search.trials[0].dt:g} s)")
-    elif not search.interrupted:
-        decreasing = [t.horizon for t in search.trials
-                      if t.min_decrease is not None and t.min_decrease > 0 and not t.failed_read_steps and t.parked is False]
-        if decreasing:
-            run = "" if duration is None else f", now {duration:g} s"
-            lines.append(f"no stabilizing horizon up to the longest tried; N = {decreasing[0]} lowered the value at every "
-                         f"step but its closed loop did not park within the run: try a longer run (--duration{run})")
-        else:
-            lines.append("no stabilizing horizon up to the longest tried: try longer ones (--horizons) or a larger dt "
-                         "(a longer horizon time T = N dt)")
+    if search.shortest is not None or not search.interrupted:
+        lines.append(search.verdict(duration))
     return "\n".join(lines)
 
 

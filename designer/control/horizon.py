@@ -249,6 +249,22 @@ class HorizonSearch:
             "notes": list(self.notes),
         }
 
+    def verdict(self, duration: float | None = None) -> str:
+        """The outcome in words: the shortest stabilizing horizon, or why there is none and what to
+        try (``duration``: the run's, said with the advice of a longer one)."""
+        if self.shortest is not None:
+            return f"shortest stabilizing horizon: N = {self.shortest} (T = {self.shortest * self.trials[0].dt:g} s)"
+        if self.interrupted:
+            return "interrupted before a stabilizing horizon was found"
+        decreasing = [t.horizon for t in self.trials
+                      if t.min_decrease is not None and t.min_decrease > 0 and not t.failed_read_steps and t.parked is False]
+        if decreasing:
+            run = "" if duration is None else f", now {duration:g} s"
+            return (f"no stabilizing horizon up to the longest tried; N = {decreasing[0]} lowered the value at every "
+                    f"step but its closed loop did not park within the run: try a longer run (--duration{run})")
+        return ("no stabilizing horizon up to the longest tried: try longer ones (--horizons) or a larger dt "
+                "(a longer horizon time T = N dt)")
+
     def plot(self):
         """The smallest decrease ratio per horizon time, parked or not marked (a Matplotlib figure)."""
         from ..products.plots import plot_horizon_search
@@ -414,6 +430,14 @@ class _executor:
             try:
                 self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
                                             dashboard_address=None)
+            except RuntimeError as exc:
+                # its workers are new processes that import the main script again: unguarded, the
+                # script's search starts once more in each, and the nannies fail (a trial's script)
+                raise SettingsError(
+                    f"the search's LocalCluster could not start its worker processes ({str(exc).rstrip('.')}). They import "
+                    "the main script again: call horizon_search under `if __name__ == \"__main__\":` "
+                    "(docs/choosing-settings.md), or pass scheduler=None for a serial search."
+                ) from None
             finally:
                 signal.signal(signal.SIGINT, previous)
                 sys.warnoptions[:] = options
