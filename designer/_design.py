@@ -143,8 +143,9 @@ class Design:
         """
         from .control.simulation import simulate
 
-        if duration is not None and not duration > 0:
-            raise SettingsError(f"the duration must be positive, got {duration}.")
+        if duration is not None and (isinstance(duration, bool) or not isinstance(duration, (int, float))
+                                     or not (duration > 0 and math.isfinite(duration))):
+            raise SettingsError(f"the duration must be a positive number of seconds, got {duration!r}.")
         if start is not None:
             start = dict(_start_pairs(self.control_model, start))
         options.setdefault("tolerances", self.settings.closed_loop.state_tolerances or None)

@@ -228,6 +228,9 @@ class DesignSettings:
 
     def with_changes(self, changes: Mapping[str, Any], *, origin: str = "argument", why: str = "") -> "DesignSettings":
         """A copy with ``{setting: value}`` changed, validated, and recorded as ``origin``."""
+        if not isinstance(changes, Mapping):
+            raise SettingsError(f"the settings must be a mapping of setting names to values, e.g. {{'horizon': 40}}; "
+                                f"got {type(changes).__name__} {changes!r}.")
         groups: dict[str, dict[str, Any]] = {}
         for name, value in changes.items():
             groups.setdefault(_group(name), {})[name] = _coerce(name, value)
@@ -349,6 +352,8 @@ def design_settings(
 
 # -- helpers --------------------------------------------------------------------------------
 def _group(name: str, where: str = "", section: str | None = None) -> str:
+    if not isinstance(name, str):
+        raise SettingsError(f"a setting's name is a string such as 'horizon', got {name!r}.")
     if name in _GROUP_OF:
         return _GROUP_OF[name]
     from .model._parsing import did_you_mean
@@ -357,6 +362,9 @@ def _group(name: str, where: str = "", section: str | None = None) -> str:
     # the command line's --bounds are input bounds, a model file's [bounds] state bounds
     hint = (" (input bounds are 'input_bounds', the command line's --bounds; state bounds 'state_bounds', "
             "--state-bounds, added to a model file's [bounds])") if name == "bounds" else did_you_mean(name, _GROUP_OF)
+    if name == "setpoint":  # the model's, not a setting: a trial looked for it among some 50 names
+        hint = (" (the setpoint is the model's: load_model(...).with_setpoint({'x': 1}), --setpoint on the command "
+                "line, [setpoint] in a model file)")
     if hint:  # the likely name says it; the whole list (some 50 names) would bury it
         raise SettingsError(f"unknown setting {name!r}{place}{hint}; "
                             "docs/model-format.md (Design settings) lists every setting.")

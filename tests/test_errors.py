@@ -265,3 +265,21 @@ def test_model_from_sympy_names_its_fields_too():
     with pytest.raises(ModelError, match="declared twice") as info:
         model_from_sympy("m", [x, y, theta], [v1, v2], parameters={v2: 1}, G=unicycle.G)
     assert (info.value.field, info.value.entry) == ("inputs", "v2")
+
+
+def test_library_mistakes_are_settings_errors_that_say_the_fix():
+    """A new user's trial from Python: these were a TypeError and two AttributeErrors from deep
+    inside, and a setpoint among the settings got the list of some 50 setting names."""
+    from designer import SettingsError, design, load_model
+
+    m = load_model("unicycle")
+    with pytest.raises(SettingsError, match=r"a mapping of setting names to values, e\.g\. \{'horizon': 40\}; got int 5"):
+        design(m, 5)
+    with pytest.raises(SettingsError, match="a setting's name is a string such as 'horizon', got None"):
+        design(m, {None: 1})
+    with pytest.raises(SettingsError, match=r"the setpoint is the model's: load_model\(\.\.\.\)\.with_setpoint"):
+        design(m, {"setpoint": {"x": 1}})
+    d = design(m, {"certify": False})
+    for duration in ("1", float("nan"), True, -1.0):
+        with pytest.raises(SettingsError, match="the duration must be a positive number of seconds"):
+            d.simulate(duration=duration)
