@@ -203,6 +203,12 @@ class Design:
             doc["horizon_search"] = self.horizon_evidence.to_dict()
         return doc
 
+    def __repr__(self) -> str:
+        # one line at the end of a notebook cell (a trial's was 16 KB); report() says everything
+        c = self.settings.controller
+        return (f"<Design of {self.model.name}: dt = {c.dt:g} s, N = {c.horizon} (T = {c.dt * c.horizon:g} s), "
+                f"{self.duration:g} s from {dict(self.start)}; report() for all of it>")
+
     def report(self) -> str:
         """The text report: the analysis, the certificate, the settings and where they came from."""
         from .products.report import format_design_report
@@ -435,6 +441,10 @@ class DesignFiles:
     result: "SimulationResult | None" = None
     design: "Design | None" = None
     reruns: tuple[Rerun, ...] = ()
+
+    def __repr__(self) -> str:
+        ran = "no closed loop" if self.result is None else str(self.result)
+        return f"<DesignFiles in {self.folder}: {', '.join(self.files)}; {ran}>"
 
     @property
     def summary(self) -> Mapping[str, object] | None:

@@ -50,6 +50,11 @@ class Analysis:
     extension: Extension | None = None
     extras: dict = field(default_factory=dict, compare=False)
 
+    def __repr__(self) -> str:
+        # one line at the end of a notebook cell (a trial's was 10 KB); report(), to_dict() say all
+        return (f"<Analysis of {self.model.name}: growth vector {self.growth_vector}, weights {self.weights}, "
+                f"r = {tuple(self.homogeneity.r)}, cost degree d = {self.stage_cost.d}>")
+
     # -- what a controller needs -------------------------------------------------
     @property
     def control_model(self) -> Model:

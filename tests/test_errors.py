@@ -283,3 +283,16 @@ def test_library_mistakes_are_settings_errors_that_say_the_fix():
     for duration in ("1", float("nan"), True, -1.0):
         with pytest.raises(SettingsError, match="the duration must be a positive number of seconds"):
             d.simulate(duration=duration)
+
+
+def test_the_results_print_in_one_line_at_the_end_of_a_notebook_cell(tmp_path):
+    """A trial's Analysis, Design and SimulationResult printed as 10, 16 and 50 KB of fields."""
+    from designer import analyze, design, load_model
+
+    a = analyze(load_model("unicycle"))
+    assert repr(a) == "<Analysis of unicycle: growth vector (2, 3), weights (1, 2, 1), r = (1, 2, 1), cost degree d = 4>"
+    assert repr(analyze(load_model("boat"))).startswith("<DriftAnalysis of ")
+    d = design(load_model("unicycle"), {"certify": False})
+    assert repr(d).startswith("<Design of unicycle: dt = ") and "\n" not in repr(d)
+    r = d.simulate(duration=0.4, progress=False)
+    assert repr(r) == f"<SimulationResult of {r.metadata['model']}: {r}>" and len(repr(r)) < 400

@@ -264,6 +264,10 @@ class SimulationResult:
             "interrupted": self.interrupted,
         }
 
+    def __repr__(self) -> str:
+        # one line at the end of a notebook cell: the arrays are the attributes (a trial's repr was 50 KB)
+        return f"<SimulationResult of {self.metadata.get('model', '?')}: {self}>"
+
     def __str__(self) -> str:
         s = self.summary()
         t = s["first_accuracy_time"]

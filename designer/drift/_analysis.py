@@ -50,6 +50,11 @@ class DriftAnalysis:
     residual: Residual
     stage_cost: StageCost
 
+    def __repr__(self) -> str:
+        h = self.homogeneity
+        return (f"<DriftAnalysis of {self.model.name}: r = {tuple(h.r)}, s = {tuple(h.s)}, tau = {h.tau}, "
+                f"cost degree d = {self.stage_cost.d}>")
+
     @property
     def control_model(self) -> Model:
         """The system the MPC controls: the model itself."""
