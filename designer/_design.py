@@ -631,6 +631,7 @@ def write_design(
     retries: int = STALL_RETRIES,
     longer_runs: int = LONGER_RUNS,
     on_rerun: Callable[[Rerun, dict], None] | None = None,
+    result: "SimulationResult | None" = None,
 ) -> DesignFiles:
     """Write a design's products to ``out_dir``.
 
@@ -658,6 +659,8 @@ def write_design(
         again with twice the horizon, one still converging at the end of a proposed duration
         for twice the duration (:func:`run_until_parked`); every product is then the last
         run's design's.
+    result: a closed loop of ``d`` already run (``d.simulate()``, or the last run of
+        :func:`run_until_parked` with its design as ``d``): written as it is, none run again.
     """
     from .products._files import OutputFolder
     from .products.codegen import write_controller_module
@@ -670,10 +673,11 @@ def write_design(
     out = folder.path
     files: dict[str, Path] = {}
     notes: list[str] = list(d.notes)
-    result = None
     reruns: tuple[Rerun, ...] = ()
 
-    if simulate:
+    if result is not None:  # run by the caller: a car's closed loop takes minutes
+        simulate = True
+    elif simulate:
         d, result, reruns = run_until_parked(d, progress=progress, retries=retries, longer_runs=longer_runs,
                                              on_rerun=on_rerun)
         notes += rerun_notes(d, result, reruns, retries)

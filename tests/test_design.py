@@ -389,3 +389,15 @@ def test_which_runs_are_run_again(monkeypatch):
     rising = replace(falling, V=np.r_[falling.V[:5], 2 * falling.V[4], falling.V[6:]])
     monkeypatch.setattr(_design.Design, "simulate", lambda self, **kw: rising)
     assert not rising.value_falls and _design.run_until_parked(d, progress=False)[2] == ()
+
+
+def test_write_design_writes_a_closed_loop_already_run(tmp_path, monkeypatch):
+    """A trial ran d.simulate() and then write_design, which ran the same closed loop again."""
+    from designer import _design
+
+    d = design(load_model("unicycle"), {"certify": False, "duration": 0.6})
+    result = d.simulate(progress=False)
+    monkeypatch.setattr(_design, "run_until_parked", lambda *a, **k: pytest.fail("ran the closed loop again"))
+    files = write_design(d, tmp_path / "u", pdf=False, result=result)
+    assert files.result is result and {"result", "states_plot", "report"} <= set(files.files)
+    assert "closed loop" in files.files["report"].read_text()
