@@ -176,3 +176,25 @@ def test_the_table_says_what_a_value_standing_still_and_a_failed_solve_mean():
     assert "failed: solves that did not converge while the value was above its floor" in text
     text = format_search(HorizonSearch(trials=(trial(10, -0.3, 0), trial(20, 0.5, 0)), shortest=20, model="m"))
     assert "stood still" not in text and "failed:" not in text and "shortest stabilizing horizon: N = 20" in text
+
+
+def test_a_ctrl_c_keeps_the_finished_loops_of_the_horizon_it_stopped(monkeypatch):
+    """A trial's Ctrl-C came after 8 of the 9 loops of N = 10 had finished, and horizon.json held
+    no trial at all."""
+    from designer.control import horizon
+
+    d = design(load_model("unicycle"), {"certify": False, "duration": 4})
+    real, calls = horizon.run_loop, []
+
+    def stopping(task):
+        calls.append(task)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(task)
+
+    monkeypatch.setattr(horizon, "run_loop", stopping)
+    search = horizon_search(d, [10, 20], samples=2)  # 5 loops per horizon, stopped in the third
+    assert search.interrupted and len(search.trials) == 1
+    trial = search.trials[0]
+    assert not trial.complete and len(trial.loops) == 2 and not trial.stabilizing
+    assert search.to_dict()["trials"][0]["complete"] is False and search.shortest is None

@@ -116,7 +116,8 @@ def format_search(search, duration: float | None = None) -> str:
         a = "n/a" if t.min_decrease is None else f"{t.min_decrease:.3g}"
         parked = {True: "yes", False: "no", None: "-"}[t.parked]
         lines.append(f"  {t.horizon:5d} {t.time:8.3g} {a:>10}  {parked:6s}  {t.failed_read_steps:6d}  "
-                     f"{'yes' if t.stabilizing else 'no'}")
+                     f"{'yes' if t.stabilizing else 'no'}"
+                     + ("" if t.complete else f"  (interrupted: {len(t.loops)} closed loops finished)"))
     if any(t.min_decrease is not None and -STILL < t.min_decrease <= 0 for t in search.trials):
         # a trial read -1e-11 as "zero within rounding, yet not stabilizing"
         lines.append(f"  min a within {STILL:g} of 0: at some step the value stood still (a stall), "

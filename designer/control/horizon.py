@@ -164,6 +164,14 @@ def sphere_points(r: Sequence[object], d: object, count: int, *, radius: float =
     return (lam[:, None] ** r[None, :]) * w
 
 
+class _Stopped(KeyboardInterrupt):
+    """A Ctrl-C during one horizon's closed loops, with the loops that had finished."""
+
+    def __init__(self, loops: tuple) -> None:
+        super().__init__()
+        self.loops = loops
+
+
 @dataclass(frozen=True)
 class HorizonTrial:
     """The closed loops of one horizon.
@@ -173,11 +181,14 @@ class HorizonTrial:
     horizon: ``N`` (intervals); ``T = N dt`` is :attr:`time`.
     dt: sampling time.
     loops: one :class:`LoopResult` per closed loop.
+    complete: every closed loop of the horizon ran; ``False`` for the one a Ctrl-C stopped
+        (its finished loops are kept, and it is not called stabilizing).
     """
 
     horizon: int
     dt: float
     loops: tuple[LoopResult, ...]
+    complete: bool = True
 
     @property
     def time(self) -> float:
@@ -204,7 +215,7 @@ class HorizonTrial:
         failed while the value was above the floor, and the user's closed loop parked."""
         a = self.min_decrease
         return (
-            a is not None and a > 0 and self.parked is not False
+            self.complete and a is not None and a > 0 and self.parked is not False
             and self.failed_read_steps == 0 and len(self.loops) > 0
         )
 
@@ -218,6 +229,7 @@ class HorizonTrial:
             "failed_read_steps": self.failed_read_steps,
             "samples": sum(1 for lp in self.loops if lp.kind == "approximation"),  # per kind, as --samples
             "loops_run": len(self.loops),
+            "complete": self.complete,
             "loops": [lp.to_dict() for lp in self.loops],
         }
 
@@ -381,7 +393,12 @@ def horizon_search(
                     if progress:
                         progress(done, total, label)
 
-                loops = run_all(tasks, lambda t: tick(f"N = {N}: {t.kind}"))
+                try:
+                    loops = run_all(tasks, lambda t: tick(f"N = {N}: {t.kind}"))
+                except _Stopped as stopped:  # the loops that finished before the Ctrl-C are kept
+                    if stopped.loops:
+                        trials.append(HorizonTrial(N, design.settings.controller.dt, stopped.loops, complete=False))
+                    raise
                 trial = HorizonTrial(N, design.settings.controller.dt, tuple(loops))
                 trials.append(trial)
                 if trial.stabilizing and shortest is None:
@@ -468,9 +485,12 @@ class _executor:
     @staticmethod
     def _serial(tasks, on_done):
         out = []
-        for t in tasks:
-            out.append(run_loop(t))
-            on_done(t)
+        try:
+            for t in tasks:
+                out.append(run_loop(t))
+                on_done(t)
+        except KeyboardInterrupt:
+            raise _Stopped(tuple(out)) from None
         return out
 
     def _dask(self, tasks, on_done):
@@ -485,5 +505,5 @@ class _executor:
                 on_done(tasks[index[fut.key]])
         except KeyboardInterrupt:
             self.client.cancel(futures)
-            raise
+            raise _Stopped(tuple(lp for lp in out if lp is not None)) from None
         return out
