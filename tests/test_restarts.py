@@ -245,10 +245,9 @@ def test_shifted_plan_is_kept_when_the_solve_ends_above_it(monkeypatch):
     np.testing.assert_allclose(second.u, U[1])
 
 
-def test_a_failed_solves_iterate_is_applied_where_it_is_below_the_shifted_plan(monkeypatch):
-    from dataclasses import replace
-
-    from designer.control._fallbacks import ITERATE_APPLIED, KEPT_SHIFT_STATUS
+def _unicycle_after_one_step():
+    """A unicycle's controller after its first solve from x0, the state x1 it predicts next, the
+    previous plan shifted and rolled out from there, and the optimum a converged solve finds."""
     from designer.control.controller import MPCController
 
     d = design(load_model("unicycle"), {"certify": False, "restarts": 1})
@@ -257,8 +256,18 @@ def test_a_failed_solves_iterate_is_applied_where_it_is_below_the_shifted_plan(m
     first = c.solve(x0)
     x1 = first.x_pred[1]
     shifted = c._rolled_shift(x1, c._shifted(x1))
+    optimum = MPCController._attempt(c, x1, c._shifted(x1)["w"], True)
+    return c, x0, first, x1, shifted, optimum
+
+
+def test_a_failed_solves_iterate_is_applied_where_it_is_below_the_shifted_plan(monkeypatch):
+    from dataclasses import replace
+
+    from designer.control._fallbacks import ITERATE_APPLIED, KEPT_SHIFT_STATUS
+    from designer.control.controller import MPCController
+
+    c, x0, first, x1, shifted, optimum = _unicycle_after_one_step()
     real = MPCController._attempt
-    optimum = real(c, x1, c._shifted(x1)["w"], True)  # what a converged solve from x1 finds
     assert optimum.success and optimum.value < shifted.value
 
     def failing(iterate):
@@ -450,14 +459,8 @@ def test_a_failed_solve_is_continued_where_every_plan_would_raise_the_value(monk
     from designer.control._fallbacks import CONTINUED, CONTINUATIONS
     from designer.control.controller import MPCController
 
-    d = design(load_model("unicycle"), {"certify": False, "restarts": 1})
-    c = d.controller
-    x0 = [-0.3, 0.1, 0.0, 0.0, 0.0]
-    first = c.solve(x0)
-    x1 = first.x_pred[1]
-    shifted = c._rolled_shift(x1, c._shifted(x1))
+    c, x0, first, x1, shifted, optimum = _unicycle_after_one_step()
     real = MPCController._attempt
-    optimum = real(c, x1, c._shifted(x1)["w"], True)
     still = c._join(np.tile(x1, (c.N + 1, 1)), np.zeros((c.N, c.m)))
     calls = []
 
