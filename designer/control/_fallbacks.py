@@ -101,6 +101,13 @@ class FallbackPlans:
         rolled = self._rolled(x, self._split(found.w)[1], found.scale, found.res, found.status)
         return found if rolled is None else replace(found, value=rolled.value)
 
+    def _rolled_iterate(self, x: np.ndarray, found: "_Attempt", status: str | None = None) -> "_Attempt | None":
+        """A failed solve's last iterate: its inputs rolled out from ``x`` (:meth:`_rolled`), its
+        status (``found``'s by default) marked ``ITERATE_APPLIED``; ``None`` where it leaves a
+        state bound."""
+        status = found.status if status is None else status
+        return self._rolled(x, self._split(found.w)[1], found.scale, found.res, status + ITERATE_APPLIED)
+
     def _rolled_shift(self, x: np.ndarray, shifted: dict) -> "_Attempt | None":
         """The previous plan's inputs shifted by one interval, rolled out from the measured
         state ``x`` through the NLP's interval map: a plan that satisfies the dynamics, with
@@ -142,7 +149,7 @@ class FallbackPlans:
                 if solved.value < bar:
                     return solved, fallback, iterations, seconds
                 continue
-            rolled = self._rolled(x, self._split(current.w)[1], current.scale, current.res, status + ITERATE_APPLIED)
+            rolled = self._rolled_iterate(x, current, status)
             if rolled is not None and rolled.value < bar:
                 fallback = rolled
         return found, fallback, iterations, seconds

@@ -554,7 +554,7 @@ class MPCController(FallbackPlans):
         # the setpoint the solves end on the iteration limit at plans below the shifted one
         fallback = rolled
         if not found.success and rolled is not None:
-            last = self._rolled(x, self._split(found.w)[1], found.scale, found.res, found.status + ITERATE_APPLIED)
+            last = self._rolled_iterate(x, found)
             if last is not None and last.value < rolled.value:
                 fallback = last
         iterations, elapsed = found.iterations, found.seconds
@@ -702,7 +702,7 @@ class MPCController(FallbackPlans):
             iterations += max(0, found.iterations)
             seconds += found.seconds
             if not found.success:  # its last iterate, rolled out, is a plan all the same
-                found = self._rolled(x, self._split(found.w)[1], found.scale, found.res, found.status + ITERATE_APPLIED)
+                found = self._rolled_iterate(x, found)
             if found is not None and math.isfinite(found.value) and found.value < (value if best is None else best.value):
                 best = found
         return best, len(guesses), iterations, seconds

@@ -45,6 +45,7 @@ import numpy as np
 import sympy as sp
 
 from ..control import _restarts, _scaling
+from ..control._centred import setpoint_shift
 from ..control._fallbacks import CONTINUATIONS, PLAN_SLACK, VALUE_STEP_TOLERANCE
 from ..control._solver_status import AT_TOLERANCE, TINY_STEP_ACCURACY
 from ..control.controller import PAST_BOUND, MPCController
@@ -456,7 +457,7 @@ def render_controller_module(
     nq = _extension_split(model)
     cost = _cost_terms(ctrl.cost, model, code)
     # the model and each cost term's base moved to the setpoint, exactly (as the library's F_dev)
-    moved = {q: q + sp.sympify(v) for q, v in zip(model.states, model.setpoint) if sp.sympify(v) != 0}
+    moved = setpoint_shift(model)
     deviation_dynamics = [model.f[i].xreplace(moved) for i in range(model.n)] if moved else []
     deviation_cost = [t.base.xreplace(moved) for t in cost] if moved else []
     bounds_text = {}

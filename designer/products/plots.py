@@ -149,12 +149,6 @@ def plot_path(res: "SimulationResult", *, poses: int = 12, length: float | None 
     return fig
 
 
-def _bounds_of(res) -> dict[str, tuple[float | None, float | None]]:
-    """The bounds the run's controller enforced, by state or input name (its metadata)."""
-    bounds = (getattr(res, "metadata", None) or {}).get("bounds") or {}
-    return {name: (lo, hi) for name, (lo, hi) in bounds.items()}
-
-
 def _draw_bounds(ax, bounds, name: str, color) -> None:
     for b in bounds.get(name, ()):
         if b is not None:
@@ -188,7 +182,8 @@ def plot_result(res: "SimulationResult") -> "Figure":
     watched = [(nm, tol) for nm, tol in getattr(res, "tolerances", ()) if nm in res.state_names]
     panels = (2 if velocities else 1) + len(inputs) + 1 + bool(watched)
     fig, axes = plt.subplots(panels, 1, figsize=(7.0, 2.4 * panels), sharex=True)
-    bounds = _bounds_of(res)
+    # the bounds the run's controller enforced, by state or input name: [lo, hi], None for no bound
+    bounds = (getattr(res, "metadata", None) or {}).get("bounds") or {}
     groups = [[n for n in res.state_names if n not in velocities]] + ([velocities] if velocities else [])
     for ax, names, label in zip(axes, groups, ("states", "velocities") if velocities else ("states",)):
         for name in names:
@@ -214,15 +209,15 @@ def plot_result(res: "SimulationResult") -> "Figure":
     value.set_ylabel("value V")
     if watched:
         ax = axes[-1]
-        ratios = [np.abs(res.fine_x[:, res.state_names.index(nm)] - res.setpoint[res.state_names.index(nm)]) / tol
-                  for nm, tol in watched]
+        index = [res.state_names.index(nm) for nm, _ in watched]
+        ratios = [np.abs(res.fine_x[:, i] - res.setpoint[i]) / tol for i, (_, tol) in zip(index, watched)]
         for (nm, tol), ratio in zip(watched, ratios):
             ax.semilogy(res.fine_t, np.maximum(ratio, 1e-9), lw=1.0, label=f"{nm} ({tol:.3g})")
         ax.axhline(1.0, color="k", lw=0.9)
         if res.settling_time is not None:
             ax.axvline(res.settling_time, color="k", ls="--", lw=0.8, label=f"parked from t = {res.settling_time:.2f} s")
         # eight decades below the tolerance: the deepest coordinates fall by far more, and would flatten the rest
-        top = max(10.0, 10 * float(np.nanmax([np.max(r) for r in ratios]) if ratios else 10.0))
+        top = max(10.0, 10 * float(np.nanmax([np.max(r) for r in ratios])))
         ax.set_ylim(1e-8, top)
         ax.set_ylabel("|x - setpoint| / tolerance")
         ax.legend(ncol=4, fontsize="x-small")

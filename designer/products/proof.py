@@ -299,12 +299,12 @@ def _settings_context(settings, controller=None, origins=None) -> list[tuple[str
             out.append(f"${float(lo):g} \\le {_tex(sp.Symbol(name))} \\le {float(hi):g}${whence(name)}")
         return ", ".join(out) if out else "none"
 
-    def origin_of(setting: str):  # a trial's proposed speed bounds read as the user's: where each came from
-        told = origins.get(setting)
-        return (lambda name: f" ({tex_escape(told)})") if told and told != "default" else (lambda name: "")
+    def told(setting: str) -> str:  # a trial's proposed speed bounds read as the user's: where each came from
+        origin = origins.get(setting)
+        return f" ({tex_escape(origin)})" if origin and origin != "default" else ""
 
     if hasattr(settings, "input_bounds"):
-        rows.append(("input bounds $\\mathcal U$", bounds(settings.input_bounds, origin_of("input_bounds"))))
+        rows.append(("input bounds $\\mathcal U$", bounds(settings.input_bounds, lambda name: told("input_bounds"))))
     if controller is not None:
         # what the controller enforces: the model's own bounds merged with the settings'
         enforced = [
@@ -313,8 +313,8 @@ def _settings_context(settings, controller=None, origins=None) -> list[tuple[str
             if np.isfinite(lo) or np.isfinite(hi)
         ]
         declared = {sym.name for sym, _ in controller.model.state_bounds}
-        stated = origin_of("state_bounds")
-        rows.append(("state bounds", bounds(enforced, lambda name: " (model)" if name in declared else stated(name))))
+        rows.append(("state bounds",
+                     bounds(enforced, lambda name: " (model)" if name in declared else told("state_bounds"))))
     elif hasattr(settings, "state_bounds"):
         rows.append(("state bounds", bounds(settings.state_bounds)))
     for attr, label in (("integrator", "integrator"), ("steps", "integrator steps per interval"), ("solver", "NLP solver")):
